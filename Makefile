@@ -1,0 +1,35 @@
+# Two commands for a newcomer: `make demo` and `make test`. Each sets everything up first.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+export OMP_NUM_THREADS := 1
+export MKL_NUM_THREADS := 1
+export MPLBACKEND := Agg
+
+.PHONY: install test demo bench lint clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	# torch 2.13.0 (CPU build) first: any other release pulls a multi-GB CUDA download.
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e ".[train,dev]"
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m ruff check flexmas_env baselines training benchmarks tests
+	$(PY) -m pytest -q
+
+demo: $(STAMP)
+	$(PY) -m flexmas_env.demo
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench.py
+
+lint: $(STAMP)
+	$(PY) -m ruff check flexmas_env baselines training benchmarks tests
+
+clean:
+	rm -rf $(VENV) .pytest_cache build *.egg-info

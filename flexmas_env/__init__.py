@@ -1,0 +1,28 @@
+"""flexmas_env: networked flexible-link manipulators under event-triggered boundary control.
+
+A multi-agent RL environment (PettingZoo) built on an energy-consistent
+finite-difference model of Euler-Bernoulli beams on rotating hubs, with
+backlash/saturation actuators, disturbances, modelling uncertainties and a
+signed digraph (bipartite consensus tracking). See the README.
+
+``import flexmas_env`` imports neither torch nor stable-baselines3.
+"""
+
+from flexmas_env.graph import SignedDigraph, paper_graph
+from flexmas_env.parameters import ActuatorParams, ManipulatorParams
+from flexmas_env.scenario import NetworkScenario, agent_name, paper_scenario
+from flexmas_env.simulator import DEFAULT_SEGMENTS, NetworkSimulator
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ActuatorParams",
+    "DEFAULT_SEGMENTS",
+    "ManipulatorParams",
+    "NetworkScenario",
+    "NetworkSimulator",
+    "SignedDigraph",
+    "agent_name",
+    "paper_graph",
+    "paper_scenario",
+]

@@ -1,0 +1,460 @@
+"""Interchangeable sampled event triggers, vectorized over ``(B, N, 2)`` arrays.
+
+``B`` batch copies, ``N`` agents, 2 inputs (column ``m - 1`` = input ``m``).
+Parameters have shape ``(N, 2)`` and broadcast over the batch.
+
+Sampled order (MODEL.md section 6; the paper (29)-(32) is continuous-time)
+--------------------------------------------------------------------------
+At sample ``k`` (time ``t_k``), the controller has produced its raw command
+``v_k`` and sliding variable ``s_k``. The caller passes
+
+* ``e = vartheta_{k-1} - v_k``: the measurement error *before* the decision
+  (held command minus raw command),
+* ``s = s_k``,
+* ``vartheta = vartheta_{k-1}``: the held command *before* the decision,
+* ``t = t_k`` and the sample period ``dt``.
+
+:meth:`Trigger.should_trigger` then
+
+1. decides with the *pre-decision* values ``e``, ``s``, ``vartheta`` and the
+   *current* internal variable (``g_k`` or ``n_k``) and time ``t_k``; the
+   first call after :meth:`Trigger.reset` triggers every input (``t_1 = 0``);
+2. forms the *post-decision* values: where an input triggers, the held command
+   becomes ``v_k = vartheta - e`` and the error becomes 0; elsewhere both keep
+   their pre-decision values;
+3. advances the internal variable from ``t_k`` to ``t_k + dt`` with the
+   post-decision values held constant over the sample (zero-order hold) and
+   ``s_k``, ``t_k``.
+
+It returns the boolean transmit flags, shape ``(B, N, 2)``. Applying the
+flags (``vartheta_k = where(flags, v_k, vartheta_{k-1})``) and counting events
+is the caller's job.
+
+Integration of the internal variables
+-------------------------------------
+* Paper (32): ``g_{k+1} = g_k + dt * deltabar * (gamma s_k^2 - e_post^2 + phibar(t_k))``,
+  the forward-Euler step MODEL.md section 6 specifies. Since the right side of
+  (32) does not contain ``g``, this step is also the exact solution with the
+  inputs held over the sample.
+* [39]: ``n' = -pibar n + epsbar (omega |vartheta| - |e|)`` is integrated
+  exactly with the inputs held over the sample:
+  ``n_{k+1} = a n_k + (1 - a) / pibar * epsbar * (omega |vartheta_post| - |e_post|)``,
+  ``a = exp(-pibar dt)``. At ``dt = 1 ms`` ``pibar dt = 0.02`` and forward Euler
+  would be as good; the exact update is the same zero-order-hold convention as
+  for ``g`` (and as the plant's simulator), is stable for every ``dt`` and
+  keeps ``n > 0`` (see :class:`RelativeThresholdETC`).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from typing import Any, TypeVar
+
+import numpy as np
+
+from .gains import (
+    Etc39Params,
+    Etc43Params,
+    PaperDynamicETCParams,
+    paper_alt_trigger_params,
+    paper_etc39_params,
+    paper_etc43_params,
+    paper_trigger_params,
+)
+
+__all__ = [
+    "Trigger",
+    "PaperDynamicETC",
+    "RelativeThresholdETC",
+    "StaticDecayingETC",
+    "TimeTriggered",
+    "make_trigger",
+    "TRIGGER_NAMES",
+]
+
+
+def _readonly_view(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+class Trigger(ABC):
+    """A sampled event trigger for ``B`` batch copies of ``N`` agents with 2 inputs.
+
+    Subclasses implement :meth:`_decide` (the rule, with pre-decision values)
+    and :meth:`_advance` (the internal variable's update, with post-decision
+    values). See the module docstring for the order of operations.
+    """
+
+    #: The name under which :func:`make_trigger` builds it.
+    name: str = ""
+
+    def __init__(self) -> None:
+        self._shape: tuple[int, int, int] | None = None
+        self._first = True
+
+    # -- interface ---------------------------------------------------------------------
+    def reset(self, batch_size: int, n_agents: int) -> None:
+        """Set the internal variables to their initial values; the next call is the first sample.
+
+        Parameters
+        ----------
+        batch_size : int
+            ``B`` >= 1.
+        n_agents : int
+            ``N`` >= 1; must match the parameters' ``N`` if they have one.
+        """
+        b, n = int(batch_size), int(n_agents)
+        if b != batch_size or b < 1:
+            raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+        if n != n_agents or n < 1:
+            raise ValueError(f"n_agents must be a positive integer, got {n_agents!r}")
+        self._shape = (b, n, 2)
+        self._first = True
+        self._reset_internal(b, n)
+
+    def should_trigger(
+        self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float, dt: float
+    ) -> np.ndarray:
+        """Decide which inputs transmit at this sample, then advance the internal variable.
+
+        Parameters
+        ----------
+        e : ndarray, shape (B, N, 2)
+            Pre-decision measurement error ``vartheta_{k-1} - v_k`` (units of ``v``).
+        s : ndarray, shape (B, N, 2)
+            The controller's sliding variables ``s_m`` at this sample.
+        vartheta : ndarray, shape (B, N, 2)
+            Held command ``vartheta_{k-1}`` before the decision (units of ``v``).
+        t : float
+            Sample time ``t_k`` [s].
+        dt : float
+            Sample period [s], > 0: the internal variable goes to ``t_k + dt``.
+
+        Returns
+        -------
+        ndarray of bool, shape (B, N, 2)
+            True where the input transmits (``vartheta_k = v_k``, one event).
+        """
+        if self._shape is None:
+            raise RuntimeError(f"{type(self).__name__}: call reset() before should_trigger()")
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0, got {dt!r}")
+        if np.shape(e) != self._shape or np.shape(s) != self._shape:
+            raise ValueError(
+                f"e and s must have shape {self._shape}, got {np.shape(e)} and {np.shape(s)}"
+            )
+        if self._first:
+            self._first = False
+            trig = np.ones(self._shape, dtype=bool)
+        else:
+            trig = self._decide(e, s, vartheta, t)
+        self._advance(trig, e, s, vartheta, t, dt)
+        return trig
+
+    @property
+    def internal(self) -> np.ndarray | None:
+        """The internal variable, shape (B, N, 2) (read-only view), or None if there is none.
+
+        After :meth:`should_trigger` at ``t_k`` it holds the value for ``t_k + dt``.
+        """
+        return None
+
+    # -- hooks ---------------------------------------------------------------------------
+    def _reset_internal(self, batch_size: int, n_agents: int) -> None:  # noqa: B027
+        """Reset the internal variables (default: nothing)."""
+
+    @abstractmethod
+    def _decide(self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float) -> np.ndarray:
+        """The rule, with pre-decision values; returns bool (B, N, 2)."""
+
+    def _advance(  # noqa: B027
+        self,
+        trig: np.ndarray,
+        e: np.ndarray,
+        s: np.ndarray,
+        vartheta: np.ndarray,
+        t: float,
+        dt: float,
+    ) -> None:
+        """Advance the internal variable with post-decision values (default: nothing)."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, shape={self._shape})"
+
+
+_P = TypeVar("_P", PaperDynamicETCParams, Etc39Params, Etc43Params)
+
+
+def _params_for(params: _P, n_agents: int) -> _P:
+    """The parameters broadcast to ``(N, 2)`` arrays (ValueError if another ``N`` is fixed)."""
+    return params.broadcast(n_agents)
+
+
+class PaperDynamicETC(Trigger):
+    """The paper's dynamic event trigger (29)-(32).
+
+    Transmit when ``e^2 - gamma s^2 - g - phibar(t) >= 0``, with
+    ``d/dt g = deltabar (gamma s^2 - e^2 + phibar)``, ``g(0) = g0``,
+    ``phibar(t) = phibar_amplitude exp(-phibar_decay t)``.
+
+    Sampled: ``g_{k+1} = g_k + dt deltabar (gamma s_k^2 - e_post^2 + phibar(t_k))``,
+    ``e_post = 0`` where the input transmitted at ``t_k``, else ``e_k``.
+
+    Positivity of ``g``. In continuous time the paper shows (after (32))
+    ``g >= g(0) exp(-deltabar t) > 0``. The sampled update keeps that property
+    without any clamp: on a hold the rule did not fire, so
+    ``e_k^2 - gamma s_k^2 - phibar_k < g_k`` and
+    ``g_{k+1} > (1 - dt deltabar) g_k``; on a transmission ``e_post = 0`` and
+    ``g_{k+1} >= g_k``. Hence ``g_k >= g0 (1 - dt deltabar)^k > 0`` whenever
+    ``dt * deltabar < 1`` (``0.005`` at the paper's ``deltabar1 = 5``, 1 ms).
+    The faithful trigger therefore never alters the paper's rule: no clamp at
+    0, and :meth:`should_trigger` raises ``ValueError`` if ``dt * deltabar >= 1``
+    (where forward Euler of (32) would lose this property).
+
+    Parameters
+    ----------
+    params : PaperDynamicETCParams
+        ``(2,)`` or ``(N, 2)`` arrays.
+    g_max : float or None
+        Optional upper bound on ``g`` (units of ``v^2``) for the later
+        "practical" variant: after each update ``g = min(g, g_max)``. ``None``
+        (default) is the paper: ``g`` unbounded.
+    """
+
+    name = "paper"
+
+    def __init__(self, params: PaperDynamicETCParams, g_max: float | None = None) -> None:
+        super().__init__()
+        if not isinstance(params, PaperDynamicETCParams):
+            raise TypeError(f"params must be PaperDynamicETCParams, got {type(params).__name__}")
+        if g_max is not None and not (math.isfinite(g_max) and g_max > 0):
+            raise ValueError(f"g_max must be None or a finite number > 0, got {g_max!r}")
+        self.params = params
+        self.g_max = None if g_max is None else float(g_max)
+        self._g: np.ndarray | None = None
+        self._max_deltabar = float(np.max(params.deltabar))
+
+    def _reset_internal(self, batch_size: int, n_agents: int) -> None:
+        p = _params_for(self.params, n_agents)
+        self._gamma = p.gamma
+        self._deltabar = p.deltabar
+        self._amp = p.phibar_amplitude
+        self._decay = p.phibar_decay
+        self._g = np.array(np.broadcast_to(p.g0, (batch_size, n_agents, 2)), dtype=float)
+        self._phibar_cache: tuple[float | None, np.ndarray] = (None, self._amp)
+        if self.g_max is not None:
+            np.minimum(self._g, self.g_max, out=self._g)
+
+    def phibar(self, t: float) -> np.ndarray:
+        """``phibar(t) = phibar_amplitude exp(-phibar_decay t)``, shape (N, 2)."""
+        return self._amp * np.exp(-self._decay * t)
+
+    def _phibar_at(self, t: float) -> np.ndarray:
+        # phibar(t_k) is needed by the decision and by the update: compute it once per sample
+        if self._phibar_cache[0] != t:
+            self._phibar_cache = (t, self.phibar(t))
+        return self._phibar_cache[1]
+
+    def should_trigger(
+        self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float, dt: float
+    ) -> np.ndarray:
+        if dt * self._max_deltabar >= 1.0:
+            raise ValueError(
+                f"dt * deltabar = {dt * self._max_deltabar} >= 1: the sampled update of (32) "
+                "would no longer keep g > 0; use a smaller dt"
+            )
+        return super().should_trigger(e, s, vartheta, t, dt)
+
+    def _decide(self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float) -> np.ndarray:
+        return e * e - self._gamma * (s * s) - self._g - self._phibar_at(t) >= 0.0
+
+    def _advance(
+        self,
+        trig: np.ndarray,
+        e: np.ndarray,
+        s: np.ndarray,
+        vartheta: np.ndarray,
+        t: float,
+        dt: float,
+    ) -> None:
+        e_post = np.where(trig, 0.0, e)
+        self._g += (dt * self._deltabar) * (
+            self._gamma * (s * s) - e_post * e_post + self._phibar_at(t)
+        )
+        if self.g_max is not None:
+            np.minimum(self._g, self.g_max, out=self._g)
+
+    @property
+    def g(self) -> np.ndarray:
+        """Internal variable ``g``, shape (B, N, 2) (read-only view)."""
+        if self._g is None:
+            raise RuntimeError("call reset() first")
+        return _readonly_view(self._g)
+
+    @property
+    def internal(self) -> np.ndarray | None:
+        return None if self._g is None else self.g
+
+
+class RelativeThresholdETC(Trigger):
+    """The relative-threshold dynamic trigger of the paper's ref. [39].
+
+    Transmit when ``pi (|e| - omega |vartheta|) - n >= 0``, with
+    ``d/dt n = -pibar n + epsbar (omega |vartheta| - |e|)``, ``n(0) = n0``.
+
+    Sampled (exact for the linear decay, inputs held over the sample):
+    ``n_{k+1} = a n_k + (1 - a)/pibar * epsbar (omega |vartheta_post| - |e_post|)``,
+    ``a = exp(-pibar dt)``; where the input transmitted ``vartheta_post = v_k =
+    vartheta - e`` and ``e_post = 0``, else both are the pre-decision values.
+
+    ``n`` stays positive: on a hold ``omega |vartheta| - |e| > -n_k / pi`` so
+    ``n_{k+1} > (a - (1 - a) epsbar / (pibar pi)) n_k`` (``> 0.98 n_k`` with the
+    paper's numbers at 1 ms); on a transmission the forcing is ``>= 0``.
+
+    Parameters
+    ----------
+    params : Etc39Params
+        ``(2,)`` or ``(N, 2)`` arrays.
+    """
+
+    name = "etc-39"
+
+    def __init__(self, params: Etc39Params) -> None:
+        super().__init__()
+        if not isinstance(params, Etc39Params):
+            raise TypeError(f"params must be Etc39Params, got {type(params).__name__}")
+        self.params = params
+        self._n: np.ndarray | None = None
+        self._dt_cached: float | None = None
+
+    def _reset_internal(self, batch_size: int, n_agents: int) -> None:
+        p = _params_for(self.params, n_agents)
+        self._pi = p.pi
+        self._pibar = p.pibar
+        self._omega = p.omega
+        self._epsbar = p.epsbar
+        self._n = np.array(np.broadcast_to(p.n0, (batch_size, n_agents, 2)), dtype=float)
+        self._dt_cached = None
+
+    def _decide(self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float) -> np.ndarray:
+        return self._pi * (np.abs(e) - self._omega * np.abs(vartheta)) - self._n >= 0.0
+
+    def _coefficients(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        if self._dt_cached != dt:
+            a = np.exp(-self._pibar * dt)
+            self._a = a
+            self._b = (-np.expm1(-self._pibar * dt) / self._pibar) * self._epsbar
+            self._dt_cached = dt
+        return self._a, self._b
+
+    def _advance(
+        self,
+        trig: np.ndarray,
+        e: np.ndarray,
+        s: np.ndarray,
+        vartheta: np.ndarray,
+        t: float,
+        dt: float,
+    ) -> None:
+        a, b = self._coefficients(dt)
+        vartheta_post = np.where(trig, vartheta - e, vartheta)
+        e_post = np.where(trig, 0.0, e)
+        forcing = self._omega * np.abs(vartheta_post) - np.abs(e_post)
+        self._n *= a
+        self._n += b * forcing
+
+    @property
+    def n(self) -> np.ndarray:
+        """Internal variable ``n``, shape (B, N, 2) (read-only view)."""
+        if self._n is None:
+            raise RuntimeError("call reset() first")
+        return _readonly_view(self._n)
+
+    @property
+    def internal(self) -> np.ndarray | None:
+        return None if self._n is None else self.n
+
+
+class StaticDecayingETC(Trigger):
+    """The static trigger with a decaying threshold of the paper's ref. [43].
+
+    Transmit when ``e^2 - o s^2 - eps exp(-epsdecay t) >= 0``. No internal variable.
+
+    Parameters
+    ----------
+    params : Etc43Params
+        ``(2,)`` or ``(N, 2)`` arrays.
+    """
+
+    name = "etc-43"
+
+    def __init__(self, params: Etc43Params) -> None:
+        super().__init__()
+        if not isinstance(params, Etc43Params):
+            raise TypeError(f"params must be Etc43Params, got {type(params).__name__}")
+        self.params = params
+
+    def _reset_internal(self, batch_size: int, n_agents: int) -> None:
+        p = _params_for(self.params, n_agents)
+        self._o = p.o
+        self._eps = p.eps
+        self._epsdecay = p.epsdecay
+
+    def threshold_offset(self, t: float) -> np.ndarray:
+        """The decaying part ``eps exp(-epsdecay t)``, shape (N, 2)."""
+        return self._eps * np.exp(-self._epsdecay * t)
+
+    def _decide(self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float) -> np.ndarray:
+        return e * e - self._o * (s * s) - self.threshold_offset(t) >= 0.0
+
+
+class TimeTriggered(Trigger):
+    """Transmit at every sample (the time-triggered controller)."""
+
+    name = "time"
+
+    def _decide(self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float) -> np.ndarray:
+        return np.ones(np.shape(e), dtype=bool)
+
+
+#: The names :func:`make_trigger` accepts.
+TRIGGER_NAMES: tuple[str, ...] = ("paper", "paper-alt", "etc-39", "etc-43", "time")
+
+
+def make_trigger(name: str, n_agents: int = 6, **options: Any) -> Trigger:
+    """Build a trigger with the paper's parameters (MODEL.md section 6).
+
+    Parameters
+    ----------
+    name : str
+        ``"paper"`` (29)-(32) with the default set, ``"paper-alt"`` the same rule
+        with the second set of section 4, ``"etc-39"``, ``"etc-43"``, ``"time"``.
+    n_agents : int
+        ``N``; the parameters are broadcast to ``(N, 2)``.
+    **options
+        Passed to the trigger's constructor (e.g. ``g_max`` for the paper rule).
+
+    Returns
+    -------
+    Trigger
+        Not yet reset: call ``reset(batch_size, n_agents)`` before use.
+    """
+    if name == "paper":
+        trig: Trigger = PaperDynamicETC(paper_trigger_params(n_agents), **options)
+    elif name == "paper-alt":
+        trig = PaperDynamicETC(paper_alt_trigger_params(n_agents), **options)
+        trig.name = "paper-alt"
+    elif name == "etc-39":
+        trig = RelativeThresholdETC(paper_etc39_params(n_agents), **options)
+    elif name == "etc-43":
+        trig = StaticDecayingETC(paper_etc43_params(n_agents), **options)
+    elif name == "time":
+        trig = TimeTriggered(**options)
+    else:
+        raise ValueError(
+            f"unknown trigger {name!r}; allowed names: {', '.join(repr(n) for n in TRIGGER_NAMES)}"
+        )
+    return trig
