@@ -40,7 +40,8 @@ def main() -> int:
     print("Physics core (paper network, 6 agents, n = 20, dt = 1 ms, all physics on)")
     print(f"{'B':>6} {'µs/step':>10} {'agent-steps/s':>15}")
     for row in results["core"]:
-        print(f"{row['batch_size']:>6} {row['us_per_step']:>10.1f} {row['agent_steps_per_s']:>15.3g}")
+        b, us, rate = row["batch_size"], row["us_per_step"], row["agent_steps_per_s"]
+        print(f"{b:>6} {us:>10.1f} {rate:>15.3g}")
     print(f"build with uncached expm: {results['core_build_s_uncached'] * 1e3:.1f} ms")
     for name in ("bench_env", "bench_reference"):
         fn = _optional(name)

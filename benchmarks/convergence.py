@@ -36,7 +36,8 @@ def study(ns=(10, 20, 40, 80)) -> list[dict]:
     sc = paper_scenario()
     p = sc.manipulators[0]
     p0 = dataclasses.replace(p, T=0.0)
-    exact_w = cantilever_beta_l(3, p0.m / (p0.rho * p0.l)) ** 2 * np.sqrt(p0.EI / (p0.rho * p0.l**4))
+    beta_l = cantilever_beta_l(3, p0.m / (p0.rho * p0.l))
+    exact_w = beta_l**2 * np.sqrt(p0.EI / (p0.rho * p0.l**4))
     exact_s = static_tip_deflection(p, 1.0)
     rows = []
     for n in ns:
