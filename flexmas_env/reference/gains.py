@@ -173,7 +173,10 @@ def default_rbf() -> tuple[
       overlap without near-collinear features; a steady state off the
       diagonal such as scaled ``(0, 1, 0, 0, 0)`` (tip at rest at 0.5 m) still
       sees ``max_j Phi_j = exp(-7/9) ~ 0.46``, and the far corner
-      ``(1, -1, 1, 0, -1)`` ``exp(-4) ~ 0.02``.
+      ``(1, -1, 1, 0, -1)`` ``exp(-4) ~ 0.02``. The initial command spike
+      (``v1 ~ 390 N``, scaled ~1.9, with the states still at 0) lies outside
+      the box and sees ``max_j Phi_j ~ 0.06``: the networks mostly act after
+      the first instants, where the signals are inside the box.
 
     Returns
     -------

@@ -1,0 +1,77 @@
+"""The paper's reference controller: gains, event triggers and Theorem-1 checks.
+
+The pieces here do not depend on the environment: :mod:`.gains` (every number
+of the controller and of the triggers, with its source, and the paper's
+printed results), :mod:`.triggers` (sampled event triggers vectorized over
+``(B, N, 2)``) and :mod:`.theorem` (the sufficient conditions of Theorem 1).
+"""
+
+from __future__ import annotations
+
+from .gains import (
+    PAPER_EVENT_COUNTS,
+    PAPER_MAX_RATES,
+    PAPER_N_SAMPLES,
+    PAPER_TABLE1,
+    PAPER_THEOREM_NUMBERS,
+    RBF_INPUT_NAMES,
+    ControllerGains,
+    Etc39Params,
+    Etc43Params,
+    PaperDynamicETCParams,
+    default_rbf,
+    paper_alt_trigger_params,
+    paper_etc39_params,
+    paper_etc43_params,
+    paper_gains,
+    paper_trigger_params,
+    rbf_features,
+)
+from .theorem import (
+    XI_TERM_NAMES,
+    TheoremCheck,
+    VarsigmaChoice,
+    check_theorem1,
+    per_agent_varsigma,
+)
+from .triggers import (
+    TRIGGER_NAMES,
+    PaperDynamicETC,
+    RelativeThresholdETC,
+    StaticDecayingETC,
+    TimeTriggered,
+    Trigger,
+    make_trigger,
+)
+
+__all__ = [
+    "ControllerGains",
+    "PaperDynamicETCParams",
+    "Etc39Params",
+    "Etc43Params",
+    "paper_gains",
+    "paper_trigger_params",
+    "paper_alt_trigger_params",
+    "paper_etc39_params",
+    "paper_etc43_params",
+    "default_rbf",
+    "rbf_features",
+    "RBF_INPUT_NAMES",
+    "PAPER_N_SAMPLES",
+    "PAPER_EVENT_COUNTS",
+    "PAPER_MAX_RATES",
+    "PAPER_TABLE1",
+    "PAPER_THEOREM_NUMBERS",
+    "Trigger",
+    "PaperDynamicETC",
+    "RelativeThresholdETC",
+    "StaticDecayingETC",
+    "TimeTriggered",
+    "make_trigger",
+    "TRIGGER_NAMES",
+    "TheoremCheck",
+    "VarsigmaChoice",
+    "check_theorem1",
+    "per_agent_varsigma",
+    "XI_TERM_NAMES",
+]

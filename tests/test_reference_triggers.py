@@ -1,0 +1,467 @@
+"""Sampled event triggers against hand-computed cases (MODEL.md section 6)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from flexmas_env.reference.gains import (
+    Etc39Params,
+    Etc43Params,
+    PaperDynamicETCParams,
+    paper_trigger_params,
+)
+from flexmas_env.reference.triggers import (
+    TRIGGER_NAMES,
+    PaperDynamicETC,
+    RelativeThresholdETC,
+    StaticDecayingETC,
+    TimeTriggered,
+    Trigger,
+    make_trigger,
+)
+
+DT = 1e-3
+
+
+def arr(x1: float, x2: float, b: int = 1, n: int = 1) -> np.ndarray:
+    """A (B, N, 2) array with x1 in input 1 and x2 in input 2."""
+    a = np.empty((b, n, 2))
+    a[..., 0] = x1
+    a[..., 1] = x2
+    return a
+
+
+ZERO = arr(0.0, 0.0)
+
+
+# --------------------------------------------------------------------------------------
+# common behaviour
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", TRIGGER_NAMES)
+def test_first_sample_triggers_everything_and_reset(name):
+    trig = make_trigger(name, n_agents=3)
+    assert isinstance(trig, Trigger)
+    trig.reset(4, 3)
+    z = np.zeros((4, 3, 2))
+    first = trig.should_trigger(z, z, z, 0.0, DT)
+    assert first.dtype == bool and first.shape == (4, 3, 2) and first.all()
+    # with zero error, nothing but the time trigger fires afterwards
+    second = trig.should_trigger(z, z, z, DT, DT)
+    assert second.all() == (name == "time")
+    trig.reset(4, 3)
+    assert trig.should_trigger(z, z, z, 0.0, DT).all()
+
+
+@pytest.mark.parametrize("name", TRIGGER_NAMES)
+def test_shape_checks_and_reset_required(name):
+    trig = make_trigger(name, n_agents=2)
+    z = np.zeros((1, 2, 2))
+    with pytest.raises(RuntimeError, match="reset"):
+        trig.should_trigger(z, z, z, 0.0, DT)
+    trig.reset(1, 2)
+    with pytest.raises(ValueError, match="shape"):
+        trig.should_trigger(np.zeros((1, 3, 2)), np.zeros((1, 3, 2)), z, 0.0, DT)
+    with pytest.raises(ValueError, match="dt"):
+        trig.should_trigger(z, z, z, 0.0, 0.0)
+    with pytest.raises(ValueError, match="batch_size"):
+        trig.reset(0, 2)
+    if name != "time":
+        with pytest.raises(ValueError, match="agents"):
+            trig.reset(1, 5)  # parameters are for 2 agents
+
+
+def test_make_trigger_names():
+    assert TRIGGER_NAMES == ("paper", "paper-alt", "etc-39", "etc-43", "time")
+    kinds = {
+        "paper": PaperDynamicETC,
+        "paper-alt": PaperDynamicETC,
+        "etc-39": RelativeThresholdETC,
+        "etc-43": StaticDecayingETC,
+        "time": TimeTriggered,
+    }
+    for name, cls in kinds.items():
+        trig = make_trigger(name, 6)
+        assert type(trig) is cls and trig.name == name
+    with pytest.raises(ValueError) as info:
+        make_trigger("nope", 6)
+    for name in TRIGGER_NAMES:
+        assert repr(name) in str(info.value)
+    # paper-alt really uses the second parameter set
+    alt = make_trigger("paper-alt", 6)
+    np.testing.assert_array_equal(alt.params.deltabar[0], [5.0, 1.5])
+    assert make_trigger("paper", 6, g_max=10.0).g_max == 10.0
+
+
+# --------------------------------------------------------------------------------------
+# the paper's dynamic ETC (29)-(32)
+# --------------------------------------------------------------------------------------
+
+
+def test_paper_first_sample_and_g_update_by_hand():
+    trig = PaperDynamicETC(paper_trigger_params())
+    trig.reset(1, 1)
+    np.testing.assert_array_equal(trig.g, arr(1.5, 0.5))  # g(0)
+    e = arr(3.0, -7.0)
+    s = arr(0.2, 1.0)
+    flags = trig.should_trigger(e, s, ZERO, 0.0, DT)
+    assert flags.all()
+    # post-decision error is 0: g1 = g0 + dt*deltabar*(gamma s^2 - 0 + phibar(0)), phibar(0) = 2
+    g1 = (1.5 + DT * 2.0 * (5.0 * 0.04 + 2.0), 0.5 + DT * 1.0 * (0.8 * 1.0 + 2.0))
+    np.testing.assert_allclose(trig.g, arr(*g1), rtol=1e-15)
+
+    # a hold at t = 1 ms: input 1 below threshold, input 2 too
+    t = DT
+    phibar = 2.0 * math.exp(-0.5 * t)
+    e = arr(0.5, 0.1)
+    s = arr(0.1, 0.3)
+    flags = trig.should_trigger(e, s, ZERO, t, DT)
+    assert not flags.any()
+    g2 = (
+        g1[0] + DT * 2.0 * (5.0 * 0.01 - 0.25 + phibar),
+        g1[1] + DT * 1.0 * (0.8 * 0.09 - 0.01 + phibar),
+    )
+    np.testing.assert_allclose(trig.g, arr(*g2), rtol=1e-14)
+
+    # above threshold in input 1 only: e^2 > gamma s^2 + g + phibar
+    t = 2 * DT
+    phibar = 2.0 * math.exp(-0.5 * t)
+    thr1 = 5.0 * 0.01 + g2[0] + phibar
+    e = arr(math.sqrt(thr1) + 1e-6, 0.1)
+    flags = trig.should_trigger(e, arr(0.1, 0.3), ZERO, t, DT)
+    assert flags[0, 0].tolist() == [True, False]
+    g3 = (
+        g2[0] + DT * 2.0 * (5.0 * 0.01 - 0.0 + phibar),  # triggered: e_post = 0
+        g2[1] + DT * 1.0 * (0.8 * 0.09 - 0.01 + phibar),  # held: e_post = e
+    )
+    np.testing.assert_allclose(trig.g, arr(*g3), rtol=1e-14)
+
+
+def test_paper_just_below_at_and_above_threshold_exact():
+    # phibar = 0 and s = 0 keep g constant, so the threshold is exactly g0 = 4 (e = 2)
+    p = PaperDynamicETCParams(
+        gamma=5.0, deltabar=1.0, g0=4.0, phibar_amplitude=0.0, phibar_decay=1.0
+    )
+    trig = PaperDynamicETC(p)
+    trig.reset(1, 3)
+    z = np.zeros((1, 3, 2))
+    trig.should_trigger(z, z, z, 0.0, DT)
+    np.testing.assert_array_equal(trig.g, 4.0)
+    e = np.array([[[1.999, -1.999], [2.0, -2.0], [2.001, -2.001]]])  # below, at, above
+    flags = trig.should_trigger(e, z, z, DT, DT)
+    np.testing.assert_array_equal(flags[0], [[False, False], [True, True], [True, True]])
+    # the relative part: with s = 0.2, gamma s^2 = 0.2 adds to the threshold
+    trig.reset(1, 3)
+    trig.should_trigger(z, z, z, 0.0, DT)  # g advances by dt*1*(5*0) = 0 with s = 0
+    s = np.full((1, 3, 2), 0.2)
+    e = np.full((1, 3, 2), 2.0)
+    assert not trig.should_trigger(e, s, z, DT, DT).any()
+
+
+def test_paper_phibar_at_given_time():
+    trig = make_trigger("paper", 2)
+    trig.reset(1, 2)
+    np.testing.assert_allclose(trig.phibar(0.0), 2.0)
+    np.testing.assert_allclose(trig.phibar(2.0), 2.0 * math.exp(-1.0))
+    np.testing.assert_allclose(trig.phibar(10.0), 2.0 * math.exp(-5.0))
+    assert trig.phibar(1.0).shape == (2, 2)
+
+
+def test_paper_g_max_bounds_g_and_faithful_is_unbounded():
+    z = np.zeros((1, 1, 2))
+    s = np.full((1, 1, 2), 100.0)
+    faithful = make_trigger("paper", 1)
+    bounded = make_trigger("paper", 1, g_max=2.0)
+    for trig in (faithful, bounded):
+        trig.reset(1, 1)
+        for k in range(50):
+            trig.should_trigger(z, s, z, k * DT, DT)
+    assert faithful.g.max() > 50.0
+    np.testing.assert_array_equal(bounded.g, 2.0)
+    with pytest.raises(ValueError):
+        make_trigger("paper", 1, g_max=-1.0)
+
+
+def test_paper_refuses_dt_where_euler_loses_positivity():
+    trig = make_trigger("paper-alt", 1)  # deltabar1 = 5
+    trig.reset(1, 1)
+    z = np.zeros((1, 1, 2))
+    trig.should_trigger(z, z, z, 0.0, 0.1)  # dt * deltabar = 0.5 is fine
+    with pytest.raises(ValueError, match="deltabar"):
+        trig.should_trigger(z, z, z, 0.1, 0.2)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(-50, 50, allow_nan=False),
+            st.floats(-50, 50, allow_nan=False),
+        ),
+        min_size=1,
+        max_size=60,
+    ),
+    st.sampled_from(["paper", "paper-alt"]),
+    st.sampled_from([1e-3, 1e-2, 0.1]),
+)
+def test_paper_g_stays_positive_without_clamp(steps, name, dt):
+    """dt*deltabar < 1 keeps g > 0 by construction: g_{k+1} > (1 - dt*deltabar) g_k."""
+    trig = make_trigger(name, 1)
+    trig.reset(1, 1)
+    deltabar = trig.params.deltabar[0]
+    z = np.zeros((1, 1, 2))
+    g_prev = trig.g.copy()
+    for k, (e, s) in enumerate(steps):
+        ee = np.full((1, 1, 2), e)
+        ss = np.full((1, 1, 2), s)
+        trig.should_trigger(ee, ss, z, k * dt, dt)
+        g = trig.g
+        assert np.all(g > 0)
+        assert np.all(g > (1 - dt * deltabar) * g_prev * (1 - 1e-12))
+        g_prev = g.copy()
+
+
+def test_paper_internal_is_readonly_view():
+    trig = make_trigger("paper", 2)
+    trig.reset(3, 2)
+    g = trig.internal
+    assert g is not None and g.shape == (3, 2, 2)
+    with pytest.raises(ValueError):
+        g[0, 0, 0] = 1.0
+
+
+# --------------------------------------------------------------------------------------
+# [39]: relative threshold with a dynamic variable
+# --------------------------------------------------------------------------------------
+
+
+def test_etc39_by_hand():
+    trig = make_trigger("etc-39", 1)
+    trig.reset(1, 1)
+    np.testing.assert_array_equal(trig.n, arr(1.5, 0.5))
+    a = math.exp(-20.0 * DT)  # pibar = 20
+    # first sample: vartheta_{k-1} = 0, v = 10 / 4 -> e = -10 / -4; it triggers,
+    # so post-decision e = 0 and vartheta = v
+    vartheta = ZERO
+    e = arr(-10.0, -4.0)
+    assert trig.should_trigger(e, ZERO, vartheta, 0.0, DT).all()
+    n1 = (
+        a * 1.5 + (1 - a) / 20.0 * 0.2 * (0.2 * 10.0 - 0.0),
+        a * 0.5 + (1 - a) / 20.0 * 0.3 * (0.3 * 4.0 - 0.0),
+    )
+    np.testing.assert_allclose(trig.n, arr(*n1), rtol=1e-14)
+
+    # hold: |e| = 0.5 / 0.2 against omega |vartheta| = 2 / 1.2
+    vartheta = arr(10.0, 4.0)
+    e = arr(0.5, 0.2)
+    assert not trig.should_trigger(e, ZERO, vartheta, DT, DT).any()
+    n2 = (
+        a * n1[0] + (1 - a) / 20.0 * 0.2 * (0.2 * 10.0 - 0.5),
+        a * n1[1] + (1 - a) / 20.0 * 0.3 * (0.3 * 4.0 - 0.2),
+    )
+    np.testing.assert_allclose(trig.n, arr(*n2), rtol=1e-14)
+
+    # input 1 just above threshold pi(|e| - omega|vartheta|) >= n, input 2 just below
+    e1 = 0.2 * 10.0 + n2[0] / 20.0 + 1e-9
+    e2 = 0.3 * 4.0 + n2[1] / 20.0 - 1e-9
+    e = arr(-e1, e2)
+    flags = trig.should_trigger(e, ZERO, vartheta, 2 * DT, DT)
+    assert flags[0, 0].tolist() == [True, False]
+    # post-decision: input 1 vartheta = v = vartheta - e = 10 + e1, e = 0; input 2 holds
+    n3 = (
+        a * n2[0] + (1 - a) / 20.0 * 0.2 * (0.2 * (10.0 + e1) - 0.0),
+        a * n2[1] + (1 - a) / 20.0 * 0.3 * (0.3 * 4.0 - e2),
+    )
+    np.testing.assert_allclose(trig.n, arr(*n3), rtol=1e-13)
+
+
+def test_etc39_exact_update_matches_ode_and_euler_to_first_order():
+    p = Etc39Params(pi=20.0, pibar=20.0, omega=0.2, epsbar=0.2, n0=1.5)
+    trig = RelativeThresholdETC(p)
+    trig.reset(1, 1)
+    vartheta = arr(10.0, 10.0)
+    z = ZERO
+    trig.should_trigger(z, z, vartheta, 0.0, DT)  # first: triggered, vartheta_post = 10
+    # forcing held at f = epsbar*omega*|vartheta| = 0.4:
+    # n(t) = f/pibar + (n0 - f/pibar) e^{-pibar t}
+    f = 0.2 * 0.2 * 10.0
+    exact = f / 20.0 + (1.5 - f / 20.0) * math.exp(-20.0 * DT)
+    euler = 1.5 + DT * (-20.0 * 1.5 + f)
+    np.testing.assert_allclose(trig.n[0, 0, 0], exact, rtol=1e-14)
+    assert 0 < abs(exact - euler) < (20.0 * DT) ** 2 * 1.5  # O((pibar dt)^2 n0 / 2)
+    # a long hold with zero error converges to epsbar*omega*|vartheta|/pibar
+    for k in range(1, 2000):
+        trig.should_trigger(z, z, vartheta, k * DT, DT)
+    np.testing.assert_allclose(trig.n, f / 20.0, rtol=1e-12)
+
+
+def test_etc39_n_stays_positive():
+    trig = make_trigger("etc-39", 1)
+    trig.reset(1, 1)
+    rng = np.random.default_rng(1)
+    vartheta = np.zeros((1, 1, 2))
+    for k in range(3000):
+        v = rng.normal(0.0, 5.0, size=(1, 1, 2))
+        e = vartheta - v
+        flags = trig.should_trigger(e, ZERO, vartheta, k * DT, DT)
+        vartheta = np.where(flags, v, vartheta)
+        assert np.all(trig.n > 0)
+
+
+# --------------------------------------------------------------------------------------
+# [43]: static, decaying threshold
+# --------------------------------------------------------------------------------------
+
+
+def test_etc43_by_hand_and_decaying_threshold():
+    trig = make_trigger("etc-43", 1)
+    trig.reset(1, 1)
+    assert trig.internal is None
+    trig.should_trigger(ZERO, ZERO, ZERO, 0.0, DT)
+    t = 2.0
+    np.testing.assert_allclose(
+        trig.threshold_offset(t)[0], [5.0 * math.exp(-1.0), 0.8 * math.exp(-1.0)]
+    )
+    s = arr(0.1, 0.5)
+    thr = (5.0 * 0.01 + 5.0 * math.exp(-1.0), 0.8 * 0.25 + 0.8 * math.exp(-1.0))
+    below = arr(math.sqrt(thr[0]) * (1 - 1e-9), -math.sqrt(thr[1]) * (1 - 1e-9))
+    above = arr(math.sqrt(thr[0]) * (1 + 1e-9), -math.sqrt(thr[1]) * (1 + 1e-9))
+    assert not trig.should_trigger(below, s, ZERO, t, DT).any()
+    assert trig.should_trigger(above, s, ZERO, t, DT).all()
+    # exactly at the threshold (exactly representable case)
+    q = StaticDecayingETC(Etc43Params(o=1.0, eps=4.0, epsdecay=1.0))
+    q.reset(1, 1)
+    q.should_trigger(ZERO, ZERO, ZERO, 0.0, DT)
+    assert q.should_trigger(arr(2.0, 2.0), ZERO, ZERO, 0.0, DT).all()  # e^2 = 4 = eps e^0
+    assert not q.should_trigger(arr(1.999, 1.999), ZERO, ZERO, 0.0, DT).any()
+    # the same error triggers later, when the threshold has decayed
+    assert q.should_trigger(arr(1.0, 1.0), ZERO, ZERO, 2.0, DT).all()  # 1 >= 4 e^{-2}
+
+
+def test_time_triggered_every_sample():
+    trig = TimeTriggered()
+    trig.reset(2, 3)
+    z = np.zeros((2, 3, 2))
+    for k in range(5):
+        assert trig.should_trigger(z, z, z, k * DT, DT).all()
+    assert trig.internal is None
+
+
+# --------------------------------------------------------------------------------------
+# vectorization: (B, N, 2) with per-agent parameters, against a scalar reference
+# --------------------------------------------------------------------------------------
+
+
+def _scalar_paper(gamma, deltabar, g0, amp, decay, es, ss, ts, dt):
+    g = g0
+    out = []
+    for k, (e, s, t) in enumerate(zip(es, ss, ts, strict=True)):
+        phib = amp * math.exp(-decay * t)
+        trig = True if k == 0 else e * e - gamma * s * s - g - phib >= 0
+        ep = 0.0 if trig else e
+        g = g + dt * deltabar * (gamma * s * s - ep * ep + phib)
+        out.append((trig, g))
+    return out
+
+
+def _scalar_etc39(pi, pibar, omega, epsbar, n0, es, vs, ts, dt):
+    n = n0
+    a = math.exp(-pibar * dt)
+    out = []
+    for k, (e, v) in enumerate(zip(es, vs, strict=True)):
+        trig = True if k == 0 else pi * (abs(e) - omega * abs(v)) - n >= 0
+        vp, ep = (v - e, 0.0) if trig else (v, e)
+        n = a * n + (1 - a) / pibar * epsbar * (omega * abs(vp) - abs(ep))
+        out.append((trig, n))
+    return out
+
+
+def test_vectorized_paper_matches_scalar_reference_with_per_agent_params():
+    B, N, K = 3, 4, 40
+    rng = np.random.default_rng(7)
+    p = PaperDynamicETCParams(
+        gamma=rng.uniform(0.5, 5.0, (N, 2)),
+        deltabar=rng.uniform(0.5, 5.0, (N, 2)),
+        g0=rng.uniform(0.1, 2.0, (N, 2)),
+        phibar_amplitude=rng.uniform(0.0, 2.0, (N, 2)),
+        phibar_decay=rng.uniform(0.1, 1.0, (N, 2)),
+    )
+    trig = PaperDynamicETC(p)
+    trig.reset(B, N)
+    es = rng.normal(0.0, 2.0, (K, B, N, 2))
+    ss = rng.normal(0.0, 0.5, (K, B, N, 2))
+    ts = np.arange(K) * DT
+    flags = np.empty((K, B, N, 2), dtype=bool)
+    gs = np.empty((K, B, N, 2))
+    for k in range(K):
+        flags[k] = trig.should_trigger(es[k], ss[k], np.zeros((B, N, 2)), ts[k], DT)
+        gs[k] = trig.g
+    assert 0 < flags[1:].mean() < 1  # a mix of holds and triggers
+    for b in range(B):
+        for i in range(N):
+            for m in range(2):
+                ref = _scalar_paper(
+                    p.gamma[i, m],
+                    p.deltabar[i, m],
+                    p.g0[i, m],
+                    p.phibar_amplitude[i, m],
+                    p.phibar_decay[i, m],
+                    es[:, b, i, m],
+                    ss[:, b, i, m],
+                    ts,
+                    DT,
+                )
+                assert flags[:, b, i, m].tolist() == [r[0] for r in ref]
+                np.testing.assert_allclose(gs[:, b, i, m], [r[1] for r in ref], rtol=1e-13)
+
+
+def test_vectorized_etc39_matches_scalar_reference_with_per_agent_params():
+    B, N, K = 2, 3, 60
+    rng = np.random.default_rng(3)
+    p = Etc39Params(
+        pi=rng.uniform(5, 30, (N, 2)),
+        pibar=rng.uniform(5, 30, (N, 2)),
+        omega=rng.uniform(0.1, 0.4, (N, 2)),
+        epsbar=rng.uniform(0.1, 0.4, (N, 2)),
+        n0=rng.uniform(0.1, 2.0, (N, 2)),
+    )
+    trig = RelativeThresholdETC(p)
+    trig.reset(B, N)
+    es = rng.normal(0.0, 2.0, (K, B, N, 2))
+    vs = rng.normal(0.0, 5.0, (K, B, N, 2))
+    ts = np.arange(K) * DT
+    flags = np.empty((K, B, N, 2), dtype=bool)
+    ns = np.empty((K, B, N, 2))
+    for k in range(K):
+        flags[k] = trig.should_trigger(es[k], np.zeros((B, N, 2)), vs[k], ts[k], DT)
+        ns[k] = trig.n
+    assert 0 < flags[1:].mean() < 1
+    for b in range(B):
+        for i in range(N):
+            for m in range(2):
+                ref = _scalar_etc39(
+                    p.pi[i, m],
+                    p.pibar[i, m],
+                    p.omega[i, m],
+                    p.epsbar[i, m],
+                    p.n0[i, m],
+                    es[:, b, i, m],
+                    vs[:, b, i, m],
+                    ts,
+                    DT,
+                )
+                assert flags[:, b, i, m].tolist() == [r[0] for r in ref]
+                np.testing.assert_allclose(ns[:, b, i, m], [r[1] for r in ref], rtol=1e-12)
+
+
+def test_params_of_shape_two_broadcast_over_any_n():
+    trig = PaperDynamicETC(paper_trigger_params())  # (2,) arrays
+    trig.reset(2, 5)
+    assert trig.g.shape == (2, 5, 2)
+    np.testing.assert_array_equal(trig.g[1, 4], [1.5, 0.5])
