@@ -8,8 +8,10 @@ signed digraph (bipartite consensus tracking). See the README.
 ``import flexmas_env`` imports neither torch nor stable-baselines3.
 """
 
+from flexmas_env.flexmas_v0 import env, parallel_env, raw_env
 from flexmas_env.graph import SignedDigraph, paper_graph
 from flexmas_env.parameters import ActuatorParams, ManipulatorParams
+from flexmas_env.reward import RewardWeights
 from flexmas_env.scenario import NetworkScenario, agent_name, paper_scenario
 from flexmas_env.simulator import DEFAULT_SEGMENTS, NetworkSimulator
 
@@ -21,8 +23,12 @@ __all__ = [
     "ManipulatorParams",
     "NetworkScenario",
     "NetworkSimulator",
+    "RewardWeights",
     "SignedDigraph",
     "agent_name",
+    "env",
     "paper_graph",
     "paper_scenario",
+    "parallel_env",
+    "raw_env",
 ]

@@ -59,7 +59,7 @@ class Uncertainty(Protocol):
         ...
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SinusoidalDisturbance:
     """``d_m,i(t) = offset_m,i + sum_k amplitude_m,i,k sin(omega_m,i,k t + phase_m,i,k)``.
 
@@ -100,6 +100,16 @@ class SinusoidalDisturbance:
                 f"disturbance: field 'phase' must have shape {self.amplitude.shape} or "
                 f"(B, *{self.amplitude.shape}), got {self.phase.shape}"
             )
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SinusoidalDisturbance):
+            return NotImplemented
+        return all(
+            np.array_equal(getattr(self, f), getattr(other, f))
+            for f in ("offset", "amplitude", "omega", "phase")
+        )
+
+    __hash__ = None  # type: ignore[assignment]  # array fields: not hashable
 
     def __call__(self, t: float) -> np.ndarray:
         return self.offset + np.sum(self.amplitude * np.sin(self.omega * t + self.phase), axis=-1)

@@ -63,3 +63,9 @@ def test_scenario_validation():
     small = SignedDigraph.from_edges(2, [(1, 2, 1)], pinned=[1])
     with pytest.raises(ValueError, match="one entry per agent"):
         dataclasses.replace(sc, graph=small)
+
+
+def test_scenarios_compare_by_value():
+    assert paper_scenario() == paper_scenario()
+    other = dataclasses.replace(paper_scenario(), theta_d=0.3)
+    assert other != paper_scenario()

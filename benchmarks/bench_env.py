@@ -1,0 +1,96 @@
+"""Env steps per second of ``flexmas_v0`` through the PettingZoo parallel API.
+
+Random actions (uniform in the action space, about half of the transmit
+flags set) are sampled *before* the timed loop, so the number measures the
+environment alone: action validation, physics, observations, rewards, infos
+and the returned dicts. The default scenario; ``terminate_on_violation`` is
+off so that random actions run full episodes (an episode end inside the loop
+triggers a reset, which is timed too but happens at most once per 20000
+steps). The target is over 10,000 env steps/s (60,000 agent steps/s).
+
+Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_env.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def bench_env(n_steps: int = 20000, repeats: int = 3, seed: int = 0) -> dict:
+    """Time ``env.step`` on the default scenario with pre-sampled random actions.
+
+    Parameters
+    ----------
+    n_steps : int
+        Env steps per timed repeat.
+    repeats : int
+        Timed repeats; the best (least disturbed) one is reported.
+    seed : int
+        Seed of the actions and of ``reset``.
+
+    Returns
+    -------
+    dict
+        ``env_steps_per_s``, ``agent_steps_per_s``, ``us_per_step`` (best
+        repeat), ``us_per_step_median``, ``physics_us_per_step`` (the bare
+        simulator step, for comparison), ``n_agents``, ``n_steps``, ``repeats``,
+        ``target_env_steps_per_s`` (10000) and ``meets_target``.
+    """
+    try:
+        from flexmas_env.flexmas_v0 import parallel_env
+    except ImportError:  # run from a checkout without an install
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+        from flexmas_env.flexmas_v0 import parallel_env
+
+    env = parallel_env(terminate_on_violation=False)
+    env.reset(seed=seed)
+    agents = list(env.possible_agents)
+    rng = np.random.default_rng(seed)
+    samples = rng.uniform(-1.0, 1.0, size=(n_steps, len(agents), 4)).astype(np.float32)
+    actions = [dict(zip(agents, samples[k], strict=True)) for k in range(n_steps)]
+
+    for k in range(200):  # warm-up
+        env.step(actions[k])
+    times = []
+    for _ in range(repeats):
+        env.reset(seed=seed)
+        step = env.step
+        t0 = time.perf_counter()
+        for a in actions:
+            if not env.agents:
+                env.reset()
+            step(a)
+        times.append(time.perf_counter() - t0)
+    best = min(times)
+
+    sim = env.simulator
+    held = np.zeros((1, len(agents), 2))
+    sim.reset()
+    t0 = time.perf_counter()
+    for _ in range(n_steps):
+        sim.step(held)
+    physics = time.perf_counter() - t0
+    env.close()
+
+    steps_per_s = n_steps / best
+    return {
+        "env_steps_per_s": steps_per_s,
+        "agent_steps_per_s": steps_per_s * len(agents),
+        "us_per_step": 1e6 * best / n_steps,
+        "us_per_step_median": 1e6 * float(np.median(times)) / n_steps,
+        "physics_us_per_step": 1e6 * physics / n_steps,
+        "n_agents": len(agents),
+        "n_steps": n_steps,
+        "repeats": repeats,
+        "target_env_steps_per_s": 10000,
+        "meets_target": bool(steps_per_s > 10000),
+    }
+
+
+if __name__ == "__main__":
+    print(json.dumps(bench_env(), indent=2))

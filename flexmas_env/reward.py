@@ -1,0 +1,150 @@
+"""Reward of ``flexmas_v0``: weights and the pure, unweighted reward terms.
+
+Per agent and env step (``[t_k, t_k + sample_time]``)::
+
+    reward = -( w_alpha1 * cost_alpha1 + w_alpha2 * cost_alpha2
+              + w_vibration * cost_vibration + w_trigger * cost_triggers )
+
+    cost_alpha1    = int alpha1^2 dt          [m^2 s]     (tracking error (6))
+    cost_alpha2    = int alpha2^2 dt          [rad^2 s]
+    cost_vibration = int E_vib dt             [J s]
+    cost_triggers  = number of triggers in the step (0, 1 or 2)
+
+with the vibration energy ``E_vib = 1/2 int (T y'^2 + EI y''^2) ds + 1/2 int rho yd^2 ds``
+(elastic plus vibrational kinetic; the rigid rotation is not vibration). The
+integrals use the trapezoid rule over the physics steps (``dt``) of the env
+step.
+
+Default weights and why (measured on the paper scenario, 20 s, all six agents
+summed): a simple PD policy that transmits every sample gives
+``int alpha1^2 = 1.22``, ``int alpha2^2 = 1.10`` and ``int E_vib = 1.09``, so unit
+weights make the three physical terms comparable for a controlled run (the
+uncontrolled run gives 313, 316 and 10.6: tracking dominates, as it should).
+That PD run transmits 240000 times (every sample, both inputs); the paper's
+event-triggered controller about 1 % of that. ``w_trigger = 1e-4`` makes
+transmitting every sample cost about 10 times the PD run's physical cost
+(24 against 3.4), a 1 % trigger rate about 7 % of it (0.24): communication is
+worth saving but never worth losing track for.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+__all__ = [
+    "REWARD_TERMS",
+    "RewardWeights",
+    "tracking_cost_rate",
+    "trapezoid",
+    "weighted_reward",
+    "team_reward",
+]
+
+#: The unweighted terms, as the keys of ``infos[agent]``.
+REWARD_TERMS: tuple[str, ...] = ("cost_alpha1", "cost_alpha2", "cost_vibration", "cost_triggers")
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the reward terms (all finite and >= 0).
+
+    Parameters
+    ----------
+    alpha1 : float
+        Weight of ``int alpha1^2 dt`` [1 / (m^2 s)]. Default 1.
+    alpha2 : float
+        Weight of ``int alpha2^2 dt`` [1 / (rad^2 s)]. Default 1.
+    vibration : float
+        Weight of ``int E_vib dt`` [1 / (J s)]. Default 1.
+    trigger : float
+        Cost of one trigger (one transmitted command of one input). Default 1e-4.
+
+    See the module docstring for why these defaults.
+    """
+
+    alpha1: float = 1.0
+    alpha2: float = 1.0
+    vibration: float = 1.0
+    trigger: float = 1e-4
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            raw = getattr(self, f.name)
+            if isinstance(raw, bool):
+                raise ValueError(f"reward_weights: field {f.name!r} must be a number, got {raw!r}")
+            try:
+                v = float(raw)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(
+                    f"reward_weights: field {f.name!r} must be a number, got {raw!r}"
+                ) from exc
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(
+                    f"reward_weights: field {f.name!r} must be finite and >= 0, got {v}"
+                )
+            object.__setattr__(self, f.name, v)
+
+    @classmethod
+    def coerce(cls, value: RewardWeights | Mapping[str, float] | None) -> RewardWeights:
+        """Accept ``None`` (defaults), a ``RewardWeights`` or a mapping of field -> weight."""
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, Mapping):
+            known = {f.name for f in fields(cls)}
+            unknown = sorted(set(value) - known)
+            if unknown:
+                raise ValueError(
+                    f"reward_weights: unknown field(s) {unknown}; allowed: {sorted(known)}"
+                )
+            return cls(**value)
+        raise ValueError(
+            "reward_weights must be None, a RewardWeights or a dict of "
+            f"{[f.name for f in fields(cls)]}, got {type(value).__name__}"
+        )
+
+    def as_array(self) -> np.ndarray:
+        """The weights in the order of :data:`REWARD_TERMS`, float64 (4,)."""
+        return np.array([self.alpha1, self.alpha2, self.vibration, self.trigger])
+
+    def as_dict(self) -> dict[str, float]:
+        """Field -> weight."""
+        return asdict(self)
+
+
+def tracking_cost_rate(alpha: np.ndarray) -> np.ndarray:
+    """Integrands of the tracking terms: ``alpha**2``, same shape as ``alpha`` (N, 2)."""
+    return np.square(alpha)
+
+
+def trapezoid(prev: np.ndarray, cur: np.ndarray, dt: float) -> np.ndarray:
+    """Trapezoid-rule integral ``dt (prev + cur) / 2`` of one physics step."""
+    return 0.5 * dt * (prev + cur)
+
+
+def weighted_reward(costs: np.ndarray, weights: RewardWeights | np.ndarray) -> np.ndarray:
+    """Reward per agent from its unweighted terms.
+
+    Parameters
+    ----------
+    costs : ndarray, shape (N, 4)
+        Columns in the order of :data:`REWARD_TERMS`.
+    weights : RewardWeights or ndarray (4,)
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        ``-(costs @ weights)``.
+    """
+    w = weights.as_array() if isinstance(weights, RewardWeights) else weights
+    return -(costs @ w)
+
+
+def team_reward(rewards: np.ndarray) -> np.ndarray:
+    """The shared team reward: every agent gets the mean of the agents' rewards."""
+    return np.full_like(rewards, rewards.mean())
