@@ -45,11 +45,14 @@ def main() -> int:
     print(f"build with uncached expm: {results['core_build_s_uncached'] * 1e3:.1f} ms")
     for name in ("bench_env", "bench_reference"):
         fn = _optional(name)
-        if fn is not None:
-            out = fn()
-            results.update(out)
-            for key, value in out.items():
-                print(f"{key}: {value}")
+        if fn is None:
+            continue
+        section = name.removeprefix("bench_")
+        results[section] = fn()
+        print(f"\n{section}")
+        for key, value in results[section].items():
+            shown = f"{value:.4g}" if isinstance(value, float) else value
+            print(f"  {key:<28} {shown}")
     out_dir = Path("results")
     out_dir.mkdir(exist_ok=True)
     (out_dir / "bench.json").write_text(json.dumps(results, indent=2) + "\n")
