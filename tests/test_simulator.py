@@ -224,3 +224,23 @@ def test_bad_arguments_are_refused():
     sim = NetworkSimulator(sc)
     with pytest.raises(ValueError, match="z0"):
         sim.reset(np.full(sim.z.shape, np.nan))
+
+
+def test_a_user_disturbance_function_replaces_the_paper_one():
+    """Any callable d(t) -> (N, 2) works; it is evaluated at each step's midpoint."""
+    times = []
+
+    def d(t):
+        times.append(t)
+        return np.tile([0.0, 0.5], (6, 1))
+
+    sc = dataclasses.replace(paper_scenario(), disturbance=d)
+    sim = NetworkSimulator(sc, uncertainties=False, actuator_nonlinearity=False)
+    ref = NetworkSimulator(
+        paper_scenario(), disturbances=False, uncertainties=False, actuator_nonlinearity=False
+    )
+    for _ in range(5):
+        sim.step(np.zeros((1, 6, 2)))
+        ref.step(np.tile([0.0, 0.5], (1, 6, 1)))
+    np.testing.assert_allclose(times, (np.arange(5) + 0.5) * 1e-3)
+    np.testing.assert_allclose(sim.z, ref.z, atol=1e-14)
