@@ -22,8 +22,11 @@ test: $(STAMP)
 	$(PY) -m ruff check flexmas_env baselines training benchmarks tests
 	$(PY) -m pytest -q
 
+# The paper scenario without control (Case 1) and with the paper's controller (Case 2),
+# Table 1, figures and tables into results/paper/, the markdown summary on the terminal.
 demo: $(STAMP)
-	$(PY) -m flexmas_env.demo
+	$(VENV)/bin/flexmas-eval --policy zero --policy paper-etc --horizon 20 --seed 0 \
+		--table1 --jobs 2 --format markdown --out results/paper
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench.py

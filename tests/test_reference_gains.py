@@ -37,7 +37,7 @@ from flexmas_env.reference.gains import (
 def test_paper_gains_values_and_shapes():
     g = paper_gains()
     assert g.n_agents == 6
-    for name in ("k", "kappa", "kappabar", "sigma", "varpi", "h_lo", "h_hi"):
+    for name in ("k", "kappa", "kappabar", "sigma", "varpi"):
         assert getattr(g, name).shape == (6, 2), name
     for name in ("mu", "nu"):
         assert getattr(g, name).shape == (6,), name
@@ -53,8 +53,8 @@ def test_paper_gains_values_and_shapes():
     np.testing.assert_array_equal(g.sigma[:, 1], 2.0)
     np.testing.assert_array_equal(g.varpi[:, 0], 5.0)
     np.testing.assert_array_equal(g.varpi[:, 1], 0.1)
-    np.testing.assert_array_equal(g.h_lo, [[25.0, 26.0]] * 6)
-    np.testing.assert_array_equal(g.h_hi, [[25.0, 26.0]] * 6)
+    # the output bounds (8) live in the scenario only, not in the gains
+    assert not hasattr(g, "h_lo") and not hasattr(g, "h_hi")
     assert g.decay_rate == 1.0 and g.phi_floor == 0.0 and g.varrho_floor == 0.0
 
 
@@ -306,8 +306,6 @@ def test_controller_gains_direct_construction():
         nu=1.0,
         sigma=1.0,
         varpi=1.0,
-        h_lo=1.0,
-        h_hi=1.0,
     )
     assert g.n_agents == 2
     assert g.n_nodes == (7, 7)

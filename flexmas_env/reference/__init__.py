@@ -1,13 +1,29 @@
-"""The paper's reference controller: gains, event triggers and Theorem-1 checks.
+"""The paper's reference controller: the policy, its gains, event triggers and Theorem-1 checks.
 
-The pieces here do not depend on the environment: :mod:`.gains` (every number
-of the controller and of the triggers, with its source, and the paper's
-printed results), :mod:`.triggers` (sampled event triggers vectorized over
+:class:`PaperETCController` (:mod:`.controller`) is the paper's adaptive
+event-triggered boundary controller (26)-(32) as a ``flexmas_v0`` policy. The
+other pieces do not depend on the environment: :mod:`.gains` (every number of
+the controller and of the triggers, with its source, and the paper's printed
+results), :mod:`.triggers` (sampled event triggers vectorized over
 ``(B, N, 2)``) and :mod:`.theorem` (the sufficient conditions of Theorem 1).
 """
 
 from __future__ import annotations
 
+from .controller import (
+    FAITHFUL_OPTIONS,
+    OBSERVATION_INPUTS,
+    PRACTICAL_OPTIONS,
+    VARIANTS,
+    ControllerOptions,
+    PaperETCController,
+    barrier_gain,
+    control_law,
+    leaky_step,
+    network_inputs,
+    robust_term,
+    sliding_variable,
+)
 from .gains import (
     PAPER_EVENT_COUNTS,
     PAPER_MAX_RATES,
@@ -45,6 +61,18 @@ from .triggers import (
 )
 
 __all__ = [
+    "PaperETCController",
+    "ControllerOptions",
+    "FAITHFUL_OPTIONS",
+    "PRACTICAL_OPTIONS",
+    "VARIANTS",
+    "OBSERVATION_INPUTS",
+    "sliding_variable",
+    "barrier_gain",
+    "robust_term",
+    "control_law",
+    "leaky_step",
+    "network_inputs",
     "ControllerGains",
     "PaperDynamicETCParams",
     "Etc39Params",

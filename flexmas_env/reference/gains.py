@@ -274,9 +274,6 @@ class ControllerGains:
         NN adaptation rates of (27).
     varpi : array_like, shape (N, 2) or (2,) or scalar
         Disturbance-bound adaptation rates of (28).
-    h_lo, h_hi : array_like, shape (N, 2) or (2,) or scalar
-        Output-constraint magnitudes (8), ``-h_lo < beta_m,i < h_hi``, used by
-        the BLF term of (26); the controller's own copy of the constraint.
     decay_rate : float
         Rate [1/s] of ``varrho_m,i(t) = phi_m,i(t) = exp(-decay_rate * t)``,
         the leakage of (27)-(28) and the boundary layer of (26); the paper's
@@ -292,6 +289,13 @@ class ControllerGains:
         Network widths ``B_j`` (scaled units).
     rbf_scales : tuple of two ndarray, shape (5,)
         Input scales ``S`` (physical units).
+
+    Notes
+    -----
+    The output-constraint magnitudes ``h_lo, h_hi`` of (8), which the barrier
+    term of (26) uses, are not gains: they are part of the scenario
+    (:attr:`flexmas_env.scenario.NetworkScenario.h_lo` / ``h_hi``), the one
+    place the environment (termination, margins) and the controller read them.
     """
 
     k: np.ndarray
@@ -301,8 +305,6 @@ class ControllerGains:
     nu: np.ndarray
     sigma: np.ndarray
     varpi: np.ndarray
-    h_lo: np.ndarray
-    h_hi: np.ndarray
     decay_rate: float = 1.0  # paper section 4: varrho_mi = phi_mi = e^{-t}
     phi_floor: float = 0.0  # paper: 0 (phi in L1); > 0 only for the "practical" variant
     varrho_floor: float = 0.0  # paper: 0 (varrho in L1)
@@ -317,7 +319,7 @@ class ControllerGains:
         n = k.shape[0]
         set_ = object.__setattr__
         set_(self, "k", _per_agent_input("k", k, n))
-        for name in ("kappa", "kappabar", "sigma", "varpi", "h_lo", "h_hi"):
+        for name in ("kappa", "kappabar", "sigma", "varpi"):
             set_(self, name, _per_agent_input(name, getattr(self, name), n))
         for name in ("mu", "nu"):
             set_(self, name, _per_agent(name, getattr(self, name), n))
@@ -433,9 +435,9 @@ def paper_gains(n_agents: int = PAPER_N_AGENTS, *, generic: bool = False) -> Con
     nu = 2.0  # paper section 4: nu = 2 I6
     sigma = (1.0, 2.0)  # paper section 4: sigma1 = 1 I6, sigma2 = 2 I6
     varpi = (5.0, 0.1)  # paper section 4: varpi1 = 5 I6, varpi2 = 0.1 I6
-    # paper section 4 / MODEL.md section 4: h1 = 25, h2 = 26 on both sides (the paper prints
-    # the lower bounds as -25 I6, -26 I6 but uses them as magnitudes)
-    h = (25.0, 26.0)
+    # The output bounds h1 = 25, h2 = 26 of (8) are NOT here: they belong to the scenario
+    # (flexmas_env.scenario.paper_scenario: NetworkScenario.h_lo / h_hi), which the env and
+    # the controller both read.
     return ControllerGains(
         k=k,
         kappa=kappa,
@@ -444,8 +446,6 @@ def paper_gains(n_agents: int = PAPER_N_AGENTS, *, generic: bool = False) -> Con
         nu=nu,
         sigma=sigma,
         varpi=varpi,
-        h_lo=h,
-        h_hi=h,
         decay_rate=1.0,  # paper section 4: varrho_mi = phi_mi = e^{-t}
         phi_floor=0.0,
         varrho_floor=0.0,

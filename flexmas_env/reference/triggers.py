@@ -80,12 +80,21 @@ def _readonly_view(a: np.ndarray) -> np.ndarray:
     return v
 
 
+def _uniform_or_array(a: np.ndarray) -> float | np.ndarray:
+    """A Python float if every entry of ``a`` is equal (cheaper to broadcast), else ``a``."""
+    flat = a.ravel()
+    return float(flat[0]) if np.all(flat == flat[0]) else a
+
+
 class Trigger(ABC):
     """A sampled event trigger for ``B`` batch copies of ``N`` agents with 2 inputs.
 
-    Subclasses implement :meth:`_decide` (the rule, with pre-decision values)
-    and :meth:`_advance` (the internal variable's update, with post-decision
-    values). See the module docstring for the order of operations.
+    Subclasses implement :meth:`_step` (decide with the pre-decision values,
+    then advance the internal variable with the post-decision values; see the
+    module docstring for the order of operations) and, if they have an
+    internal variable, :meth:`_advance` (used on the first sample, which always
+    transmits). The hot path works in preallocated ``(B, N, 2)`` buffers: at
+    ``B = 1, N = 6`` one call costs a few microseconds.
     """
 
     #: The name under which :func:`make_trigger` builds it.
@@ -113,6 +122,7 @@ class Trigger(ABC):
             raise ValueError(f"n_agents must be a positive integer, got {n_agents!r}")
         self._shape = (b, n, 2)
         self._first = True
+        self._bufs = tuple(np.zeros((b, n, 2)) for _ in range(3))
         self._reset_internal(b, n)
 
     def should_trigger(
@@ -136,23 +146,29 @@ class Trigger(ABC):
         Returns
         -------
         ndarray of bool, shape (B, N, 2)
-            True where the input transmits (``vartheta_k = v_k``, one event).
+            True where the input transmits (``vartheta_k = v_k``, one event). A
+            new array at every call (the caller may keep it).
         """
-        if self._shape is None:
+        shape = self._shape
+        if shape is None:
             raise RuntimeError(f"{type(self).__name__}: call reset() before should_trigger()")
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
-        if np.shape(e) != self._shape or np.shape(s) != self._shape:
+        if (
+            getattr(e, "shape", None) != shape
+            or getattr(s, "shape", None) != shape
+            or getattr(vartheta, "shape", None) != shape
+        ):
             raise ValueError(
-                f"e and s must have shape {self._shape}, got {np.shape(e)} and {np.shape(s)}"
+                f"e, s and vartheta must have shape {shape}, got {np.shape(e)}, "
+                f"{np.shape(s)} and {np.shape(vartheta)}"
             )
         if self._first:
             self._first = False
-            trig = np.ones(self._shape, dtype=bool)
-        else:
-            trig = self._decide(e, s, vartheta, t)
-        self._advance(trig, e, s, vartheta, t, dt)
-        return trig
+            trig = np.ones(shape, dtype=bool)
+            self._advance(trig, e, s, vartheta, t, dt)
+            return trig
+        return self._step(e, s, vartheta, t, dt)
 
     @property
     def internal(self) -> np.ndarray | None:
@@ -167,8 +183,10 @@ class Trigger(ABC):
         """Reset the internal variables (default: nothing)."""
 
     @abstractmethod
-    def _decide(self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float) -> np.ndarray:
-        """The rule, with pre-decision values; returns bool (B, N, 2)."""
+    def _step(
+        self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float, dt: float
+    ) -> np.ndarray:
+        """Decide (pre-decision values), advance (post-decision values); bool (B, N, 2)."""
 
     def _advance(  # noqa: B027
         self,
@@ -219,9 +237,9 @@ class PaperDynamicETC(Trigger):
     params : PaperDynamicETCParams
         ``(2,)`` or ``(N, 2)`` arrays.
     g_max : float or None
-        Optional upper bound on ``g`` (units of ``v^2``) for the later
-        "practical" variant: after each update ``g = min(g, g_max)``. ``None``
-        (default) is the paper: ``g`` unbounded.
+        Optional upper bound on ``g`` (units of ``v^2``) for the "practical"
+        variant: after each update ``g = min(g, g_max)``. ``None`` (default) is
+        the paper: ``g`` unbounded.
     """
 
     name = "paper"
@@ -236,6 +254,7 @@ class PaperDynamicETC(Trigger):
         self.g_max = None if g_max is None else float(g_max)
         self._g: np.ndarray | None = None
         self._max_deltabar = float(np.max(params.deltabar))
+        self._dt_cached: float | None = None
 
     def _reset_internal(self, batch_size: int, n_agents: int) -> None:
         p = _params_for(self.params, n_agents)
@@ -243,8 +262,12 @@ class PaperDynamicETC(Trigger):
         self._deltabar = p.deltabar
         self._amp = p.phibar_amplitude
         self._decay = p.phibar_decay
+        self._amp_u = _uniform_or_array(p.phibar_amplitude)
+        self._decay_u = _uniform_or_array(p.phibar_decay)
         self._g = np.array(np.broadcast_to(p.g0, (batch_size, n_agents, 2)), dtype=float)
-        self._phibar_cache: tuple[float | None, np.ndarray] = (None, self._amp)
+        self._phibar_t: float | None = None
+        self._phibar_v: float | np.ndarray = 0.0
+        self._dt_cached = None
         if self.g_max is not None:
             np.minimum(self._g, self.g_max, out=self._g)
 
@@ -252,24 +275,56 @@ class PaperDynamicETC(Trigger):
         """``phibar(t) = phibar_amplitude exp(-phibar_decay t)``, shape (N, 2)."""
         return self._amp * np.exp(-self._decay * t)
 
-    def _phibar_at(self, t: float) -> np.ndarray:
-        # phibar(t_k) is needed by the decision and by the update: compute it once per sample
-        if self._phibar_cache[0] != t:
-            self._phibar_cache = (t, self.phibar(t))
-        return self._phibar_cache[1]
+    def _phibar_at(self, t: float) -> float | np.ndarray:
+        # phibar(t_k) is needed by the decision and by the update: compute it once per sample;
+        # a Python float when the parameters are the same for every agent and input
+        if self._phibar_t != t:
+            if isinstance(self._amp_u, float) and isinstance(self._decay_u, float):
+                self._phibar_v = self._amp_u * math.exp(-self._decay_u * t)
+            else:
+                self._phibar_v = self.phibar(t)
+            self._phibar_t = t
+        return self._phibar_v
+
+    def _dt_deltabar(self, dt: float) -> np.ndarray:
+        if self._dt_cached != dt:
+            if dt * self._max_deltabar >= 1.0:
+                raise ValueError(
+                    f"dt * deltabar = {dt * self._max_deltabar} >= 1: the sampled update of "
+                    "(32) would no longer keep g > 0; use a smaller dt"
+                )
+            self._dtdb = dt * self._deltabar
+            self._dt_cached = dt
+        return self._dtdb
 
     def should_trigger(
         self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float, dt: float
     ) -> np.ndarray:
         if dt * self._max_deltabar >= 1.0:
-            raise ValueError(
-                f"dt * deltabar = {dt * self._max_deltabar} >= 1: the sampled update of (32) "
-                "would no longer keep g > 0; use a smaller dt"
-            )
+            self._dt_deltabar(dt)  # raises the ValueError
         return super().should_trigger(e, s, vartheta, t, dt)
 
-    def _decide(self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float) -> np.ndarray:
-        return e * e - self._gamma * (s * s) - self._g - self._phibar_at(t) >= 0.0
+    def _step(
+        self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float, dt: float
+    ) -> np.ndarray:
+        # q = gamma s^2 + phibar; w = q - e^2 is the right side of (32) / deltabar with the
+        # pre-decision error. The rule (31) fires where e^2 - gamma s^2 - g - phibar >= 0,
+        # i.e. where w + g <= 0; there the post-decision error is 0 and the forcing is q.
+        e2, q, w = self._bufs
+        g = self._g
+        np.multiply(s, s, out=q)
+        q *= self._gamma
+        q += self._phibar_at(t)
+        np.multiply(e, e, out=e2)
+        np.subtract(q, e2, out=w)
+        np.add(w, g, out=e2)
+        trig = e2 <= 0.0
+        np.copyto(w, q, where=trig)
+        w *= self._dtdb if self._dt_cached == dt else self._dt_deltabar(dt)
+        g += w
+        if self.g_max is not None:
+            np.minimum(g, self.g_max, out=g)
+        return trig
 
     def _advance(
         self,
@@ -280,10 +335,15 @@ class PaperDynamicETC(Trigger):
         t: float,
         dt: float,
     ) -> None:
-        e_post = np.where(trig, 0.0, e)
-        self._g += (dt * self._deltabar) * (
-            self._gamma * (s * s) - e_post * e_post + self._phibar_at(t)
-        )
+        e2, q, _ = self._bufs
+        np.multiply(s, s, out=q)
+        q *= self._gamma
+        q += self._phibar_at(t)
+        np.multiply(e, e, out=e2)
+        np.copyto(e2, 0.0, where=trig)
+        q -= e2
+        q *= self._dt_deltabar(dt)
+        self._g += q
         if self.g_max is not None:
             np.minimum(self._g, self.g_max, out=self._g)
 
@@ -339,16 +399,41 @@ class RelativeThresholdETC(Trigger):
         self._n = np.array(np.broadcast_to(p.n0, (batch_size, n_agents, 2)), dtype=float)
         self._dt_cached = None
 
-    def _decide(self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float) -> np.ndarray:
-        return self._pi * (np.abs(e) - self._omega * np.abs(vartheta)) - self._n >= 0.0
-
     def _coefficients(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         if self._dt_cached != dt:
-            a = np.exp(-self._pibar * dt)
-            self._a = a
+            self._a = np.exp(-self._pibar * dt)
             self._b = (-np.expm1(-self._pibar * dt) / self._pibar) * self._epsbar
             self._dt_cached = dt
         return self._a, self._b
+
+    def _step(
+        self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float, dt: float
+    ) -> np.ndarray:
+        ae, av, w = self._bufs
+        np.abs(e, out=ae)
+        np.abs(vartheta, out=av)
+        # decision: pi (|e| - omega |vartheta|) - n >= 0
+        np.multiply(self._omega, av, out=w)
+        np.subtract(ae, w, out=w)
+        w *= self._pi
+        w -= self._n
+        trig = w >= 0.0
+        if trig.any():
+            # post-decision: vartheta_post = v = vartheta - e, e_post = 0 where transmitted
+            np.subtract(vartheta, e, out=w)
+            np.abs(w, out=av, where=trig)
+            np.copyto(ae, 0.0, where=trig)
+        self._update_n(ae, av, dt)
+        return trig
+
+    def _update_n(self, ae_post: np.ndarray, av_post: np.ndarray, dt: float) -> None:
+        a, b = self._coefficients(dt)
+        w = self._bufs[2]
+        np.multiply(self._omega, av_post, out=w)
+        w -= ae_post  # forcing omega |vartheta_post| - |e_post|
+        w *= b
+        self._n *= a
+        self._n += w
 
     def _advance(
         self,
@@ -359,12 +444,12 @@ class RelativeThresholdETC(Trigger):
         t: float,
         dt: float,
     ) -> None:
-        a, b = self._coefficients(dt)
+        ae, av, _ = self._bufs
         vartheta_post = np.where(trig, vartheta - e, vartheta)
-        e_post = np.where(trig, 0.0, e)
-        forcing = self._omega * np.abs(vartheta_post) - np.abs(e_post)
-        self._n *= a
-        self._n += b * forcing
+        np.abs(vartheta_post, out=av)
+        np.abs(e, out=ae)
+        np.copyto(ae, 0.0, where=trig)
+        self._update_n(ae, av, dt)
 
     @property
     def n(self) -> np.ndarray:
@@ -402,13 +487,26 @@ class StaticDecayingETC(Trigger):
         self._o = p.o
         self._eps = p.eps
         self._epsdecay = p.epsdecay
+        self._decay_u = _uniform_or_array(p.epsdecay)
 
     def threshold_offset(self, t: float) -> np.ndarray:
         """The decaying part ``eps exp(-epsdecay t)``, shape (N, 2)."""
         return self._eps * np.exp(-self._epsdecay * t)
 
-    def _decide(self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float) -> np.ndarray:
-        return e * e - self._o * (s * s) - self.threshold_offset(t) >= 0.0
+    def _step(
+        self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float, dt: float
+    ) -> np.ndarray:
+        e2, os2, _ = self._bufs
+        if isinstance(self._decay_u, float):
+            offset = self._eps * math.exp(-self._decay_u * t)
+        else:
+            offset = self.threshold_offset(t)
+        np.multiply(e, e, out=e2)
+        np.multiply(s, s, out=os2)
+        os2 *= self._o
+        e2 -= os2
+        e2 -= offset
+        return e2 >= 0.0
 
 
 class TimeTriggered(Trigger):
@@ -416,8 +514,10 @@ class TimeTriggered(Trigger):
 
     name = "time"
 
-    def _decide(self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float) -> np.ndarray:
-        return np.ones(np.shape(e), dtype=bool)
+    def _step(
+        self, e: np.ndarray, s: np.ndarray, vartheta: np.ndarray, t: float, dt: float
+    ) -> np.ndarray:
+        return np.ones(self._shape, dtype=bool)  # type: ignore[arg-type]
 
 
 #: The names :func:`make_trigger` accepts.

@@ -1,0 +1,337 @@
+"""Per-agent and aggregated metrics of recorded episodes, and the ``metrics.json`` document.
+
+:func:`episode_metrics` turns one :class:`flexmas_env.rollout.Trajectory` into
+the JSON-ready dict of one episode (``agents`` and ``aggregate``), with the
+fields and definitions of :data:`baselines.schema.AGENT_FIELDS`;
+:func:`summarize` gives the statistics over episodes; :func:`metrics_document`
+assembles and validates the whole versioned document.
+
+Settling time (the definition every settling field uses)
+--------------------------------------------------------
+For a non-negative error ``e_k`` at the sample times ``t_k`` (``k = 0..T``)
+and a tolerance ``tol``: the settling time is ``t_k`` for the smallest ``k``
+such that ``e_j <= tol`` for every ``j >= k`` up to the end of the episode; 0
+if the error is never outside the band; ``None`` (JSON null) if it is outside
+at the last sample. For the angle ``e = |theta_i - a_i theta_d|`` and
+``tol = 0.05 |theta_d|`` (or 0.02); for the tip ``e = |x_i(l) - a_i l theta_d|``
+and ``tol = 0.05 l |theta_d|``. "Stays" can only be judged up to the end of
+the recorded episode.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from baselines.schema import AGENT_FIELDS, AGGREGATION, METRICS_SCHEMA, validate
+
+__all__ = [
+    "SETTLING_TOLERANCES",
+    "settling_time",
+    "inter_event_times",
+    "episode_metrics",
+    "aggregate",
+    "summarize",
+    "scenario_info",
+    "metrics_document",
+    "json_safe",
+]
+
+#: Relative settling bands (fractions of |theta_d|): the ``_5pct`` and ``_2pct`` fields.
+SETTLING_TOLERANCES: tuple[float, float] = (0.05, 0.02)
+
+
+def json_safe(x: Any) -> Any:
+    """``x`` with NumPy scalars and arrays as Python values and NaN / inf as ``None``."""
+    if isinstance(x, Mapping):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return json_safe(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    return x
+
+
+def settling_time(t: np.ndarray, error: np.ndarray, tol: float | np.ndarray) -> np.ndarray:
+    """Settling time of non-negative errors, per column (see the module docstring).
+
+    Parameters
+    ----------
+    t : ndarray, shape (K,)
+        Sample times [s].
+    error : ndarray, shape (K, ...)
+        Errors ``>= 0`` at those times.
+    tol : float or ndarray broadcastable to ``error[0]``
+        Band half-width (units of the error).
+
+    Returns
+    -------
+    ndarray of float, shape ``error.shape[1:]``
+        Seconds; NaN where the error is outside the band at the last sample.
+    """
+    e = np.asarray(error, dtype=float)
+    outside = ~(e <= tol)  # NaN counts as outside
+    K = e.shape[0]
+    rev = outside[::-1]
+    ever = rev.any(axis=0)
+    last_out = np.where(ever, K - 1 - np.argmax(rev, axis=0), -1)
+    idx = np.minimum(last_out + 1, K - 1)
+    out = np.where(last_out < 0, 0.0, np.asarray(t, dtype=float)[idx])
+    return np.where(last_out >= K - 1, np.nan, out)
+
+
+def inter_event_times(triggered: np.ndarray, sample_time: float) -> list[list[np.ndarray]]:
+    """Event times and the intervals to the next event, per agent and input.
+
+    Parameters
+    ----------
+    triggered : ndarray of bool, shape (T, N, 2)
+        Transmit flags; step ``k`` starts at ``k * sample_time``.
+    sample_time : float
+        Env step [s].
+
+    Returns
+    -------
+    list (N) of list (2) of ndarray, shape (E_im - 1, 2)
+        Rows ``[t_h, t_{h+1} - t_h]`` for consecutive events ``h`` of agent ``i``,
+        input ``m`` (empty with fewer than two events).
+    """
+    trig = np.asarray(triggered, dtype=bool)
+    out: list[list[np.ndarray]] = []
+    for i in range(trig.shape[1]):
+        row = []
+        for m in range(2):
+            k = np.flatnonzero(trig[:, i, m])
+            t = k * float(sample_time)
+            row.append(np.stack([t[:-1], np.diff(t)], axis=1) if k.size >= 2 else np.zeros((0, 2)))
+        out.append(row)
+    return out
+
+
+def _trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:
+    if y.shape[0] < 2:
+        return np.zeros(y.shape[1:])
+    dt = np.diff(t)
+    return np.tensordot(dt, 0.5 * (y[1:] + y[:-1]), axes=(0, 0))
+
+
+def episode_metrics(traj: Any, seed: int | None = None) -> dict[str, Any]:
+    """The metrics of one recorded episode, JSON-ready (schema ``$defs/episode``).
+
+    Parameters
+    ----------
+    traj : flexmas_env.rollout.Trajectory
+        The episode.
+    seed : int, optional
+        Recorded in the result.
+
+    Returns
+    -------
+    dict
+        :data:`baselines.schema.EPISODE_FIELDS`, ``agents`` (agent -> the
+        :data:`baselines.schema.AGENT_FIELDS`) and ``aggregate``.
+    """
+    t = np.asarray(traj.t, dtype=float)
+    T = int(traj.n_steps)
+    dt = float(traj.sample_time)
+    N = len(traj.agents)
+    refs = np.asarray(traj.references, dtype=float)  # (N, 2): a theta_d, a l theta_d
+    theta_err = np.abs(np.asarray(traj.theta) - refs[:, 0])
+    tip_err = np.abs(np.asarray(traj.x_tip) - refs[:, 1])
+    alpha = np.asarray(traj.alpha, dtype=float)
+    beta = np.asarray(traj.beta, dtype=float)
+    h_lo = np.asarray(traj.h_lo, dtype=float)
+    h_hi = np.asarray(traj.h_hi, dtype=float)
+
+    settle = {}
+    for frac in SETTLING_TOLERANCES:
+        pct = round(frac * 100)
+        settle[f"settling_time_{pct}pct"] = settling_time(t, theta_err, frac * np.abs(refs[:, 0]))
+        settle[f"tip_settling_time_{pct}pct"] = settling_time(t, tip_err, frac * np.abs(refs[:, 1]))
+    t5 = settle[f"settling_time_{round(SETTLING_TOLERANCES[0] * 100)}pct"]
+    maxdef = np.asarray(traj.max_deflection, dtype=float)
+    after = np.full(N, np.nan)
+    for i in range(N):
+        if np.isfinite(t5[i]):
+            k0 = int(np.searchsorted(t, t5[i] - 1e-12))
+            after[i] = maxdef[k0:, i].max()
+
+    iae = _trapezoid(np.abs(alpha), t)  # (N, 2)
+    terms = {k: np.asarray(v, dtype=float).sum(axis=0) for k, v in traj.reward_terms.items()}
+    ret = np.asarray(traj.rewards, dtype=float).sum(axis=0)
+    trig = np.asarray(traj.triggered, dtype=bool)
+    counts = trig.sum(axis=0)  # (N, 2)
+    rate = counts / max(T, 1)
+    ivals = inter_event_times(trig, dt)
+    h = np.where(beta > 0.0, h_hi, h_lo)
+    ratio = (np.abs(beta) / h).max(axis=0)  # (N, 2)
+    margin = np.minimum(h_hi - beta, beta + h_lo).min(axis=0)  # (N, 2)
+    violated = ~(margin > 0.0)
+
+    agents: dict[str, dict[str, Any]] = {}
+    for i, name in enumerate(traj.agents):
+        row: dict[str, Any] = {
+            "return": ret[i],
+            "cost_alpha1": terms.get("cost_alpha1", np.zeros(N))[i],
+            "cost_alpha2": terms.get("cost_alpha2", np.zeros(N))[i],
+            "cost_vibration": terms.get("cost_vibration", np.zeros(N))[i],
+            "cost_triggers": int(round(terms.get("cost_triggers", counts.sum(axis=1))[i])),
+            "iae_alpha1": iae[i, 0],
+            "iae_alpha2": iae[i, 1],
+            **{k: v[i] for k, v in settle.items()},
+            "final_abs_alpha1": abs(alpha[-1, i, 0]),
+            "final_abs_alpha2": abs(alpha[-1, i, 1]),
+            "max_vibration": maxdef[:, i].max(),
+            "max_vibration_after_settling": after[i],
+            "vibration_energy_integral": terms.get("cost_vibration", np.full(N, np.nan))[i],
+        }
+        for m in range(2):
+            gaps = ivals[i][m][:, 1]
+            row[f"events_input{m + 1}"] = int(counts[i, m])
+            row[f"event_rate_input{m + 1}"] = rate[i, m]
+            row[f"min_inter_event_time_input{m + 1}"] = gaps.min() if gaps.size else None
+            row[f"mean_inter_event_time_input{m + 1}"] = gaps.mean() if gaps.size else None
+        for m in range(2):
+            row[f"max_beta_ratio_input{m + 1}"] = ratio[i, m]
+        for m in range(2):
+            row[f"min_constraint_margin_input{m + 1}"] = margin[i, m]
+        row["constraint_violated"] = bool(violated[i].any())
+        agents[name] = {k: json_safe(row[k]) for k in AGENT_FIELDS}
+
+    return {
+        "seed": None if seed is None else int(seed),
+        "n_steps": T,
+        "duration": T * dt,
+        "terminated": bool(traj.terminated),
+        "truncated": bool(traj.truncated),
+        "termination_reason": traj.termination_reason,
+        "termination_detail": traj.termination_detail,
+        "wall_time": float(traj.wall_time),
+        "agents": agents,
+        "aggregate": aggregate(agents),
+    }
+
+
+def aggregate(agents: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """Combine the agents' metrics with the rules of :data:`baselines.schema.AGGREGATION`."""
+    out: dict[str, Any] = {}
+    rows = list(agents.values())
+    for key, rule in AGGREGATION.items():
+        vals = [r[key] for r in rows]
+        nonnull = [v for v in vals if v is not None]
+        if rule == "any":
+            out[key] = any(bool(v) for v in vals)
+        elif rule == "max_or_null":
+            out[key] = None if len(nonnull) < len(vals) or not vals else max(nonnull)
+        elif rule == "min_nonnull":
+            out[key] = min(nonnull) if nonnull else None
+        elif rule == "mean_nonnull":
+            out[key] = float(np.mean(nonnull)) if nonnull else None
+        elif rule == "sum":
+            out[key] = sum(vals)
+        elif rule == "max":
+            out[key] = max(vals)
+        elif rule == "min":
+            out[key] = min(vals)
+        elif rule == "mean":
+            out[key] = float(np.mean(vals))
+        else:  # pragma: no cover - the table is fixed
+            raise ValueError(f"unknown aggregation rule {rule!r}")
+        out[key] = json_safe(out[key])
+    return out
+
+
+def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Statistics over episodes of each aggregate field (schema ``$defs/stats``)."""
+    out: dict[str, dict[str, Any]] = {}
+    for key in AGGREGATION:
+        vals = [ep["aggregate"][key] for ep in episodes]
+        if vals and all(isinstance(v, bool) for v in vals):
+            out[key] = {"count_true": sum(vals), "n": len(vals)}
+            continue
+        x = np.array([v for v in vals if v is not None], dtype=float)
+        if x.size == 0:
+            out[key] = {"mean": None, "std": None, "min": None, "max": None, "n": 0}
+        else:
+            out[key] = json_safe(
+                {
+                    "mean": x.mean(),
+                    "std": x.std(),
+                    "min": x.min(),
+                    "max": x.max(),
+                    "n": int(x.size),
+                }
+            )
+    return out
+
+
+def scenario_info(env: Any, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``scenario`` block: the env kwargs and what the env derived from them."""
+    sc = env.scenario
+    return json_safe(
+        {
+            "env_kwargs": dict(env_kwargs),
+            "agents": list(env.possible_agents),
+            "n_agents": len(env.possible_agents),
+            "sample_time": float(env.sample_time),
+            "n_steps": int(env.max_cycles),
+            "horizon": float(env.max_cycles * env.sample_time),
+            "theta_d": float(sc.theta_d),
+            "gauge": [float(a) for a in sc.graph.gauge],
+            "h_lo": [float(v) for v in sc.h_lo],
+            "h_hi": [float(v) for v in sc.h_hi],
+        }
+    )
+
+
+def definitions() -> dict[str, Any]:
+    """The ``definitions`` block: field -> '[unit] text', and the aggregation rules."""
+    return {
+        "agent_fields": {k: f"[{u}] {d}" for k, (_, u, d) in AGENT_FIELDS.items()},
+        "aggregation": dict(AGGREGATION),
+    }
+
+
+def metrics_document(
+    *,
+    scenario: Mapping[str, Any],
+    seeds: Sequence[int | None],
+    policies: Sequence[Mapping[str, Any]],
+    generator: Mapping[str, Any],
+    generated_at: str,
+    wall_time: float,
+) -> dict[str, Any]:
+    """Assemble the versioned ``metrics.json`` document and validate it.
+
+    Raises
+    ------
+    baselines.schema.SchemaError
+        If the result does not validate (a bug, never the user's input).
+    """
+    from baselines.schema import METRICS_SCHEMA_ID, METRICS_SCHEMA_VERSION
+
+    doc = json_safe(
+        {
+            "schema": METRICS_SCHEMA_ID,
+            "schema_version": METRICS_SCHEMA_VERSION,
+            "generated_at": generated_at,
+            "generator": dict(generator),
+            "scenario": dict(scenario),
+            "seeds": list(seeds),
+            "definitions": definitions(),
+            "policies": list(policies),
+            "wall_time": float(wall_time),
+        }
+    )
+    validate(doc, METRICS_SCHEMA)
+    return doc

@@ -1,0 +1,461 @@
+"""The policy registry of ``flexmas-eval``: built-in names, ``sb3:PATH`` and ``module:callable``.
+
+A policy is a callable ``observations (dict agent -> obs) -> actions (dict agent
+-> action)``, optionally with ``reset(seed)`` (the protocol of
+:func:`flexmas_env.rollout.rollout`). :func:`parse_policy` checks a ``--policy``
+value without running anything (it raises :class:`PolicyError`, a one-line
+message, for an unknown name, a missing or non-SB3 model file, an import
+failure); :func:`check_policy` checks it against the env (an SB3 model's
+spaces); :func:`make_policy` builds a fresh policy for one episode.
+
+Built-in policies
+-----------------
+========================= ==============================================================
+``zero``                  zero command, never transmits: the paper's Case 1 (no control)
+``paper-etc``             the reference controller (26)-(28), faithful, with the paper's
+                          dynamic trigger (29)-(32), first parameter set
+``paper-etc-alt``         the same with the paper's second trigger parameter set
+``paper-etc-practical``   the practical variant of the controller, paper trigger
+``etc-39``                the faithful controller with the comparison trigger of [39]
+``etc-43``                the faithful controller with the comparison trigger of [43]
+``time-triggered``        the faithful controller transmitting at every sample
+``random``                uniform random actions in the action space (seeded by the episode)
+========================= ==============================================================
+
+``sb3:PATH``: a stable-baselines3 PPO or SAC model saved by ``model.save()``
+(``PATH`` is the ``.zip`` or a folder holding ``model.zip``), trained with
+parameter sharing: the model is called on every agent's own observation (one
+batched ``predict``, deterministic). If a ``config.json`` with ``env_kwargs``
+(written by :func:`training.train.train`) lies beside the model, the evaluation
+builds its env with those kwargs (command-line options override them). torch
+and SB3 are imported only for such a policy, with ``torch.set_num_threads(1)``.
+
+``module:callable``: ``callable(env)`` must return a policy (a class such as
+``flexmas_env.reference.controller:PaperETCController`` works as it is). The
+current folder is importable. A fresh policy is built for every episode.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import re
+import sys
+import zipfile
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "BUILTIN_POLICIES",
+    "PolicyError",
+    "PolicySpec",
+    "ZeroPolicy",
+    "RandomPolicy",
+    "SB3Policy",
+    "parse_policy",
+    "check_policy",
+    "make_policy",
+    "policy_names_help",
+]
+
+
+class PolicyError(ValueError):
+    """A ``--policy`` value that cannot be used; the message is one line naming it."""
+
+
+def _controller(trigger: str, variant: str = "faithful") -> Callable[[Any], Any]:
+    def build(env: Any) -> Any:
+        from flexmas_env.reference.controller import PaperETCController
+
+        return PaperETCController(env, trigger=trigger, variant=variant)
+
+    return build
+
+
+class ZeroPolicy:
+    """No control: command 0 and no transmission for every agent (the paper's Case 1).
+
+    The env's actuators start with command 0 and keep it, so ``u = 0`` throughout
+    (with the backlash state at 0 the output of a zero command is 0).
+    """
+
+    def __init__(self, env: Any) -> None:
+        self.agents = tuple(env.possible_agents)
+        self._action = np.array([0.0, 0.0, -1.0, -1.0], dtype=np.float32)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to reset (``seed`` unused)."""
+
+    def __call__(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {a: self._action.copy() for a in self.agents}
+
+
+class RandomPolicy:
+    """Uniform random actions in ``[-1, 1]^4`` per agent, from ``default_rng(seed)``."""
+
+    def __init__(self, env: Any) -> None:
+        self.agents = tuple(env.possible_agents)
+        space = env.action_space(self.agents[0])
+        self._low = np.asarray(space.low, dtype=np.float64)
+        self._high = np.asarray(space.high, dtype=np.float64)
+        self._rng = np.random.default_rng()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Reseed: the same seed gives the same action sequence."""
+        self._rng = np.random.default_rng(seed)
+
+    def __call__(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        a = self._rng.uniform(self._low, self._high, size=(len(self.agents), self._low.size))
+        a = a.astype(np.float32)
+        return dict(zip(self.agents, a, strict=True))
+
+
+#: name -> (description, factory(env) -> policy).
+BUILTIN_POLICIES: Mapping[str, tuple[str, Callable[[Any], Any]]] = {
+    "zero": ("no control (the paper's Case 1): zero command, never transmits", ZeroPolicy),
+    "paper-etc": (
+        "reference controller (26)-(28), faithful, paper's dynamic ETC (29)-(32)",
+        _controller("paper"),
+    ),
+    "paper-etc-alt": (
+        "reference controller, faithful, paper's second trigger parameter set",
+        _controller("paper-alt"),
+    ),
+    "paper-etc-practical": (
+        "reference controller, practical variant, paper's dynamic ETC",
+        _controller("paper", "practical"),
+    ),
+    "etc-39": (
+        "reference controller, faithful, relative-threshold ETC of [39]",
+        _controller("etc-39"),
+    ),
+    "etc-43": (
+        "reference controller, faithful, static decaying ETC of [43]",
+        _controller("etc-43"),
+    ),
+    "time-triggered": (
+        "reference controller, faithful, transmits at every sample",
+        _controller("time"),
+    ),
+    "random": ("uniform random actions (seeded by the episode seed)", RandomPolicy),
+}
+
+
+def policy_names_help() -> str:
+    """One line listing the accepted ``--policy`` forms."""
+    return ", ".join(BUILTIN_POLICIES) + ", sb3:PATH or module:callable"
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A parsed ``--policy`` value.
+
+    Attributes
+    ----------
+    spec : str
+        The value as given.
+    kind : {"builtin", "sb3", "module"}
+    label : str
+        A file-name-safe name (figure prefix), unique within one run once
+        :func:`unique_labels` has been applied.
+    description : str
+    model_path : Path or None
+        ``sb3``: the model file.
+    algo : {"ppo", "sac"} or None
+        ``sb3``: the algorithm.
+    model_env_kwargs : dict or None
+        ``sb3``: ``env_kwargs`` from the ``config.json`` beside the model, if any.
+    """
+
+    spec: str
+    kind: str
+    label: str
+    description: str
+    model_path: Path | None = None
+    algo: str | None = None
+    model_env_kwargs: dict[str, Any] | None = field(default=None, compare=False)
+
+    def model_info(self) -> dict[str, Any] | None:
+        """The ``model`` block of metrics.json (sb3 only)."""
+        if self.kind != "sb3":
+            return None
+        return {
+            "path": str(self.model_path),
+            "algo": self.algo,
+            "env_kwargs": self.model_env_kwargs,
+        }
+
+
+def _label(text: str) -> str:
+    s = re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-.")
+    return s or "policy"
+
+
+def unique_labels(specs: list[PolicySpec]) -> list[PolicySpec]:
+    """The specs with labels made unique (``-2``, ``-3``... appended to repeats)."""
+    from dataclasses import replace
+
+    seen: dict[str, int] = {}
+    out = []
+    for sp in specs:
+        base = sp.label
+        n = seen.get(base, 0) + 1
+        seen[base] = n
+        out.append(sp if n == 1 else replace(sp, label=f"{base}-{n}"))
+    return out
+
+
+_PPO_KEYS = ("clip_range", "n_epochs", "gae_lambda")
+_SAC_KEYS = ("target_entropy", "buffer_size", "tau")
+
+
+def _sb3_spec(spec: str) -> PolicySpec:
+    raw = spec[len("sb3:") :]
+    if not raw:
+        raise PolicyError(f"policy {spec!r}: give the model file, e.g. sb3:runs/ppo/model.zip")
+    path = Path(raw).expanduser()
+    if path.is_dir():
+        if not (path / "model.zip").is_file():
+            raise PolicyError(f"policy {spec!r}: folder {raw} holds no model.zip")
+        path = path / "model.zip"
+    if not path.exists():
+        raise PolicyError(f"policy {spec!r}: model file not found: {raw}")
+    not_sb3 = (
+        f"policy {spec!r}: {raw} is not a stable-baselines3 model "
+        "(expected the .zip written by model.save())"
+    )
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+            if "data" not in names or "policy.pth" not in names:
+                raise PolicyError(not_sb3)
+            data = json.loads(zf.read("data"))
+    except (zipfile.BadZipFile, OSError, UnicodeDecodeError, json.JSONDecodeError):
+        raise PolicyError(not_sb3) from None
+    if not isinstance(data, dict) or "observation_space" not in data:
+        raise PolicyError(not_sb3)
+
+    algo = None
+    env_kwargs = None
+    config = path.parent / "config.json"
+    if config.is_file():
+        try:
+            cfg = json.loads(config.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise PolicyError(f"policy {spec!r}: cannot read {config}: {exc}") from None
+        if not isinstance(cfg, dict):
+            raise PolicyError(f"policy {spec!r}: {config} must hold a JSON object")
+        if cfg.get("env_kwargs") is not None:
+            if not isinstance(cfg["env_kwargs"], dict):
+                raise PolicyError(f"policy {spec!r}: env_kwargs in {config} must be an object")
+            env_kwargs = dict(cfg["env_kwargs"])
+        if isinstance(cfg.get("algo"), str):
+            algo = cfg["algo"].lower()
+    if algo is None:
+        if all(k in data for k in _PPO_KEYS):
+            algo = "ppo"
+        elif all(k in data for k in _SAC_KEYS):
+            algo = "sac"
+    if algo not in ("ppo", "sac"):
+        raise PolicyError(
+            f"policy {spec!r}: only PPO and SAC models are supported, {raw} is "
+            f"{'an unknown algorithm' if algo is None else repr(algo)}"
+        )
+    stem = path.parent.name if path.name == "model.zip" and path.parent.name else path.stem
+    return PolicySpec(
+        spec=spec,
+        kind="sb3",
+        label=_label(f"sb3-{stem}"),
+        description=f"stable-baselines3 {algo.upper()} model {raw} (parameter sharing)",
+        model_path=path.resolve(),
+        algo=algo,
+        model_env_kwargs=env_kwargs,
+    )
+
+
+def _module_target(spec: str) -> Any:
+    mod_name, _, attr = spec.partition(":")
+    if not mod_name or not attr:
+        raise PolicyError(f"policy {spec!r}: expected module:callable")
+    cwd = os.getcwd()
+    if cwd not in sys.path and "" not in sys.path:
+        sys.path.append(cwd)
+    try:
+        module = importlib.import_module(mod_name)
+    except Exception as exc:  # any import-time failure of the user's module
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise PolicyError(f"policy {spec!r}: cannot import module {mod_name!r}: {msg}") from None
+    obj: Any = module
+    for part in attr.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError:
+            raise PolicyError(f"policy {spec!r}: module {mod_name!r} has no {attr!r}") from None
+    if not callable(obj):
+        raise PolicyError(f"policy {spec!r}: {attr!r} is not callable (expected callable(env))")
+    return obj
+
+
+def parse_policy(spec: str) -> PolicySpec:
+    """Parse and check one ``--policy`` value (nothing is run).
+
+    Raises
+    ------
+    PolicyError
+        Unknown name, missing model file, a file that is not an SB3 model, an
+        unsupported algorithm, a module or attribute that cannot be imported.
+    """
+    if not isinstance(spec, str) or not spec.strip():
+        raise PolicyError(f"empty policy name; choose one of {policy_names_help()}")
+    spec = spec.strip()
+    if spec in BUILTIN_POLICIES:
+        return PolicySpec(spec, "builtin", _label(spec), BUILTIN_POLICIES[spec][0])
+    if spec.startswith("sb3:"):
+        return _sb3_spec(spec)
+    if ":" in spec and re.fullmatch(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*", spec):
+        target = _module_target(spec)
+        doc = (getattr(target, "__doc__", None) or "").strip().splitlines()
+        return PolicySpec(
+            spec,
+            "module",
+            _label(spec.replace(":", "-")),
+            f"user policy {spec}" + (f": {doc[0]}" if doc else ""),
+        )
+    raise PolicyError(f"unknown policy {spec!r}; choose one of {policy_names_help()}")
+
+
+# --------------------------------------------------------------------------------------
+# stable-baselines3
+# --------------------------------------------------------------------------------------
+
+_MODEL_CACHE: dict[tuple[str, str], Any] = {}
+
+
+def load_sb3_model(spec: PolicySpec) -> Any:
+    """Load (once per process) the SB3 model of an ``sb3`` spec, on the CPU, one thread."""
+    key = (str(spec.model_path), str(spec.algo))
+    if key in _MODEL_CACHE:
+        return _MODEL_CACHE[key]
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        import torch
+        from stable_baselines3 import PPO, SAC
+    except ImportError as exc:
+        raise PolicyError(
+            f"policy {spec.spec!r}: stable-baselines3 and torch are needed "
+            f"(pip install -e '.[train]'): {exc}"
+        ) from None
+    torch.set_num_threads(1)
+    cls = {"ppo": PPO, "sac": SAC}[str(spec.algo)]
+    try:
+        model = cls.load(str(spec.model_path), device="cpu")
+    except Exception as exc:  # SB3 raises many kinds on a foreign or corrupt zip
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise PolicyError(
+            f"policy {spec.spec!r}: cannot load the {str(spec.algo).upper()} model: {msg}"
+        ) from None
+    _MODEL_CACHE[key] = model
+    return model
+
+
+def _space_text(space: Any) -> str:
+    shape = getattr(space, "shape", None)
+    return f"{type(space).__name__}(shape={shape})"
+
+
+def _same_box(a: Any, b: Any) -> bool:
+    if type(a).__name__ != type(b).__name__ or getattr(a, "shape", None) != getattr(b, "shape", 0):
+        return False
+    try:
+        return bool(
+            np.allclose(np.asarray(a.low, float), np.asarray(b.low, float))
+            and np.allclose(np.asarray(a.high, float), np.asarray(b.high, float))
+        )
+    except (AttributeError, ValueError, TypeError):
+        return a == b
+
+
+class SB3Policy:
+    """A stable-baselines3 model acting for every agent on its own observation.
+
+    Parameters
+    ----------
+    model : stable_baselines3 BaseAlgorithm
+        PPO or SAC, trained with parameter sharing (one policy for all agents).
+    env : FlexMASParallelEnv
+        For the agent order.
+    deterministic : bool
+        ``model.predict(..., deterministic=...)``.
+    """
+
+    def __init__(self, model: Any, env: Any, deterministic: bool = True) -> None:
+        self.model = model
+        self.agents = tuple(env.possible_agents)
+        self.deterministic = deterministic
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to reset: the models are feed-forward (``seed`` unused)."""
+
+    def __call__(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        batch = np.stack([observations[a] for a in self.agents])
+        act, _ = self.model.predict(batch, deterministic=self.deterministic)
+        act = np.asarray(act, dtype=np.float32).reshape(len(self.agents), -1)
+        return dict(zip(self.agents, act, strict=True))
+
+
+def check_policy(spec: PolicySpec, env: Any) -> None:
+    """Check a parsed policy against the env it will run on.
+
+    ``sb3``: loads the model and compares its observation and action spaces
+    with the env's (agent 1's; every agent has the same).
+
+    Raises
+    ------
+    PolicyError
+        The spaces differ, or the model cannot be loaded.
+    """
+    if spec.kind != "sb3":
+        return
+    model = load_sb3_model(spec)
+    agent = env.possible_agents[0]
+    for what, mine, theirs in (
+        ("observation", model.observation_space, env.observation_space(agent)),
+        ("action", model.action_space, env.action_space(agent)),
+    ):
+        if not _same_box(mine, theirs):
+            extra = ""
+            if getattr(mine, "shape", None) == getattr(theirs, "shape", None):
+                extra = " (same shape, different bounds)"
+            raise PolicyError(
+                f"policy {spec.spec!r}: the model's {what} space {_space_text(mine)} does not "
+                f"match the env's {_space_text(theirs)}{extra}; evaluate it on the env it was "
+                "trained on (config.json env_kwargs, or the matching --observation-mode, "
+                "--n-segments)"
+            )
+
+
+def make_policy(spec: PolicySpec, env: Any) -> Any:
+    """A fresh policy for one episode on ``env``.
+
+    Raises
+    ------
+    PolicyError
+        A ``module:callable`` factory that fails or returns something not callable.
+    """
+    if spec.kind == "builtin":
+        return BUILTIN_POLICIES[spec.spec][1](env)
+    if spec.kind == "sb3":
+        return SB3Policy(load_sb3_model(spec), env)
+    target = _module_target(spec.spec)
+    policy = target(env)
+    if not callable(policy):
+        raise PolicyError(
+            f"policy {spec.spec!r}: callable(env) returned a {type(policy).__name__}, "
+            "which is not a policy (observations -> actions)"
+        )
+    return policy

@@ -1,0 +1,434 @@
+"""Record one episode of any policy on ``flexmas_v0``: :func:`rollout` -> :class:`Trajectory`.
+
+A *policy* is a callable ``observations (dict agent -> obs) -> actions (dict
+agent -> action)``, optionally with ``reset(seed)`` (called after
+``env.reset``) and ``continuous_command`` / ``held_command`` attributes
+(``(N, 2)`` raw commands, as :class:`flexmas_env.reference.PaperETCController`
+has), which are recorded when present.
+
+Time indexing
+-------------
+``T`` env steps of length ``sample_time`` give ``T + 1`` sample times
+``t[k] = k * sample_time``, ``k = 0..T``.
+
+* *State* arrays (leading axis ``T + 1``) hold the values observed at ``t[k]``:
+  index 0 is the initial observation (from ``env.reset``), index ``k`` the
+  observation returned by the ``k``-th ``env.step``.
+* *Step* arrays (leading axis ``T``) belong to the step ``[t[k], t[k+1])``: the
+  action decided from the observation at ``t[k]``, the transmit flags, the
+  held command and actuator output applied over the step, the reward and its
+  terms (``infos`` of the ``k+1``-th ``env.step`` call, i.e. the env's
+  ``infos`` after that step).
+
+Everything is preallocated for ``env.max_cycles`` steps and trimmed to the
+steps actually taken (termination ends an episode early). Per step the
+recorder only copies (the observations, the beam's nodal deflections, the
+info entries); unscaling, ``max_s |y|`` and the profiles are computed once
+after the loop (the recording adds about 0.5 s to a 20000-step paper run).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Trajectory", "rollout", "event_statistics", "Policy"]
+
+#: Raw observation entries copied into the state arrays, by name.
+_STATE_ENTRIES = ("theta", "thetad", "x_tip", "y_tip", "alpha1", "alpha2", "beta1", "beta2")
+
+Policy = Callable[[Mapping[str, np.ndarray]], Mapping[str, np.ndarray]]
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """One recorded episode (arrays are read-only). ``N`` agents, ``T`` env steps.
+
+    Attributes
+    ----------
+    agents : tuple of str
+        Agent names, the order of every ``N`` axis.
+    sample_time : float
+        Env step [s] (``dt * frame_skip``).
+    t : ndarray, shape (T + 1,)
+        Sample times [s], ``t[0] = 0``.
+    theta, thetad : ndarray, shape (T + 1, N)
+        Hub angle [rad] and rate [rad/s].
+    x_tip, y_tip : ndarray, shape (T + 1, N)
+        Tip position ``x(l)`` and tip deflection ``y(l)`` [m].
+    alpha : ndarray, shape (T + 1, N, 2)
+        Tracking errors (6) ``[alpha1 (m), alpha2 (rad)]``.
+    beta : ndarray, shape (T + 1, N, 2)
+        Protocol outputs (7) ``[beta1 (m), beta2 (rad)]``, constrained by (8).
+    max_deflection : ndarray, shape (T + 1, N)
+        ``max_s |y_i(s, t)|`` over the grid [m].
+    command : ndarray, shape (T, N, 2)
+        Command held by the env's actuators over each step (the transmitted,
+        clipped command) [N, N m].
+    triggered : ndarray of bool, shape (T, N, 2)
+        Transmit flags of each step.
+    u : ndarray, shape (T, N, 2)
+        Actuator outputs (after backlash and saturation) [N, N m].
+    rewards : ndarray, shape (T, N)
+        Per-agent rewards.
+    reward_terms : Mapping[str, ndarray (T, N)]
+        The unweighted terms of :data:`flexmas_env.reward.REWARD_TERMS`.
+    continuous_command : ndarray (T, N, 2) or None
+        The policy's ``continuous_command`` after each decision (its raw,
+        time-triggered command ``v``), if it has one.
+    policy_held_command : ndarray (T, N, 2) or None
+        The policy's ``held_command`` (raw, unclipped ``vartheta``), if it has one.
+    profile_t : ndarray, shape (P,)
+        Times of the recorded deflection profiles (every ``profile_every`` samples
+        from ``t = 0``).
+    profiles : ndarray, shape (P, N, n + 1)
+        Deflection ``y_i(s, t)`` on the grid [m], clamp node included.
+    s : ndarray, shape (N, n + 1)
+        Each agent's grid [m].
+    references : ndarray, shape (N, 2)
+        ``[a_i theta_d (rad), a_i l_i theta_d (m)]``: the targets of theta and x(l).
+    gauge : ndarray, shape (N,)
+        ``a_i = +-1``.
+    h_lo, h_hi : ndarray, shape (2,)
+        Output bounds (8): ``-h_lo_m < beta_m < h_hi_m``.
+    terminated, truncated : bool
+        How the episode ended.
+    termination_reason, termination_detail : str or None
+        From the env's infos on termination.
+    termination_agents : tuple of str
+        Agents that caused the termination (empty if none).
+    wall_time : float
+        Seconds spent in the episode loop (env steps, policy calls, recording).
+    extras : Mapping[str, Any]
+        Free-form additions by a consumer (empty from :func:`rollout`).
+    """
+
+    agents: tuple[str, ...]
+    sample_time: float
+    t: np.ndarray
+    theta: np.ndarray
+    thetad: np.ndarray
+    x_tip: np.ndarray
+    y_tip: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    max_deflection: np.ndarray
+    command: np.ndarray
+    triggered: np.ndarray
+    u: np.ndarray
+    rewards: np.ndarray
+    reward_terms: Mapping[str, np.ndarray]
+    continuous_command: np.ndarray | None
+    policy_held_command: np.ndarray | None
+    profile_t: np.ndarray
+    profiles: np.ndarray
+    s: np.ndarray
+    references: np.ndarray
+    gauge: np.ndarray
+    h_lo: np.ndarray
+    h_hi: np.ndarray
+    terminated: bool
+    truncated: bool
+    termination_reason: str | None
+    termination_detail: str | None
+    termination_agents: tuple[str, ...] = ()
+    wall_time: float = 0.0
+    extras: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of env steps ``T``."""
+        return int(self.triggered.shape[0])
+
+    @property
+    def n_agents(self) -> int:
+        """Number of agents ``N``."""
+        return len(self.agents)
+
+    @property
+    def t_step(self) -> np.ndarray:
+        """Start times of the steps, shape (T,): the time axis of the step arrays."""
+        return self.t[:-1]
+
+    @property
+    def event_counts(self) -> np.ndarray:
+        """Transmissions per agent and input over the episode, shape (N, 2) int."""
+        return self.triggered.sum(axis=0)
+
+    def constraint_margin(self) -> np.ndarray:
+        """``min(h_hi - beta, beta + h_lo)`` per sample, agent and input, shape (T + 1, N, 2).
+
+        Positive while the output constraint (8) holds.
+        """
+        return np.minimum(self.h_hi - self.beta, self.beta + self.h_lo)
+
+    def tracking_error(self) -> np.ndarray:
+        """``[|theta - a theta_d|, |x(l) - a l theta_d|]``, shape (T + 1, N, 2)."""
+        ref = self.references
+        return np.stack([np.abs(self.theta - ref[:, 0]), np.abs(self.x_tip - ref[:, 1])], axis=-1)
+
+    def settling_time(
+        self, tol: float | np.ndarray, signal: np.ndarray | None = None
+    ) -> np.ndarray:
+        """First time after which ``|signal| <= tol`` for good, per agent and input.
+
+        Parameters
+        ----------
+        tol : float or ndarray broadcastable to (N, 2)
+            Tolerance (units of the signal).
+        signal : ndarray, shape (T + 1, N, 2), optional
+            Default :meth:`tracking_error`.
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+            Seconds; ``inf`` where the signal is outside the band at the last sample.
+        """
+        x = self.tracking_error() if signal is None else np.asarray(signal)
+        outside = np.abs(x) > tol
+        T1 = outside.shape[0]
+        # index of the last sample outside the band (-1 if never outside)
+        rev = outside[::-1]
+        any_out = rev.any(axis=0)
+        last_out = np.where(any_out, T1 - 1 - np.argmax(rev, axis=0), -1)
+        out = np.where(last_out >= T1 - 1, np.inf, self.t[np.minimum(last_out + 1, T1 - 1)])
+        return np.where(last_out < 0, 0.0, out)
+
+    def events(self) -> dict[str, Any]:
+        """:func:`event_statistics` of the recorded transmit flags."""
+        return event_statistics(self.triggered, self.sample_time)
+
+
+def event_statistics(triggered: np.ndarray, dt: float) -> dict[str, Any]:
+    """Event counts, rates and inter-event statistics of transmit flags.
+
+    Parameters
+    ----------
+    triggered : ndarray of bool, shape (T, N, 2)
+        Transmit flags per sample, agent and input.
+    dt : float
+        Sample period [s].
+
+    Returns
+    -------
+    dict
+        ``counts`` (N, 2) int: events per agent and input;
+        ``rate`` (N, 2): events / samples;
+        ``max_rate`` (2,): the largest rate over agents per input;
+        ``min_interval``, ``mean_interval`` (N, 2) [s]: minimum and mean time
+        between consecutive events (``inf`` / ``nan`` with fewer than 2 events);
+        ``histogram`` (N, 2, G) int: counts of inter-event gaps of ``g`` samples
+        in bin ``g - 1``, for ``g = 1..G - 1``, and the last bin counts every
+        gap of ``G`` samples or more (``G = 20``);
+        ``one_sample_share`` (N, 2): share of the gaps that are one sample (the
+        discrete trace of chattering; ``nan`` without gaps);
+        ``one_sample_share_total`` (2,): the same over all agents, per input;
+        ``n_samples``: ``T``.
+    """
+    trig = np.asarray(triggered, dtype=bool)
+    if trig.ndim != 3 or trig.shape[2] != 2:
+        raise ValueError(f"triggered must have shape (T, N, 2), got {trig.shape}")
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0, got {dt!r}")
+    T, N, _ = trig.shape
+    G = 20
+    counts = trig.sum(axis=0)
+    min_int = np.full((N, 2), np.inf)
+    mean_int = np.full((N, 2), np.nan)
+    hist = np.zeros((N, 2, G), dtype=np.int64)
+    share = np.full((N, 2), np.nan)
+    ones = np.zeros(2, dtype=np.int64)
+    gaps_total = np.zeros(2, dtype=np.int64)
+    for i in range(N):
+        for m in range(2):
+            k = np.flatnonzero(trig[:, i, m])
+            if k.size < 2:
+                continue
+            gaps = np.diff(k)
+            min_int[i, m] = gaps.min() * dt
+            mean_int[i, m] = gaps.mean() * dt
+            hist[i, m] = np.bincount(np.minimum(gaps, G) - 1, minlength=G)
+            n1 = int(np.count_nonzero(gaps == 1))
+            share[i, m] = n1 / gaps.size
+            ones[m] += n1
+            gaps_total[m] += gaps.size
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share_total = np.where(gaps_total > 0, ones / np.maximum(gaps_total, 1), np.nan)
+    rate = counts / max(T, 1)
+    return {
+        "counts": counts,
+        "rate": rate,
+        "max_rate": rate.max(axis=0) if N else np.zeros(2),
+        "min_interval": min_int,
+        "mean_interval": mean_int,
+        "histogram": hist,
+        "histogram_bins": np.arange(1, G + 1),
+        "one_sample_share": share,
+        "one_sample_share_total": share_total,
+        "n_samples": T,
+    }
+
+
+def rollout(
+    env: Any,
+    policy: Policy,
+    seed: int | None = None,
+    profile_every: int = 10,
+) -> Trajectory:
+    """Run one episode of ``policy`` on ``env`` and record it.
+
+    Parameters
+    ----------
+    env : FlexMASParallelEnv
+        The ``flexmas_v0`` parallel env (``observation_names``,
+        ``unscale_observation``, ``max_cycles``, ``sample_time``, ``scenario``,
+        ``beam_profiles()``).
+    policy : callable
+        ``observations -> actions``; ``policy.reset(seed)`` is called after
+        ``env.reset(seed=seed)`` if it exists.
+    seed : int, optional
+        Passed to ``env.reset`` and ``policy.reset``.
+    profile_every : int
+        Record the deflection profiles every this many samples (>= 1).
+
+    Returns
+    -------
+    Trajectory
+    """
+    if int(profile_every) != profile_every or profile_every < 1:
+        raise ValueError(f"profile_every must be an integer >= 1, got {profile_every!r}")
+    profile_every = int(profile_every)
+    agents = tuple(env.possible_agents)
+    N = len(agents)
+    T = int(env.max_cycles)
+    names = tuple(env.observation_names)
+    scale = np.asarray(env.observation_scale, dtype=np.float64)
+    n_obs = len(names)
+    cols = np.array([names.index(nm) for nm in _STATE_ENTRIES])
+    col_scale = scale[cols]
+    from flexmas_env.reward import REWARD_TERMS  # the env's info keys
+
+    has_cont = hasattr(policy, "continuous_command")
+    has_held = hasattr(policy, "held_command")
+
+    # ------------------------------------------------------------ buffers
+    # Per step only copies are made (observations, the beam nodes, the info entries);
+    # everything derived (unscaling, max |y|, profiles) is computed once after the loop.
+    obs_rec = np.empty((T + 1, N, n_obs), dtype=np.float32)
+    n_terms = len(REWARD_TERMS)
+    # per step: u (2), command (2), triggered (2), the reward terms, the reward
+    step_rec = np.empty((T, N, 6 + n_terms + 1))
+    cont = np.empty((T, N, 2)) if has_cont else None
+    held = np.empty((T, N, 2)) if has_held else None
+
+    obs, infos = env.reset(seed=seed)
+    if hasattr(policy, "reset"):
+        policy.reset(seed)
+    first = env.beam_profiles()
+    s_grid = np.stack([np.asarray(first[a]["s"], dtype=float) for a in agents])
+    n_nodes = s_grid.shape[1]
+    # deflection at the grid nodes 1..n: from the simulator's state when there is one
+    # (a view, cheap), else from env.beam_profiles()
+    sim = getattr(env, "simulator", None)
+    if sim is not None and not (
+        hasattr(sim, "z") and np.shape(sim.z)[-1] == 2 * n_nodes and np.shape(sim.z)[0] == 1
+    ):
+        sim = None
+    y_rec = np.zeros((T + 1, N, n_nodes))
+
+    def record(k: int, observations: Mapping[str, np.ndarray]) -> None:
+        obs_rec[k] = [observations[a] for a in agents]
+        if sim is not None:
+            y_rec[k, :, 1:] = sim.z[0][:, 1:n_nodes]
+        else:
+            bp = env.beam_profiles()
+            y_rec[k] = [bp[a]["y"] for a in agents]
+
+    record(0, obs)
+    reason = detail = None
+    culprits: tuple[str, ...] = ()
+    terminated = truncated = False
+    k = 0
+    a0 = agents[0]
+    t0 = time.perf_counter()
+    while env.agents:
+        actions = policy(obs)
+        if has_cont:
+            cont[k] = policy.continuous_command  # type: ignore[index, attr-defined]
+        if has_held:
+            held[k] = policy.held_command  # type: ignore[index, attr-defined]
+        obs, rewards, terms, truncs, infos = env.step(actions)
+        row = step_rec[k]
+        inf_rows = [infos[a] for a in agents]
+        row[:, 0:2] = [inf["u"] for inf in inf_rows]
+        row[:, 2:4] = [inf["command"] for inf in inf_rows]
+        row[:, 4:6] = [inf["triggered"] for inf in inf_rows]
+        row[:, 6 : 6 + n_terms] = [[inf[key] for key in REWARD_TERMS] for inf in inf_rows]
+        row[:, -1] = [rewards[a] for a in agents]
+        k += 1
+        record(k, obs)
+        if terms[a0] or truncs[a0]:
+            terminated, truncated = bool(terms[a0]), bool(truncs[a0])
+            if terminated:
+                inf = infos[a0]
+                reason = inf.get("termination_reason")
+                detail = inf.get("termination_detail")
+                culprits = tuple(inf.get("termination_agents", ()))
+            break
+    wall = time.perf_counter() - t0
+
+    state = obs_rec[: k + 1, :, cols] * col_scale  # raw, float64
+    y = y_rec[: k + 1]
+    maxdef = np.abs(y).max(axis=2)
+    prof_idx = np.arange(0, k + 1, profile_every)
+    profiles = y[prof_idx]
+    profile_t = prof_idx * float(env.sample_time)
+    sc = env.scenario
+    gauge = np.asarray(sc.graph.gauge, dtype=float)
+    lengths = np.array([p.l for p in sc.manipulators], dtype=float)
+    refs = np.stack([gauge * sc.theta_d, gauge * lengths * sc.theta_d], axis=1)
+    st = state
+    rec = step_rec[:k]
+    E = {nm: j for j, nm in enumerate(_STATE_ENTRIES)}
+    terms_out = {nm: _readonly(rec[:, :, 6 + j].copy()) for j, nm in enumerate(REWARD_TERMS)}
+    return Trajectory(
+        agents=agents,
+        sample_time=float(env.sample_time),
+        t=_readonly(np.arange(k + 1) * float(env.sample_time)),
+        theta=_readonly(st[:, :, E["theta"]].copy()),
+        thetad=_readonly(st[:, :, E["thetad"]].copy()),
+        x_tip=_readonly(st[:, :, E["x_tip"]].copy()),
+        y_tip=_readonly(st[:, :, E["y_tip"]].copy()),
+        alpha=_readonly(st[:, :, [E["alpha1"], E["alpha2"]]].copy()),
+        beta=_readonly(st[:, :, [E["beta1"], E["beta2"]]].copy()),
+        max_deflection=_readonly(maxdef),
+        command=_readonly(rec[:, :, 2:4].copy()),
+        triggered=_readonly(rec[:, :, 4:6] > 0.5),
+        u=_readonly(rec[:, :, 0:2].copy()),
+        rewards=_readonly(rec[:, :, -1].copy()),
+        reward_terms=terms_out,
+        continuous_command=None if cont is None else _readonly(cont[:k].copy()),
+        policy_held_command=None if held is None else _readonly(held[:k].copy()),
+        profile_t=_readonly(profile_t),
+        profiles=_readonly(profiles),
+        s=_readonly(s_grid),
+        references=_readonly(refs),
+        gauge=_readonly(gauge.copy()),
+        h_lo=_readonly(np.array(sc.h_lo, dtype=float)),
+        h_hi=_readonly(np.array(sc.h_hi, dtype=float)),
+        terminated=terminated,
+        truncated=truncated,
+        termination_reason=reason,
+        termination_detail=detail,
+        termination_agents=culprits,
+        wall_time=wall,
+    )
