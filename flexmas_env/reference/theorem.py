@@ -55,9 +55,10 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Protocol
 
 import numpy as np
+
+from flexmas_env.parameters import ManipulatorParams
 
 from .gains import PAPER_THEOREM_NUMBERS, ControllerGains, PaperDynamicETCParams
 
@@ -80,17 +81,7 @@ XI_TERM_NAMES: tuple[str, ...] = (
 )
 
 
-class _Manipulator(Protocol):
-    l: float
-    EI: float
-    T: float
-    Ih: float
-    m: float
-    rho: float
-    c: float
-
-
-def _agent_arrays(manipulators: Sequence[_Manipulator]) -> dict[str, np.ndarray]:
+def _agent_arrays(manipulators: Sequence[ManipulatorParams]) -> dict[str, np.ndarray]:
     names = ("l", "EI", "T", "Ih", "m", "rho", "c")
     if len(manipulators) < 1:
         raise ValueError("need at least one manipulator")
@@ -299,7 +290,7 @@ class TheoremCheck:
 
 
 def check_theorem1(
-    manipulators: Sequence[_Manipulator],
+    manipulators: Sequence[ManipulatorParams],
     Hbar: np.ndarray,
     gains: ControllerGains,
     trigger_params: PaperDynamicETCParams,
@@ -460,7 +451,7 @@ class VarsigmaChoice:
 
 
 def per_agent_varsigma(
-    manipulators: Sequence[_Manipulator], Hbar: np.ndarray, gains: ControllerGains
+    manipulators: Sequence[ManipulatorParams], Hbar: np.ndarray, gains: ControllerGains
 ) -> VarsigmaChoice:
     """Minimize Xi (39) over positive per-agent ``varsigma`` (closed form, exact).
 
