@@ -150,7 +150,7 @@ class BeamRenderer:
         self._title = fig.suptitle("", fontsize=10)
         for i, name in enumerate(self.names):
             ax = fig.add_subplot(rows, cols, i + 1)
-            L = 1.3 * self.lengths[i]
+            L = 1.6 * self.lengths[i]  # room for a deflected tip (deflection x gain)
             ax.set_xlim(-L, L)
             ax.set_ylim(-L, L)
             ax.set_aspect("equal")
