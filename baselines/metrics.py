@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 
 from baselines.schema import AGENT_FIELDS, AGGREGATION, METRICS_SCHEMA, validate
+from flexmas_env.rollout import inter_event_times
+from flexmas_env.rollout import settling_time as _settling_time
 
 __all__ = [
     "SETTLING_TOLERANCES",
@@ -63,59 +65,9 @@ def json_safe(x: Any) -> Any:
 
 
 def settling_time(t: np.ndarray, error: np.ndarray, tol: float | np.ndarray) -> np.ndarray:
-    """Settling time of non-negative errors, per column (see the module docstring).
-
-    Parameters
-    ----------
-    t : ndarray, shape (K,)
-        Sample times [s].
-    error : ndarray, shape (K, ...)
-        Errors ``>= 0`` at those times.
-    tol : float or ndarray broadcastable to ``error[0]``
-        Band half-width (units of the error).
-
-    Returns
-    -------
-    ndarray of float, shape ``error.shape[1:]``
-        Seconds; NaN where the error is outside the band at the last sample.
-    """
-    e = np.asarray(error, dtype=float)
-    outside = ~(e <= tol)  # NaN counts as outside
-    K = e.shape[0]
-    rev = outside[::-1]
-    ever = rev.any(axis=0)
-    last_out = np.where(ever, K - 1 - np.argmax(rev, axis=0), -1)
-    idx = np.minimum(last_out + 1, K - 1)
-    out = np.where(last_out < 0, 0.0, np.asarray(t, dtype=float)[idx])
-    return np.where(last_out >= K - 1, np.nan, out)
-
-
-def inter_event_times(triggered: np.ndarray, sample_time: float) -> list[list[np.ndarray]]:
-    """Event times and the intervals to the next event, per agent and input.
-
-    Parameters
-    ----------
-    triggered : ndarray of bool, shape (T, N, 2)
-        Transmit flags; step ``k`` starts at ``k * sample_time``.
-    sample_time : float
-        Env step [s].
-
-    Returns
-    -------
-    list (N) of list (2) of ndarray, shape (E_im - 1, 2)
-        Rows ``[t_h, t_{h+1} - t_h]`` for consecutive events ``h`` of agent ``i``,
-        input ``m`` (empty with fewer than two events).
-    """
-    trig = np.asarray(triggered, dtype=bool)
-    out: list[list[np.ndarray]] = []
-    for i in range(trig.shape[1]):
-        row = []
-        for m in range(2):
-            k = np.flatnonzero(trig[:, i, m])
-            t = k * float(sample_time)
-            row.append(np.stack([t[:-1], np.diff(t)], axis=1) if k.size >= 2 else np.zeros((0, 2)))
-        out.append(row)
-    return out
+    """:func:`flexmas_env.rollout.settling_time` with NaN (JSON null) for "never settles"."""
+    st = _settling_time(t, error, tol)
+    return np.where(np.isinf(st), np.nan, st)
 
 
 def _trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:

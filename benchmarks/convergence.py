@@ -60,6 +60,29 @@ def study(ns=(10, 20, 40, 80)) -> list[dict]:
     return rows
 
 
+def energy_drift(n: int = 20, seconds: float = 2.0) -> float:
+    """Largest relative energy drift with c = 0, no input, no d or f, from a deflected start."""
+    sc = paper_scenario()
+    undamped = tuple(dataclasses.replace(p, c=0.0) for p in sc.manipulators)
+    sim = NetworkSimulator(
+        dataclasses.replace(sc, manipulators=undamped),
+        n_segments=n,
+        actuator_nonlinearity=False,
+        disturbances=False,
+        uncertainties=False,
+    )
+    s = sim.grid / sim.grid[:, -1:]
+    shape = 0.5 * (3 * s**2 - s**3)
+    sim.reset(sim.state_from_profile(0.1, 0.05 * shape[None], thetad=0.2, yd=0.3 * shape[None]))
+    e0 = sim.energy()
+    v = np.zeros((1, sim.n_agents, 2))
+    drift = 0.0
+    for _ in range(round(seconds / sim.dt)):
+        sim.step(v)
+        drift = max(drift, float(np.abs(sim.energy() / e0 - 1).max()))
+    return drift
+
+
 def main() -> None:
     rows = study()
     keys = ["omega1", "omega2", "omega3", "y_tip", "dy_tip", "ddy_root", "dddy_tip"]
@@ -69,6 +92,7 @@ def main() -> None:
     for r in rows:
         cells = " | ".join(f"{100 * r[k]:+.3f} %" for k in keys)
         print(f"| {r['n']} | {cells} | {r['us_per_step']:.1f} |")
+    print(f"\nrelative energy drift, c = 0, 2 s, n = 20: {energy_drift():.1e}")
 
 
 if __name__ == "__main__":

@@ -733,10 +733,7 @@ class FlexMASParallelEnv(ParallelEnv, EzPickle):
         ok = self._obs_ok(obs32)
         zok = self._state_ok(z)
         beta = raw[:, _obs.SL_BETA]
-        up = self._h_hi - beta
-        margin = beta + self._h_lo
-        np.minimum(margin, up, out=margin)
-        viol = margin <= 0.0
+        margin, viol = self._margins(beta)
         reason = None
         if not (ok and zok):
             reason = "non_finite_state" if not sim.is_finite().all() else "out_of_bounds"

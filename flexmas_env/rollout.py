@@ -36,7 +36,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Trajectory", "rollout", "event_statistics", "Policy"]
+__all__ = [
+    "Trajectory",
+    "rollout",
+    "event_statistics",
+    "inter_event_times",
+    "settling_time",
+    "Policy",
+]
 
 #: Raw observation entries copied into the state arrays, by name.
 _STATE_ENTRIES = ("theta", "thetad", "x_tip", "y_tip", "alpha1", "alpha2", "beta1", "beta2")
@@ -194,18 +201,67 @@ class Trajectory:
             Seconds; ``inf`` where the signal is outside the band at the last sample.
         """
         x = self.tracking_error() if signal is None else np.asarray(signal)
-        outside = np.abs(x) > tol
-        T1 = outside.shape[0]
-        # index of the last sample outside the band (-1 if never outside)
-        rev = outside[::-1]
-        any_out = rev.any(axis=0)
-        last_out = np.where(any_out, T1 - 1 - np.argmax(rev, axis=0), -1)
-        out = np.where(last_out >= T1 - 1, np.inf, self.t[np.minimum(last_out + 1, T1 - 1)])
-        return np.where(last_out < 0, 0.0, out)
+        return settling_time(self.t, x, tol)
 
     def events(self) -> dict[str, Any]:
         """:func:`event_statistics` of the recorded transmit flags."""
         return event_statistics(self.triggered, self.sample_time)
+
+
+def settling_time(t: np.ndarray, error: np.ndarray, tol: float | np.ndarray) -> np.ndarray:
+    """First time after which ``|error| <= tol`` for good, per column.
+
+    Parameters
+    ----------
+    t : ndarray, shape (K,)
+        Sample times [s].
+    error : ndarray, shape (K, ...)
+        The signal at those times; NaN counts as outside the band.
+    tol : float or ndarray broadcastable to ``error[0]``
+        Band half-width (units of the error).
+
+    Returns
+    -------
+    ndarray, shape ``error.shape[1:]``
+        Seconds: 0 if never outside, the sample after the last excursion
+        otherwise, ``inf`` where the error is outside at the last sample.
+    """
+    outside = ~(np.abs(np.asarray(error, dtype=float)) <= tol)
+    K = outside.shape[0]
+    rev = outside[::-1]
+    last_out = np.where(rev.any(axis=0), K - 1 - np.argmax(rev, axis=0), -1)
+    out = np.asarray(t, dtype=float)[np.minimum(last_out + 1, K - 1)]
+    out = np.where(last_out >= K - 1, np.inf, out)
+    return np.where(last_out < 0, 0.0, out)
+
+
+def inter_event_times(triggered: np.ndarray, sample_time: float) -> list[list[np.ndarray]]:
+    """Event times and the interval to the next event, per agent and input.
+
+    Parameters
+    ----------
+    triggered : ndarray of bool, shape (T, N, 2)
+        Transmit flags; step ``k`` starts at ``k * sample_time``.
+    sample_time : float
+        Sample period [s].
+
+    Returns
+    -------
+    list (N) of list (2) of ndarray, shape (E_im - 1, 2)
+        Rows ``[t_h, t_{h+1} - t_h]`` for consecutive events ``h`` of agent ``i``,
+        input ``m`` (empty with fewer than two events).
+    """
+    trig = np.asarray(triggered, dtype=bool)
+    out: list[list[np.ndarray]] = []
+    for i in range(trig.shape[1]):
+        row = []
+        for m in range(trig.shape[2]):
+            tk = np.flatnonzero(trig[:, i, m]) * float(sample_time)
+            row.append(
+                np.stack([tk[:-1], np.diff(tk)], axis=1) if tk.size >= 2 else np.zeros((0, 2))
+            )
+        out.append(row)
+    return out
 
 
 def event_statistics(triggered: np.ndarray, dt: float) -> dict[str, Any]:
@@ -248,12 +304,12 @@ def event_statistics(triggered: np.ndarray, dt: float) -> dict[str, Any]:
     share = np.full((N, 2), np.nan)
     ones = np.zeros(2, dtype=np.int64)
     gaps_total = np.zeros(2, dtype=np.int64)
+    intervals = inter_event_times(trig, 1.0)  # gaps in samples
     for i in range(N):
         for m in range(2):
-            k = np.flatnonzero(trig[:, i, m])
-            if k.size < 2:
+            gaps = np.rint(intervals[i][m][:, 1]).astype(np.int64)
+            if gaps.size == 0:
                 continue
-            gaps = np.diff(k)
             min_int[i, m] = gaps.min() * dt
             mean_int[i, m] = gaps.mean() * dt
             hist[i, m] = np.bincount(np.minimum(gaps, G) - 1, minlength=G)
