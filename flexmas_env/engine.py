@@ -420,15 +420,16 @@ class NetworkEngine:
                 f"flexmas_v0: actions must be a real array of shape ({B}, {N}, 4), got "
                 f"{A.dtype} {A.shape}"
             )
-        A = np.minimum(A, 1.0, dtype=np.float64)  # ufuncs: np.clip's wrapper costs more
-        np.maximum(A, -1.0, out=A)
-        if not np.isfinite(A.sum()):
+        # before the clip, which would hide inf; the sum is the fast check (it may overflow)
+        if A.dtype.kind == "f" and not np.isfinite(A.sum()) and not np.isfinite(A).all():
             bad = np.argwhere(~np.isfinite(A).all(axis=2))[0]
             raise ValueError(
                 f"flexmas_v0: copy {bad[0]}, {self.agents[bad[1]]}: action must be finite (NaN "
                 f"and inf are refused; finite values are clipped to [-1, 1]), got "
                 f"{np.asarray(actions)[bad[0], bad[1]].tolist()}"
             )
+        A = np.minimum(A, 1.0, dtype=np.float64)  # ufuncs: np.clip's wrapper costs more
+        np.maximum(A, -1.0, out=A)
         sim = self.sim
         trig = A[..., 2:] > 0.0
         np.copyto(self.held, A[..., :2] * self.action_scale, where=trig)
