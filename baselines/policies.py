@@ -18,10 +18,13 @@ Built-in policies
 ``etc-39``                     the faithful controller with the comparison trigger of [39]
 ``etc-43``                     the faithful controller with the comparison trigger of [43]
 ``time-triggered``             the faithful controller transmitting at every sample
-``<any of the five>-practical`` the practical variant of the controller with that trigger
+``send-on-delta``              the faithful controller with the tuned mixed send-on-delta
+                               trigger ``|e| >= c S + r |vartheta|`` (not the paper's)
+``<any of the six>-practical`` the practical variant of the controller with that trigger
                                (``paper-etc-practical``, ``paper-etc-alt-practical``,
                                ``etc-39-practical``, ``etc-43-practical``,
-                               ``time-triggered-practical``)
+                               ``time-triggered-practical``, ``send-on-delta-practical``:
+                               the strongest hand-tuned reference)
 ``random``                     uniform random actions in the action space (seeded by the episode)
 ============================== ===========================================================
 
@@ -222,6 +225,7 @@ REFERENCE_TRIGGERS: Mapping[str, str] = {
     "etc-39": "etc-39",
     "etc-43": "etc-43",
     "time": "time-triggered",
+    "send-on-delta": "send-on-delta",
 }
 #: The command laws of the reference controller.
 REFERENCE_VARIANTS: tuple[str, ...] = ("faithful", "practical")
@@ -232,6 +236,10 @@ _TRIGGER_TEXT: Mapping[str, str] = {
     "etc-39": "relative-threshold ETC of [39]",
     "etc-43": "static decaying ETC of [43]",
     "time": "transmits at every sample (time-triggered)",
+    "send-on-delta": (
+        "tuned mixed send-on-delta trigger |e| >= c S + r |vartheta| (not the paper's; "
+        "flexmas_env.reference.gains.TUNED_SEND_ON_DELTA)"
+    ),
 }
 
 

@@ -1153,7 +1153,9 @@ class PaperETCController:
                 raise ValueError(
                     f"unknown trigger {trigger!r}; allowed: {', '.join(map(repr, TRIGGER_NAMES))}"
                 )
-            kw = {}
+            kw: dict[str, Any] = {}
+            if trigger == "send-on-delta":
+                kw["scale"] = self.action_scale
             if opt.g_max is not None:
                 if trigger not in ("paper", "paper-alt"):
                     raise ValueError(f"g_max applies to the paper trigger only, not {trigger!r}")

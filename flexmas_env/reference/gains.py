@@ -32,11 +32,13 @@ __all__ = [
     "PaperDynamicETCParams",
     "Etc39Params",
     "Etc43Params",
+    "SendOnDeltaParams",
     "paper_gains",
     "paper_trigger_params",
     "paper_alt_trigger_params",
     "paper_etc39_params",
     "paper_etc43_params",
+    "tuned_send_on_delta_params",
     "default_rbf",
     "rbf_features",
     "RBF_INPUT_NAMES",
@@ -585,6 +587,27 @@ class Etc43Params(_TriggerParams):
     epsdecay: np.ndarray
 
 
+@dataclass(frozen=True, eq=False)
+class SendOnDeltaParams(_TriggerParams):
+    """The mixed send-on-delta trigger (not the paper's: the tuned classic rule).
+
+    Transmit input ``m`` when ``|vartheta_{k-1} - v_k| >= c_m S_m + r_m |vartheta_{k-1}|``,
+    ``S_m`` the env's action scale of that input (docs/reference_controller.md).
+
+    Parameters
+    ----------
+    c : array_like, shape (2,) or (N, 2)
+        Absolute part of the threshold, a fraction of the action scale, > 0.
+    r : array_like, shape (2,) or (N, 2)
+        Relative part (a fraction of the held command's magnitude), >= 0.
+    """
+
+    c: np.ndarray
+    r: np.ndarray
+
+    _STRICT = MappingProxyType({"r": False})
+
+
 def _maybe_broadcast(params: _P, n_agents: int | None) -> _P:
     return params if n_agents is None else params.broadcast(n_agents)
 
@@ -651,6 +674,24 @@ def paper_etc43_params(n_agents: int | None = None) -> Etc43Params:
             epsdecay=(0.5, 0.5),  # paper section 4: epsilon1 = epsilon2 = 0.5 I6
         ),
         n_agents,
+    )
+
+
+#: The tuned mixed send-on-delta rule: (c1, c2) and (r1, r2). Not from the paper: the fewest
+#: events on the training seeds 100000-100015 of the randomized scenario (init_angle 0.2,
+#: init_deflection 0.01, param_spread 10, random disturbance phases; 20 s at 1 ms; practical
+#: law) subject to int |alpha1|, int |alpha2| and the largest deflection after 5 s at most
+#: 1.1 x those of paper-etc-practical and no broken constraint, by the grid of
+#: ``python benchmarks/tune_send_on_delta.py`` (its table: docs/reference_controller.md).
+TUNED_SEND_ON_DELTA: Mapping[str, tuple[float, float]] = MappingProxyType(
+    {"c": (0.03, 0.03), "r": (0.15, 0.15)}
+)
+
+
+def tuned_send_on_delta_params(n_agents: int | None = None) -> SendOnDeltaParams:
+    """The tuned mixed send-on-delta rule (:data:`TUNED_SEND_ON_DELTA`)."""
+    return _maybe_broadcast(
+        SendOnDeltaParams(c=TUNED_SEND_ON_DELTA["c"], r=TUNED_SEND_ON_DELTA["r"]), n_agents
     )
 
 

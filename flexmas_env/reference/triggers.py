@@ -70,10 +70,12 @@ from .gains import (
     Etc39Params,
     Etc43Params,
     PaperDynamicETCParams,
+    SendOnDeltaParams,
     paper_alt_trigger_params,
     paper_etc39_params,
     paper_etc43_params,
     paper_trigger_params,
+    tuned_send_on_delta_params,
 )
 
 #: np.copyto without its ``__array_function__`` dispatcher (the same C function, ~0.5 us less)
@@ -85,6 +87,8 @@ __all__ = [
     "RelativeThresholdETC",
     "StaticDecayingETC",
     "TimeTriggered",
+    "SendOnDeltaETC",
+    "send_on_delta",
     "make_trigger",
     "TRIGGER_NAMES",
 ]
@@ -705,6 +709,84 @@ class StaticDecayingETC(Trigger):
         return e2 >= 0.0
 
 
+def send_on_delta(
+    e: np.ndarray, vartheta: np.ndarray, c_abs: np.ndarray, r: np.ndarray
+) -> np.ndarray:
+    """The mixed send-on-delta decision ``|e| >= c_abs + r |vartheta|``, bool.
+
+    Parameters
+    ----------
+    e : ndarray, shape (B, N, 2)
+        Pre-decision error ``vartheta_{k-1} - v_k`` (raw, unclipped) [N, N m].
+    vartheta : ndarray, shape (B, N, 2)
+        Held command ``vartheta_{k-1}`` before the decision (raw) [N, N m].
+    c_abs : ndarray, broadcastable to (B, N, 2)
+        Absolute threshold ``c_m S_m`` [N, N m].
+    r : ndarray, broadcastable to (B, N, 2)
+        Relative threshold ``r_m`` (dimensionless).
+    """
+    return np.abs(e) >= c_abs + r * np.abs(vartheta)
+
+
+class SendOnDeltaETC(Trigger):
+    """The mixed send-on-delta trigger: ``|vartheta_{k-1} - v_k| >= c S + r |vartheta_{k-1}|``.
+
+    A classic rule, not the paper's (the strongest hand-tuned reference, see
+    :data:`flexmas_env.reference.gains.TUNED_SEND_ON_DELTA`). No internal variable.
+
+    Parameters
+    ----------
+    params : SendOnDeltaParams
+        ``c`` (a fraction of the action scale) and ``r``, ``(2,)`` or ``(N, 2)``.
+    scale : array_like, shape (N, 2)
+        ``S``: the env's action scale per agent and input [N, N m].
+    """
+
+    name = "send-on-delta"
+
+    def __init__(self, params: SendOnDeltaParams, scale: np.ndarray) -> None:
+        super().__init__()
+        if not isinstance(params, SendOnDeltaParams):
+            raise TypeError(f"params must be SendOnDeltaParams, got {type(params).__name__}")
+        S = np.asarray(scale, dtype=float)
+        if S.ndim != 2 or S.shape[1] != 2 or not np.all(np.isfinite(S) & (S > 0)):
+            raise ValueError(f"scale must be a finite positive (N, 2) array, got {scale!r}")
+        self.params = params
+        self.scale = S
+
+    def _reset_internal(self, batch_size: int, n_agents: int) -> None:
+        if self.scale.shape != (n_agents, 2):
+            raise ValueError(f"scale has shape {self.scale.shape}, not ({n_agents}, 2)")
+        p = _params_for(self.params, n_agents)
+        self.c_abs = p.c * self.scale  # (N, 2) [N, N m]
+        self.r = p.r
+
+    def set_thresholds(self, c: np.ndarray, r: np.ndarray) -> None:
+        """Per-copy parameters (a sweep): ``c``, ``r`` broadcastable to ``(B, N, 2)``.
+
+        Call after :meth:`reset`; ``c`` is a fraction of the action scale as in
+        :class:`SendOnDeltaParams`. The next :meth:`reset` restores :attr:`params`.
+        """
+        if self._shape is None:
+            raise RuntimeError("SendOnDeltaETC: call reset() before set_thresholds()")
+        c = np.broadcast_to(np.asarray(c, dtype=float), self._shape)
+        r = np.broadcast_to(np.asarray(r, dtype=float), self._shape)
+        if not (np.all(np.isfinite(c) & (c > 0)) and np.all(np.isfinite(r) & (r >= 0))):
+            raise ValueError("SendOnDeltaETC: c must be finite and > 0, r finite and >= 0")
+        self.c_abs = c * self.scale
+        self.r = r
+
+    def _step(
+        self,
+        e: np.ndarray,
+        s: np.ndarray,
+        vartheta: np.ndarray,
+        t: float | np.ndarray,
+        dt: float,
+    ) -> np.ndarray:
+        return send_on_delta(e, vartheta, self.c_abs, self.r)
+
+
 class TimeTriggered(Trigger):
     """Transmit at every sample (the time-triggered controller)."""
 
@@ -733,7 +815,14 @@ class TimeTriggered(Trigger):
 
 
 #: The names :func:`make_trigger` accepts.
-TRIGGER_NAMES: tuple[str, ...] = ("paper", "paper-alt", "etc-39", "etc-43", "time")
+TRIGGER_NAMES: tuple[str, ...] = (
+    "paper",
+    "paper-alt",
+    "etc-39",
+    "etc-43",
+    "time",
+    "send-on-delta",
+)
 
 
 def make_trigger(name: str, n_agents: int = 6, **options: Any) -> Trigger:
@@ -743,7 +832,8 @@ def make_trigger(name: str, n_agents: int = 6, **options: Any) -> Trigger:
     ----------
     name : str
         ``"paper"`` (29)-(32) with the default set, ``"paper-alt"`` the same rule
-        with the second set of section 4, ``"etc-39"``, ``"etc-43"``, ``"time"``.
+        with the second set of section 4, ``"etc-39"``, ``"etc-43"``, ``"time"``,
+        ``"send-on-delta"`` (the tuned mixed rule; needs ``scale=``, the action scale).
     n_agents : int
         ``N``; the parameters are broadcast to ``(N, 2)``.
     **options
@@ -765,6 +855,10 @@ def make_trigger(name: str, n_agents: int = 6, **options: Any) -> Trigger:
         trig = StaticDecayingETC(paper_etc43_params(n_agents), **options)
     elif name == "time":
         trig = TimeTriggered(**options)
+    elif name == "send-on-delta":
+        if "scale" not in options:
+            raise ValueError("the send-on-delta trigger needs scale= (the env's action scale)")
+        trig = SendOnDeltaETC(tuned_send_on_delta_params(n_agents), **options)
     else:
         raise ValueError(
             f"unknown trigger {name!r}; allowed names: {', '.join(repr(n) for n in TRIGGER_NAMES)}"
