@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from flexmas_env.disturbances import SinusoidalDisturbance
-from flexmas_env.observations import OBSERVATION_MODES
+from flexmas_env.observations import MAX_HORIZON, OBSERVATION_MODES
 from flexmas_env.reward import RewardWeights
 from flexmas_env.scenario import NetworkScenario
 from flexmas_env.simulator import DEFAULT_SEGMENTS, MAX_SEGMENTS
@@ -202,6 +202,11 @@ def make_config(
         h = DEFAULT_HORIZON if horizon is None else _check_float("horizon", horizon, ">0", "s")
         n = h / sample_time
         max_cycles = max(1, round(n) if abs(n - round(n)) <= 1e-9 * n else math.ceil(n))
+    if max_cycles * sample_time > MAX_HORIZON * (1 + 1e-12):
+        raise _fail(
+            f"horizon must be <= {MAX_HORIZON:g} s (the observed times are bounded), got "
+            f"{max_cycles * sample_time:g} s"
+        )
     spread = _check_float("param_spread", param_spread, ">=0", "%")
     if spread >= 100.0:
         raise _fail(f"param_spread must be in [0, 100) [%], got {spread}")

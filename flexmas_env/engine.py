@@ -195,7 +195,7 @@ class NetworkEngine:
         action_scale = ACTION_MARGIN * np.maximum(np.abs(lo), np.abs(hi))
         action_scale.flags.writeable = False
         self.action_scale: np.ndarray = action_scale
-        self.time_scale = c.horizon
+        self.time_scale = _obs.TIME_SCALE  # fixed: the time entries do not depend on the horizon
         layout = _obs.build_layout(
             sc, c.n_segments, action_scale, time_scale=self.time_scale, mode=c.observation_mode
         )
@@ -288,8 +288,8 @@ class NetworkEngine:
         if v > limit:
             raise ValueError(
                 f"flexmas_v0: max_cycles must be <= {limit} for this env (the observed times "
-                f"are scaled by the horizon at construction, {self.time_scale:g} s, and bounded "
-                f"by {OBS_LIMIT:g} times it); got {v}: build the env with the longer horizon"
+                f"are scaled by {self.time_scale:g} s and bounded by {OBS_LIMIT:g} times it, "
+                f"a horizon of {OBS_LIMIT * self.time_scale:g} s); got {v}"
             )
         self._max_cycles = v
 

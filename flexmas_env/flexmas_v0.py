@@ -54,7 +54,9 @@ or ``26 + n_segments`` (profile mode). Entry ``k`` is ``raw[k] / scale[k]``;
 ``env.unscale_observation(obs)`` give the names, the scales and the raw values
 back. ``l`` is the link length (largest over agents), ``h_m = max(h_lo_m, h_hi_m)``
 the output-constraint magnitude (8), ``lam = lambda_max(Hbar)``, ``S_m`` the largest
-action scale of input m, ``H`` the horizon at construction; numbers for the
+action scale of input m, ``T = 20 s`` the fixed time scale (``TIME_SCALE``: not the
+horizon, so short training episodes and 20 s evaluations observe the same times; a
+horizon of up to 1000 T = 20000 s keeps the times in bounds); numbers for the
 paper scenario. Bounds are those of the scaled entries (the space's ``low`` and
 ``high``); raw bounds are ``bounds * scale``.
 
@@ -83,9 +85,9 @@ paper scenario. Bounds are those of the scaled entries (the space's ``low`` and
 | 20  | ref_tip   | a l theta_d (m)                             | l = 1           | +-1000    |
 | 21  | cmd1      | last transmitted tip-force command (N)      | S_1 = 21.08     | [-1, 1]   |
 | 22  | cmd2      | last transmitted hub-torque command (N m)   | S_2 = 25.25     | [-1, 1]   |
-| 23  | since1    | time since input 1's last trigger (s) [*]   | H = 20          | [0, 1000] |
-| 24  | since2    | time since input 2's last trigger (s) [*]   | H = 20          | [0, 1000] |
-| 25  | time      | elapsed time (s)                            | H = 20          | [0, 1000] |
+| 23  | since1    | time since input 1's last trigger (s) [*]   | T = 20          | [0, 1000] |
+| 24  | since2    | time since input 2's last trigger (s) [*]   | T = 20          | [0, 1000] |
+| 25  | time      | elapsed time (s)                            | T = 20          | [0, 1000] |
 | 26+ | y_j       | profile mode: y at grid node j = 1..n (m)   | 0.1             | +-1000    |
 
 [*] before the input's first trigger: the elapsed time.
@@ -229,7 +231,10 @@ aec = flexmas_env.env()                                   # AEC form
 
 * v0: initial version. Since the batched engine: numeric infos with a fixed key
   set, ``since`` scaled by the horizon, a finite terminal penalty on abnormal
-  terminations, the env's dynamic state pickled and copied.
+  terminations, the env's dynamic state pickled and copied. Since the learnable
+  triggers: the time entries scaled by a fixed 20 s (bit-identical at the default
+  horizon), per-step costs bounded, the terminal penalty the bounds times the
+  remaining steps.
 """
 
 from __future__ import annotations

@@ -68,7 +68,7 @@ attributes :attr:`ModeVectorEnv.law_command`, :attr:`~ModeVectorEnv.sliding_vari
 (practical law, paper trigger, seed 0): after the first second ``|s1|`` has median
 0.016 and 99th percentile 0.23, ``|s2|`` 0.09 and 0.54 (both peak at 35 at
 ``t = 0``). **The time since each input's last event is not repeated**: it is the
-env's own ``since1/since2`` entry (scaled by the horizon), and in every mode the
+env's own ``since1/since2`` entry (scaled by a fixed 20 s), and in every mode the
 events are exactly the env's transmissions.
 
 Infos

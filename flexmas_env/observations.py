@@ -56,6 +56,8 @@ from flexmas_env.beam import SIGNAL_NAMES, SIGNAL_UNITS
 
 __all__ = [
     "OBS_LIMIT",
+    "TIME_SCALE",
+    "MAX_HORIZON",
     "BOUNDARY_NAMES",
     "BOUNDARY_UNITS",
     "OBSERVATION_MODES",
@@ -69,6 +71,13 @@ __all__ = [
 
 #: Scaled bound of every entry without a physical bound: ``|raw / scale| <= OBS_LIMIT``.
 OBS_LIMIT = 1000.0
+
+#: Scale of the elapsed time and the times since the last triggers [s]: the paper's 20 s
+#: episode, fixed (not the horizon), so a policy trained on short episodes (or from staggered
+#: starts) sees the same time entries as in a 20 s evaluation.
+TIME_SCALE = 20.0
+#: The longest horizon whose times stay inside their bounds: ``OBS_LIMIT * TIME_SCALE`` [s].
+MAX_HORIZON = OBS_LIMIT * TIME_SCALE
 
 #: Observation modes: boundary signals only, or also the sampled deflection profile.
 OBSERVATION_MODES = ("boundary", "profile")
@@ -244,9 +253,10 @@ def default_scales(scenario, action_scale: np.ndarray, time_scale: float) -> dic
     uncontrolled, random-action and PD-controlled runs, where they peak at
     about 1 to 6 scale units); the scenario's constraint magnitudes for beta,
     ``lambda_max(Hbar)`` for betad and ``lambda_max(Hbar) h`` for ``Hbar beta``;
-    the largest action scale for the commands; ``time_scale`` (the horizon) for
-    the elapsed time and the times since the last triggers (``since <= time``, so
-    any episode up to ``OBS_LIMIT`` horizons keeps them inside their bounds).
+    the largest action scale for the commands; ``time_scale`` (the env passes
+    :data:`TIME_SCALE`, 20 s, whatever its horizon) for the elapsed time and the times
+    since the last triggers (``since <= time``, so any episode up to ``OBS_LIMIT``
+    time scales, :data:`MAX_HORIZON`, keeps them inside their bounds).
     """
     l = max(p.l for p in scenario.manipulators)
     lam = float(np.max(np.linalg.eigvalsh(np.asarray(scenario.graph.Hbar, dtype=float))))
@@ -301,7 +311,7 @@ def build_layout(
         Command scale per agent and input [N, N m]; the command entries are
         scaled by its largest value per input, so they lie in [-1, 1].
     time_scale : float
-        Scale of the elapsed time [s] (the environment passes its horizon).
+        Scale of the elapsed time [s] (the environment passes :data:`TIME_SCALE`).
     mode : str
         ``"boundary"`` or ``"profile"``.
 
