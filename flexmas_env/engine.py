@@ -40,9 +40,11 @@ from flexmas_env.config import SPREAD_FIELDS, EnvConfig
 from flexmas_env.observations import OBS_LIMIT, ObservationLayout, ProtocolConstants
 from flexmas_env.parameters import ManipulatorParams
 from flexmas_env.reward import (
-    FLOAT32_MAX,
     REWARD_TERMS,
-    rate_bounds,
+    VIBRATION_RATE_BOUND,
+    alpha_bounds,
+    cost_bounds,
+    step_penalty,
     terminal_penalty,
     weighted_reward,
 )
@@ -232,18 +234,13 @@ class NetworkEngine:
         zlim[nq + 1 :] = OBS_LIMIT * self._scale[idx["yd_tip"]]
         self.zlim = zlim
         self._inv_zlim = 1.0 / zlim
-        grow = 1.0 + c.param_spread / 100.0
-        bounds = rate_bounds(
-            OBS_LIMIT * self._scale[_obs.SL_ALPHA],
-            zlim[1],
-            zlim[nq + 1],
-            grow * sim._K,
-            grow * sim._kv_diag[:, 0, :],
+        #: Per-step bounds of the physical costs (N, 3) and the largest step cost (N,).
+        self.cost_bounds = cost_bounds(
+            alpha_bounds(sc.graph.Hbar, np.maximum(self.h_lo, self.h_hi)),
+            VIBRATION_RATE_BOUND,
+            self.sample_time,
         )
-        #: Reward magnitude of an abnormal termination (see reward.terminal_penalty).
-        self.terminal_penalty = terminal_penalty(
-            bounds, c.reward_weights, self.horizon, self._max_cycles
-        )
+        self.step_penalty = step_penalty(self.cost_bounds, c.reward_weights)
 
         # energy levels below which no node's y or yd can leave its bound (see _copies_ok);
         # with a parameter spread the smallest stiffness and density factors are 1 - spread
@@ -292,6 +289,15 @@ class NetworkEngine:
                 f"a horizon of {OBS_LIMIT * self.time_scale:g} s); got {v}"
             )
         self._max_cycles = v
+
+    @property
+    def terminal_penalty(self) -> float:
+        """The largest terminal penalty: a termination at the first step, worst agent.
+
+        A termination with ``r`` steps left costs agent ``i`` ``r * step_penalty[i]`` on
+        top of its bounded step cost (:func:`flexmas_env.reward.terminal_penalty`).
+        """
+        return float(self.step_penalty.max()) * (self._max_cycles - 1)
 
     @property
     def horizon(self) -> float:
@@ -457,6 +463,7 @@ class NetworkEngine:
             margin, viol = self.margins(beta)
             costs = np.empty((B, N, 4))
             costs[..., :3] = acc.transpose(1, 0, 2)
+            np.fmin(costs[..., :3], self.cost_bounds, out=costs[..., :3])  # NaN -> the bound
             ntrig = trig.sum(axis=2)
             costs[..., 3] = ntrig
             rewards = weighted_reward(costs, -self._neg_w)
@@ -516,9 +523,8 @@ class NetworkEngine:
         abnormal = reason >= REASON_NON_FINITE
         culprits = np.zeros((B, N), dtype=bool)
         if terminated.any():  # every termination: ending early must never pay off
-            bad = rewards[terminated]
-            bad = np.nan_to_num(bad, nan=-FLOAT32_MAX, posinf=-FLOAT32_MAX, neginf=-FLOAT32_MAX)
-            rewards[terminated] = np.clip(bad, -FLOAT32_MAX, -self.terminal_penalty)
+            left = self._max_cycles - self.cycles[terminated]
+            rewards[terminated] -= terminal_penalty(self.step_penalty, np.maximum(left, 0))
         if self.config.shared_reward:
             rewards[...] = rewards.mean(axis=1, keepdims=True)
         if terminated.any():

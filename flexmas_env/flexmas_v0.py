@@ -157,14 +157,19 @@ The episode ends for all agents at once (the network is one coupled system):
    bounds (always ends).
 4. Truncation: ``max_cycles`` env steps (the horizon).
 
-Rewards stay finite floats. On every termination (1., 2. or 3.) every agent's
-reward is ``-max(P, its step cost)``, at most the largest float32 in magnitude,
-with ``P = env.terminal_penalty`` (:func:`flexmas_env.reward.terminal_penalty`):
-a bound on the whole cost of any episode that stays inside the bounds and the
-constraints, so ending an episode early (by a blow-up or by breaking a
-constraint) is never rewarded over a run that goes to its horizon; with all
-rewards negative, a termination without it would be a way out of the costs
-(its ``cost_*`` infos keep the real, possibly NaN, values). On termination
+Rewards stay finite floats: each step's physical cost terms are bounded
+(``min(raw, bound)``, a NaN cost becomes the bound; :func:`flexmas_env.reward.cost_bounds`:
+``alpha`` through the constraints (8), ``E_vib`` by 10 J), so runs inside the
+bounds get their raw costs bit for bit. On every termination (1., 2. or 3.)
+agent ``i``'s reward is its step reward minus ``r * p_i``, ``r`` the steps left in
+the episode and ``p_i`` the largest cost one step can have
+(``env.step_penalty``; :func:`flexmas_env.reward.terminal_penalty`): the rest of
+the episode could not have cost more, so ending an episode early (by a blow-up
+or by breaking a constraint) is never rewarded over a run that goes to its
+horizon; with all rewards negative, a termination without it would be a way
+out of the costs. ``env.terminal_penalty`` is the largest such penalty (a
+termination at the first step, worst agent): 2.08e4 on the paper scenario at
+20 s, against a ``zero``-policy return of about -100. On termination
 ``termination_reason`` and ``termination_agents`` are set in every agent's info
 and ``env.termination_message`` is a sentence naming the entry and its value.
 On the last step of a non-finite or out-of-bounds episode the returned
@@ -359,6 +364,7 @@ class FlexMASParallelEnv(ParallelEnv):
         }
         self.state_names, self.state_space = _state_names_and_space(engine)
         self.terminal_penalty = engine.terminal_penalty
+        self.step_penalty = engine.step_penalty
         self._renderer = None
         self._render_every = max(1, round(1.0 / (self.metadata["render_fps"] * self.sample_time)))
 

@@ -11,6 +11,9 @@ Per agent and env step (``[t_k, t_k + sample_time]``)::
     cost_triggers  = number of triggers in the step (0, 1 or 2)
 
 with the vibration energy ``E_vib = 1/2 int (T y'^2 + EI y''^2) ds + 1/2 int rho yd^2 ds``
+(each of the three physical terms is ``min(raw, bound)`` per step, :func:`cost_bounds`:
+``alpha`` bounded through (8), ``E_vib`` by :data:`VIBRATION_RATE_BOUND`; inside the
+bounds the terms are the raw integrals, bit for bit)
 (elastic plus vibrational kinetic; the rigid rotation is not vibration). The
 integrals use the trapezoid rule over the physics steps (``dt``) of the env
 step.
@@ -43,8 +46,11 @@ __all__ = [
     "trapezoid",
     "weighted_reward",
     "team_reward",
+    "VIBRATION_RATE_BOUND",
+    "alpha_bounds",
+    "cost_bounds",
+    "step_penalty",
     "terminal_penalty",
-    "rate_bounds",
 ]
 
 #: The largest finite float32: rewards stay representable.
@@ -151,58 +157,79 @@ def team_reward(rewards: np.ndarray) -> np.ndarray:
     return np.full_like(rewards, rewards.mean())
 
 
-def terminal_penalty(
-    rate_bound: np.ndarray, weights: RewardWeights | np.ndarray, horizon: float, max_cycles: int
-) -> float:
-    """The reward penalty of a termination (broken constraint, non-finite or out-of-bounds state).
+#: Bound of the vibration energy rate ``E_vib`` in the cost [J], per agent. About 14 times
+#: the largest rate the ``zero`` policy reaches on the randomized scenario (0.727 J;
+#: init_angle 0.2, init_deflection 0.01, param_spread 10, random disturbance phases, seeds
+#: 100000-100007, 20 s at 1 ms): only a run far outside the controlled regime reaches it.
+VIBRATION_RATE_BOUND = 10.0
 
-    ``P = horizon * (w_alpha1 R_alpha1 + w_alpha2 R_alpha2 + w_vibration R_vib)
-    + w_trigger * 2 * max_cycles``, where ``R`` (:func:`rate_bounds`) bounds each cost
-    rate while the state stays inside its bounds: no episode that stays inside the
-    bounds can cost more than ``P`` in total, so ending it early (a blow-up, a broken
-    constraint) is never better than any run that goes on. Capped at the largest float32.
+
+def alpha_bounds(Hbar: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """The bounds on ``|alpha_m,i|`` that the output constraints (8) imply, shape (N, 2).
+
+    ``beta_m = Hbar alpha_m`` (7) with ``|beta_m,j| < h_m`` for every agent gives
+    ``|alpha_m,i| <= sum_j |Hbar^{-1}|_ij h_m`` (``Hbar`` is nonsingular under Assumption 1).
 
     Parameters
     ----------
-    rate_bound : ndarray, shape (3,)
-        Bounds of ``alpha1^2`` [m^2], ``alpha2^2`` [rad^2] and ``E_vib`` [J].
-    weights : RewardWeights or ndarray (4,)
-    horizon : float
-        Episode length [s].
-    max_cycles : int
-        Env steps per episode.
+    Hbar : ndarray, shape (N, N)
+    h : ndarray, shape (2,)
+        ``max(h_lo_m, h_hi_m)`` [m, rad].
+    """
+    row = np.abs(np.linalg.inv(np.asarray(Hbar, dtype=float))).sum(axis=1)  # (N,)
+    return row[:, None] * np.asarray(h, dtype=float)[None, :]
+
+
+def cost_bounds(
+    alpha_bound: np.ndarray, vibration_bound: float, sample_time: float
+) -> np.ndarray:
+    """Per-step bounds of the physical cost terms, shape (N, 3).
+
+    Each env step's ``cost_alpha1``, ``cost_alpha2`` and ``cost_vibration`` is
+    ``min(raw, bound)`` (a NaN cost becomes the bound): inside the bounds the rewards are
+    unchanged bit for bit; outside them a blow-up cannot make a reward unbounded.
+
+    Parameters
+    ----------
+    alpha_bound : ndarray, shape (N, 2)
+        :func:`alpha_bounds` [m, rad].
+    vibration_bound : float
+        Bound of the rate ``E_vib`` [J] (:data:`VIBRATION_RATE_BOUND`).
+    sample_time : float
+        Env step [s] (the costs integrate over it).
 
     Returns
     -------
-    float
-        ``P >= 0``; the terminating step's reward is ``-max(P, its own cost)``, at most
-        the largest float32 in magnitude.
+    ndarray, shape (N, 3)
+        ``sample_time * [alpha_bound1^2, alpha_bound2^2, vibration_bound]`` [m^2 s, rad^2 s, J s].
+    """
+    a = np.asarray(alpha_bound, dtype=float)
+    out = np.empty((a.shape[0], 3))
+    out[:, :2] = a**2
+    out[:, 2] = vibration_bound
+    return out * sample_time
+
+
+def step_penalty(bounds: np.ndarray, weights: RewardWeights | np.ndarray) -> np.ndarray:
+    """The largest cost of one env step per agent, ``bounds @ w[:3] + 2 w_trigger``, (N,).
+
+    A termination with ``r`` steps left costs each agent ``r`` times this on top of its
+    own (bounded) step cost: the rest of the episode could not have cost more, so ending
+    early never pays.
     """
     w = weights.as_array() if isinstance(weights, RewardWeights) else np.asarray(weights)
-    p = horizon * float(np.dot(w[:3], rate_bound)) + w[3] * 2.0 * max_cycles
-    return min(p, FLOAT32_MAX)
+    return np.asarray(bounds, dtype=float) @ w[:3] + 2.0 * w[3]
 
 
-def rate_bounds(
-    alpha_bound: np.ndarray, y_bound: float, yd_bound: float, K: np.ndarray, kv: np.ndarray
-) -> np.ndarray:
-    """Bounds of the cost rates inside the observation and state bounds.
+def terminal_penalty(step_penalties: np.ndarray, remaining: int | np.ndarray) -> np.ndarray:
+    """The terminal penalty per agent: ``remaining * step_penalty`` (B, N) or (N,).
 
     Parameters
     ----------
-    alpha_bound : ndarray, shape (2,)
-        ``|alpha1| <= alpha_bound[0]`` [m], ``|alpha2| <= alpha_bound[1]`` [rad].
-    y_bound, yd_bound : float
-        ``|y_j| <= y_bound`` [m], ``|yd_j| <= yd_bound`` [m/s] at every node.
-    K : ndarray, shape (N, n + 1, n + 1)
-        Stiffness matrices (largest parameters).
-    kv : ndarray, shape (N, n + 1)
-        Diagonal of the kinetic vibration matrices (largest parameters).
-
-    Returns
-    -------
-    ndarray, shape (3,)
-        ``[alpha_bound1^2, alpha_bound2^2, max_i 1/2 (y_b^2 sum|K_i| + yd_b^2 sum kv_i)]``.
+    step_penalties : ndarray, shape (N,)
+        :func:`step_penalty`.
+    remaining : int or ndarray (B,)
+        Env steps left in the episode after the terminating one.
     """
-    evib = 0.5 * (y_bound**2 * np.abs(K).sum(axis=(1, 2)) + yd_bound**2 * kv.sum(axis=1))
-    return np.array([alpha_bound[0] ** 2, alpha_bound[1] ** 2, float(evib.max())])
+    r = np.asarray(remaining, dtype=float)
+    return r[..., None] * np.asarray(step_penalties, dtype=float)

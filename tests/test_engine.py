@@ -12,7 +12,10 @@ from flexmas_env import NetworkSimulator, paper_scenario
 from flexmas_env.config import make_config
 from flexmas_env.disturbances import FunctionUncertainty
 from flexmas_env.engine import NetworkEngine, draw_episode
-from flexmas_env.reward import FLOAT32_MAX
+
+RANDOMIZED = dict(
+    init_angle=0.2, init_deflection=0.01, param_spread=10.0, randomize_disturbance_phase=True
+)
 
 
 def spread_params(sc, factor):
@@ -116,24 +119,78 @@ def test_draw_episode_is_a_pure_function_of_the_generator():
     assert off.manipulators is off.phase is off.theta is off.amplitude is None
 
 
-def test_terminal_penalty_bounds_the_cost_rates_inside_the_bounds():
-    """The rate bounds behind the penalty hold at the extremes of the state bounds."""
-    eng = NetworkEngine(make_config(horizon=1.0, param_spread=10.0), 4)
-    eng.reset(seeds=[0, 1, 2, 3])  # four spread parameter draws
+def test_cost_bounds_follow_from_the_constraints_and_clip_states_beyond_them():
+    """alpha bounded through (8) (|alpha_i| <= sum_j |Hbar^-1|_ij h), E_vib by its constant;
+    a state beyond the bounds costs exactly the bound, finite, and a NaN state too."""
+    from flexmas_env.reward import VIBRATION_RATE_BOUND
+
+    eng = NetworkEngine(make_config(terminate_on_violation=False), 3)
+    Hinv = np.linalg.inv(np.asarray(paper_scenario().graph.Hbar, dtype=float))
+    expect = np.abs(Hinv).sum(axis=1)[:, None] * np.array([25.0, 26.0])
+    np.testing.assert_allclose(np.sqrt(eng.cost_bounds[:, :2] / eng.sample_time), expect)
+    assert np.all(eng.cost_bounds[:, 2] == VIBRATION_RATE_BOUND * eng.sample_time)
+    # |beta_i| = h for the whole network reached exactly: alpha = Hbar^-1 (h, ..., h) stays inside
+    assert np.all(np.abs(Hinv @ np.full(6, 25.0)) <= expect[:, 0] + 1e-12)
+    eng.reset()
     sim = eng.sim
-    S, nq = sim.n_state, sim.n_state // 2
-    rng = np.random.default_rng(0)
-    z = rng.choice([-1.0, 1.0], size=(4, 6, S)) * eng.zlim  # every entry at its bound
-    z[..., 0] = 0.0  # the angles enter alpha, bounded through the observation instead
-    z[..., nq] = 0.0
-    sim._buf[..., :S] = z.transpose(1, 0, 2)
-    rate = eng._rates(eng._rate)
-    w = make_config().reward_weights.as_array()
-    bound = (eng.terminal_penalty - w[3] * 2 * eng.max_cycles) / eng.horizon
-    # R_vib >= every copy's vibration energy at the bounds (the spread's largest factor)
-    assert np.all(w[2] * rate[..., 2] <= bound)
-    assert rate[..., 2].max() > 1e-3 * bound / w[2]  # the bound is not vacuous: same order
-    assert 0 < eng.terminal_penalty < FLOAT32_MAX
+    z = np.zeros((3, 6, sim.n_state))
+    z[1, :, 0] = 100.0  # copy 1: every hub at 100 rad, alpha2 far beyond its bound
+    z[2, 3, 2] = np.nan  # copy 2: a NaN node
+    sim._buf[..., : sim.n_state] = z.transpose(1, 0, 2)
+    sim._buf[..., sim.n_state + 2 :] = np.einsum(
+        "nks,nbs->nbk", sim._signal_maps, sim._buf[..., : sim.n_state]
+    )
+    eng._rates(eng._prev_rate)
+    _, rew, _, _, info = eng.step(np.zeros((3, 6, 4)))
+    assert np.all(np.isfinite(rew))
+    np.testing.assert_array_equal(info["cost_alpha2"][1], eng.cost_bounds[:, 1])
+    assert info["cost_vibration"][2, 3] == eng.cost_bounds[3, 2]  # NaN -> the bound
+    assert np.all(info["cost_alpha2"][0] < eng.cost_bounds[:, 1])  # copy 0: inside, raw
+
+
+def test_rewards_inside_the_bounds_are_unchanged():
+    """The return of a controlled run, pinned before the bounds existed (bit for bit)."""
+    from flexmas_env.reference import PaperETCController
+
+    env = flexmas_env.vector_env(2, horizon=0.5, **RANDOMIZED)
+    ctl = PaperETCController(env, trigger="paper", variant="practical")
+    ctl.reset_batch(2)
+    obs, _ = env.reset_arrays(seed=[3, 4])
+    R = np.zeros((2, 6))
+    for _ in range(500):
+        obs, r, _, _, _ = env.step_arrays(ctl.act(obs))
+        R += r
+    assert R.sum() == -4.587006672083426
+
+
+def test_a_broken_constraint_ends_with_the_penalty_of_the_remaining_steps():
+    """The terminating step costs its own (bounded) cost plus the remaining steps times the
+    largest step cost, so ending early never pays: the terminated return is below the
+    return of the same run going on to the horizon."""
+    sc = dataclasses.replace(paper_scenario(), h_lo=(4.0, 4.0), h_hi=(4.0, 4.0))
+    kw = dict(scenario=sc, init_angle=0.3, frame_skip=50)
+    eng = NetworkEngine(make_config(**kw), 1)
+    cont = NetworkEngine(make_config(terminate_on_violation=False, **kw), 1)
+    eng.reset([4])
+    cont.reset([4])
+    total = np.zeros(6)
+    for k in range(1, eng.max_cycles + 1):
+        _, rew, term, _, info = eng.step(np.zeros((1, 6, 4)))
+        _, rew_c, _, _, info_c = cont.step(np.zeros((1, 6, 4)))
+        total += rew[0]
+        if term[0]:
+            break
+    assert term[0] and info["termination_reason"][0] == 1  # constraint_violation
+    left = eng.max_cycles - k
+    assert left > 0
+    np.testing.assert_allclose(rew[0], rew_c[0] - left * eng.step_penalty, rtol=1e-12)
+    assert np.all(np.isfinite(rew)) and not info["observation_clipped"][0]
+    total_c = total - rew[0] + rew_c[0]
+    for _ in range(left):
+        _, rew_c, _, _, _ = cont.step(np.zeros((1, 6, 4)))
+        total_c += rew_c[0]
+    assert np.all(total < total_c)  # ending early never pays
+    assert eng.terminal_penalty == eng.step_penalty.max() * (eng.max_cycles - 1)
 
 
 def test_step_refuses_bad_actions_naming_the_copy_and_agent():
@@ -162,17 +219,3 @@ def test_the_state_bound_check_catches_one_interior_node_in_a_batch():
     eng._rates(eng._rate)
     obs32 = eng._scaled(eng._observe())
     np.testing.assert_array_equal(eng._copies_ok(obs32), [True, False, False])
-
-
-def test_a_broken_constraint_ends_with_the_terminal_penalty():
-    """With all rewards negative, ending early must not pay: the violation step costs P."""
-    sc = dataclasses.replace(paper_scenario(), h_lo=(4.0, 4.0), h_hi=(4.0, 4.0))
-    eng = NetworkEngine(make_config(scenario=sc, init_angle=0.3, frame_skip=50), 1)
-    eng.reset([4])
-    for _ in range(eng.max_cycles):
-        _, rew, term, _, info = eng.step(np.zeros((1, 6, 4)))
-        if term[0]:
-            break
-    assert term[0] and info["termination_reason"][0] == 1  # constraint_violation
-    assert np.all(rew[0] <= -eng.terminal_penalty) and np.all(np.isfinite(rew))
-    assert not info["observation_clipped"][0]

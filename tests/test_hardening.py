@@ -129,10 +129,11 @@ def test_huge_disturbance_ends_with_finite_float32_rewards(disturbance, terminat
     assert k < 10 and all(term.values()) and not any(trunc.values())
     P = e.terminal_penalty
     assert np.isfinite(P) and 0 < P <= FLOAT32_MAX
-    for a in AGENTS:
+    left = e.max_cycles - k  # the penalty: the remaining steps times the largest step cost
+    for i, a in enumerate(AGENTS):
         r = rew[a]
         assert type(r) is float and np.isfinite(r)
-        assert r <= -P and abs(r) <= FLOAT32_MAX
+        assert r <= -left * e._engine.step_penalty[i] and abs(r) <= FLOAT32_MAX
         assert np.isfinite(np.float32(r))
         inf = info[a]
         assert TERMINATION_REASONS[inf["termination_reason"]] in (
@@ -149,9 +150,12 @@ def test_a_broadcastable_disturbance_value_is_accepted(value):
     sc = dataclasses.replace(paper_scenario(), disturbance=lambda t: value)
     e = parallel_env(scenario=sc)
     e.reset(seed=0)
+    k = 0
     while e.agents:
         _, rew, term, _, info = e.step(ZERO)
-    assert all(term.values()) and all(r <= -e.terminal_penalty for r in rew.values())
+        k += 1
+    pen = (e.max_cycles - k) * e._engine.step_penalty
+    assert all(term.values()) and all(rew[a] <= -pen[i] for i, a in enumerate(AGENTS))
 
 
 # ============================================================ 3. long episodes
@@ -176,15 +180,20 @@ def test_an_1100_s_silent_episode_runs_to_its_horizon():
 
 
 def test_max_cycles_set_after_construction_is_bounded():
-    e = parallel_env(horizon=0.01)  # 10 steps; the observed times are bounded by 1000 x 0.01 s
-    limit = 10_000
+    # 10 steps; the observed times are bounded by 1000 x the fixed 20 s time scale
+    e = parallel_env(horizon=0.01)
+    limit = 20_000_000
     with pytest.raises(ValueError, match=rf"{OWN}max_cycles must be <= {limit}.*horizon"):
         e.max_cycles = limit + 1
+    with pytest.raises(ValueError, match="horizon must be <= 20000 s"):
+        parallel_env(horizon=20000.5)
     with pytest.raises(ValueError, match=r"max_cycles must be <= \d+"):
         e.max_cycles = 10**12
     with pytest.raises(ValueError, match="max_cycles must be an integer"):
         e.max_cycles = 25.0
     assert e.max_cycles == 10  # a refused value changes nothing
+    e.max_cycles = limit  # the longest episode whose times stay inside their bounds
+    assert e.max_cycles == limit
     e.max_cycles = limit  # the bound itself is fine
     e.max_cycles = 25  # a moderate increase: the episode runs to it
     e.reset(seed=0)
