@@ -122,6 +122,7 @@ class FlexMASVectorEnv:
         self.frame_skip = self.config.frame_skip
         self.scenario = self.config.scenario
         self.terminal_penalty = engine.terminal_penalty
+        self.step_penalty = engine.step_penalty
         lo, hi = engine.layout.low, engine.layout.high
         self._single_obs = gymnasium.spaces.Box(lo, hi, dtype=np.float32)
         self._single_act = gymnasium.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
