@@ -43,6 +43,16 @@ Construction of the graph (everything drawn from ``np.random.default_rng(seed)``
    again (same generator, so still a pure function of the seed), up to
    ``max_attempts`` times.
 
+Cost
+----
+A draw is ``N * N`` uniform coin flips for step 4 (kept, so that a seed gives the
+same scenario as it always did) and ``O(links)`` work; the rejection test of step 7
+uses sparse ``H`` and a sparse LU for ``d``, so a rejected draw builds no dense
+matrix. Only the kept draw goes through :class:`~flexmas_env.graph.SignedDigraph`,
+whose dense checks cost ``O(N^3)`` time and about ``80 N^2`` bytes once: on one core,
+``N = 2000`` about 5 s, ``N = 5000`` about 90 s and 2.2 GB; 100 rejected draws at
+``N = 5000`` about 20 s. (Before, every draw was dense: ``N = 1600`` took 100 s.)
+
 Disturbances for large N
 ------------------------
 The paper's formulas continue in the agent number ``i``: ``d_m,i`` has the
@@ -105,6 +115,10 @@ AGENTS_PER_LEADER_LINK = 6
 #: coupling does not grow with N).
 EXTRA_LINKS_PER_AGENT = 0.5
 
+
+#: Relative band around ``beta0_limit`` in which the sparse rejection test defers to the
+#: dense one on the :class:`SignedDigraph` (the two agree to round-off, about 1e-13).
+_RATIO_TIE = 1e-9
 
 #: Values of ``random_scenario(disturbance_indices=...)``: see the module docstring.
 DISTURBANCE_INDICES = ("continue", "cycle")
@@ -204,6 +218,72 @@ def _check_integer(field: str, value: object, minimum: int) -> int:
 
 
 # ------------------------------------------------------------------- the graph
+#: Rows of the extra-link coin flips drawn at once (bounds the draw's memory to about
+#: ``_ROW_CHUNK * N`` doubles; the stream is the same as one ``(N, N)`` draw).
+_ROW_CHUNK_DOUBLES = 1 << 21
+
+
+@dataclasses.dataclass(frozen=True)
+class _Draw:
+    """Steps 1-5 of one draw as sparse data: links ``j -> i`` as ``(rows i, cols j)``."""
+
+    n: int
+    rows: np.ndarray
+    cols: np.ndarray
+    pinned: np.ndarray
+    gauge: np.ndarray
+
+    def W(self) -> np.ndarray:
+        W = np.zeros((self.n, self.n))
+        W[self.rows, self.cols] = self.gauge[self.rows] * self.gauge[self.cols]
+        return W
+
+
+def _draw(n: int, rng: np.random.Generator, p: float, q: float, k: int) -> _Draw:
+    """Steps 1-5 of the module docstring: the draws of :func:`random_graph`, in its order.
+
+    The extra-link coin flips are ``N * N`` uniform doubles (``rng.random((N, N))``,
+    drawn in row blocks: the same stream), so the cost is ``O(N^2)`` cheap draws plus
+    ``O(links)``; nothing here is a dense ``N x N`` matrix product or solve.
+    """
+    # 1. gauge: agent 1 in the leader's group, n_neg random others antagonistic
+    n_neg = min(math.floor(q * n + 0.5), n - k)  # rounded half up
+    gauge = np.ones(n)
+    others = 1 + rng.permutation(n - 1)  # agents 2..N (0-based 1..N-1), shuffled
+    gauge[others[:n_neg]] = -1.0
+    # 2. leader links: agent 1 and k - 1 further agents of the leader's group
+    leader_group = others[n_neg:]  # shuffled, all with a = +1
+    pinned_idx = np.concatenate(([0], rng.permutation(leader_group)[: k - 1])).astype(int)
+    pinned = np.zeros(n)
+    pinned[pinned_idx] = 1.0
+    # 3. spanning forest rooted at the pinned agents (random recursive forest)
+    rest = rng.permutation(np.flatnonzero(pinned == 0))
+    placed = list(pinned_idx)
+    parents = np.empty(rest.size, dtype=np.int64)
+    for t, child in enumerate(rest):
+        parents[t] = placed[int(rng.integers(len(placed)))]  # child receives from parent
+        placed.append(int(child))
+    # 4. extra links, independently with probability p (row blocks of rng.random((n, n)))
+    flat = [rest.astype(np.int64) * n + parents]
+    step = max(1, _ROW_CHUNK_DOUBLES // n)
+    for start in range(0, n, step):
+        block = rng.random((min(step, n - start), n))
+        flat.append(np.flatnonzero(block < p) + start * n)
+    lin = np.unique(np.concatenate(flat))
+    rows, cols = np.divmod(lin, n)
+    off = rows != cols  # no self-loops
+    # 5. signs from the gauge (in W): w_ij = a_i a_j
+    return _Draw(n, rows[off], cols[off], pinned, gauge)
+
+
+def _graph(draw: _Draw) -> SignedDigraph:
+    """Step 6: the existing Assumption 1 checks, through :class:`SignedDigraph`."""
+    graph = SignedDigraph(W=draw.W(), pinned=draw.pinned)
+    if not np.array_equal(graph.gauge, draw.gauge):  # cannot happen; a guard on the construction
+        raise AssertionError("random_graph: SignedDigraph found another gauge than drawn")
+    return graph
+
+
 def random_graph(
     n_agents: int,
     rng: np.random.Generator,
@@ -233,36 +313,7 @@ def random_graph(
     SignedDigraph
         Validated by its constructor; ``graph.gauge`` equals the drawn gauge.
     """
-    n = n_agents
-    k = leader_links
-    # 1. gauge: agent 1 in the leader's group, n_neg random others antagonistic
-    n_neg = min(math.floor(antagonistic_fraction * n + 0.5), n - k)  # rounded half up
-    gauge = np.ones(n)
-    others = 1 + rng.permutation(n - 1)  # agents 2..N (0-based 1..N-1), shuffled
-    gauge[others[:n_neg]] = -1.0
-    # 2. leader links: agent 1 and k - 1 further agents of the leader's group
-    leader_group = others[n_neg:]  # shuffled, all with a = +1
-    pinned_idx = np.concatenate(([0], rng.permutation(leader_group)[: k - 1])).astype(int)
-    pinned = np.zeros(n)
-    pinned[pinned_idx] = 1.0
-    # 3. spanning forest rooted at the pinned agents (random recursive forest)
-    rest = rng.permutation(np.flatnonzero(pinned == 0))
-    placed = list(pinned_idx)
-    tree = np.zeros((n, n), dtype=bool)
-    for child in rest:
-        parent = placed[int(rng.integers(len(placed)))]
-        tree[child, parent] = True  # child receives from parent
-        placed.append(int(child))
-    # 4. extra links, independently with probability edge_probability
-    links = tree | (rng.random((n, n)) < edge_probability)
-    np.fill_diagonal(links, False)
-    # 5. signs from the gauge: w_ij = a_i a_j (structurally balanced by construction)
-    W = np.where(links, np.outer(gauge, gauge), 0.0)
-    # 6. the existing Assumption 1 checks
-    graph = SignedDigraph(W=W, pinned=pinned)
-    if not np.array_equal(graph.gauge, gauge):  # cannot happen; a guard on the construction
-        raise AssertionError("random_graph: SignedDigraph found another gauge than drawn")
-    return graph
+    return _graph(_draw(n_agents, rng, edge_probability, antagonistic_fraction, leader_links))
 
 
 def _initial_beta(graph: SignedDigraph, lengths: np.ndarray, theta_d: float) -> np.ndarray:
@@ -270,6 +321,27 @@ def _initial_beta(graph: SignedDigraph, lengths: np.ndarray, theta_d: float) -> 
     a = graph.gauge
     alpha = np.stack([-lengths * a * theta_d, -a * theta_d], axis=1)  # (6): theta = y = 0
     return graph.Hbar @ alpha
+
+
+def _initial_ratio_sparse(draw: _Draw, lengths: np.ndarray, theta_d: float, h: np.ndarray) -> float:
+    """``max |beta_m(0)| / h_m`` of a draw in ``O(links)`` (sparse ``H``, sparse LU for ``d``).
+
+    The same quantity as ``_initial_beta`` on the :class:`SignedDigraph` (``Hbar alpha =
+    H^T (d * alpha) + d * (H alpha)``, ``d = Hu^{-T} 1``), to round-off.
+    """
+    from scipy.sparse import csc_matrix, diags
+    from scipy.sparse.linalg import spsolve
+
+    n, a = draw.n, draw.gauge
+    w = a[draw.rows] * a[draw.cols]
+    W = csc_matrix((w, (draw.rows, draw.cols)), shape=(n, n))
+    indeg = np.bincount(draw.rows, minlength=n).astype(float)
+    H = (diags(indeg + draw.pinned) - W).tocsc()
+    Hu = diags(a) @ H @ diags(a)
+    d = np.atleast_1d(spsolve(Hu.T.tocsc(), np.ones(n)))
+    alpha = np.stack([-lengths * a * theta_d, -a * theta_d], axis=1)
+    beta = H.T @ (d[:, None] * alpha) + d[:, None] * (H @ alpha)
+    return float(np.max(np.abs(beta) / h))
 
 
 # ---------------------------------------------------------------- the scenario
@@ -413,10 +485,16 @@ def random_scenario(
     rng = np.random.default_rng(seed_)
     worst = math.inf
     for _ in range(attempts):
-        graph = random_graph(n, rng, edge_probability=p, antagonistic_fraction=q, leader_links=k)
-        ratio = float(np.max(np.abs(_initial_beta(graph, lengths, base.theta_d)) / h))
+        draw = _draw(n, rng, p, q, k)
+        # the rejection test in O(links); only near the limit (round-off) the dense one decides
+        ratio = _initial_ratio_sparse(draw, lengths, base.theta_d, h)
+        graph = None
+        if abs(ratio - limit) <= _RATIO_TIE * limit:
+            graph = _graph(draw)
+            ratio = float(np.max(np.abs(_initial_beta(graph, lengths, base.theta_d)) / h))
         worst = min(worst, ratio)
         if ratio <= limit:
+            graph = _graph(draw) if graph is None else graph
             break
     else:
         raise ValueError(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -300,3 +301,122 @@ def test_make_scenario():
 def test_make_scenario_refuses_clearly(name, kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_scenario(name, **kwargs)
+
+
+# Fingerprints of draws recorded with the generator as it was before the fast rejection
+# test (commit df90f4b): sha256 of W, pinned (float64 bytes) and the name, first 16 hex
+# digits, and the number of draws it took. The fast path must give the same scenarios.
+_RECORDED = [
+    (1, 0, {}, "807eee0deb46850b"),
+    (2, 5, {}, "304ebc54adf6bb76"),
+    (6, 0, {}, "86dddd6d63bc1c61"),
+    (7, 11, {}, "6b56362d8a423c9e"),
+    (12, 3, {}, "145838dbc20f3517"),
+    (24, 0, {}, "f7a6ca4df6b08fc8"),
+    (48, 1, {}, "cb79ff765084f551"),
+    (96, 2, {}, "22d304cd34bbbd4b"),
+    (150, 4, {}, "5c08ec8dee408fea"),
+    (300, 0, {}, "01b0feee07798b34"),
+    (500, 1, {}, "67b0376a0f5576c5"),  # 2 draws
+    (20, 7, {"edge_probability": 0.3}, "cacb845ef47d490d"),
+    (30, 2, {"antagonistic_fraction": 0.0}, "bcf0f8d6f213002c"),
+    (30, 2, {"antagonistic_fraction": 1.0}, "2c40267387adfaa6"),
+    (40, 9, {"leader_links": 1, "beta0_limit": 1.0, "max_attempts": 300}, "4d85decac1f839f4"),
+    (60, 3, {"leader_links": 2, "max_attempts": 500, "beta0_limit": 1.0}, "d78d2a991e80cd63"),
+    (25, 6, {"beta0_limit": 0.2, "max_attempts": 1000}, "68b4536dadd68a18"),
+    (18, 8, {"disturbance_indices": "cycle"}, "1cb1960f5c466e01"),
+    (10, 1, {"edge_probability": 1.0}, "499cb8ca75e3d0c3"),
+    (10, 1, {"edge_probability": 0.0, "leader_links": 10}, "851d613395432f5c"),
+    (12, 1, {"beta0_limit": 0.16}, "1448db12c530a3ae"),  # 18 draws
+    (30, 1, {"beta0_limit": 0.2}, "e223f99cad0e121f"),  # 21 draws
+    (60, 1, {"beta0_limit": 0.25}, "d5c4d3488826b3bc"),  # 41 draws
+    (60, 2, {"beta0_limit": 0.25, "edge_probability": 0.05}, "a5dd4868828d9a71"),  # 12 draws
+    (600, 0, {}, "58e32c6e99324272"),  # 31 draws
+    (700, 1, {}, "af9c0d5f925339e5"),  # 64 draws
+]
+
+
+def _fingerprint(sc: NetworkScenario) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    h.update(np.asarray(sc.graph.W, dtype=np.float64).tobytes())
+    h.update(np.asarray(sc.graph.pinned, dtype=np.float64).tobytes())
+    h.update(sc.name.encode())
+    return h.hexdigest()[:16]
+
+
+@pytest.mark.parametrize(("n", "seed", "kwargs", "expected"), _RECORDED)
+def test_draws_equal_the_recorded_ones(n, seed, kwargs, expected):
+    assert _fingerprint(random_scenario(n, seed, **kwargs)) == expected
+
+
+def test_the_recorded_failure_is_unchanged():
+    msg = (
+        "random_scenario: no draw of 50 (field 'max_attempts') keeps the initial outputs "
+        "within beta0_limit = 0.16 of the output constraint (best max |beta(0)| / h = 0.178) "
+        "for n_agents = 30, leader_links = 5; raise 'leader_links' (sum_i b_i d_i = N, so each "
+        "leader link carries about N / leader_links = 6 agents), 'beta0_limit' or 'max_attempts'"
+    )
+    with pytest.raises(ValueError) as info:
+        random_scenario(30, 0, beta0_limit=0.16, max_attempts=50)
+    assert str(info.value) == msg
+
+
+def _count_graphs(monkeypatch) -> list[int]:
+    import flexmas_env.generator as gen
+
+    built = [0]
+    real = gen.SignedDigraph
+
+    def counting(*args, **kwargs):
+        built[0] += 1
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(gen, "SignedDigraph", counting)
+    return built
+
+
+def test_rejected_draws_build_no_dense_graph(monkeypatch):
+    # 41 draws (recorded above): the rejection test is sparse, only the kept draw is
+    # built as a SignedDigraph (dense O(N^3) checks); it was built for every draw
+    built = _count_graphs(monkeypatch)
+    sc = random_scenario(60, 1, beta0_limit=0.25)
+    assert _fingerprint(sc) == "d5c4d3488826b3bc" and built[0] == 1
+    built[0] = 0
+    with pytest.raises(ValueError, match="no draw of 50"):
+        random_scenario(30, 0, beta0_limit=0.16, max_attempts=50)
+    assert built[0] == 0
+
+
+def test_large_networks_are_drawn_quickly():
+    import time
+
+    # n = 1600 took 103 s (100 dense draws of O(N^3)); the draws are now O(N^2) coin flips
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match="no draw of 20"):
+        random_scenario(3000, 0, max_attempts=20)
+    assert time.perf_counter() - t0 < 30.0
+
+
+@pytest.mark.parametrize("case", [_RECORDED[k] for k in (4, 16, 20, 22)])
+def test_the_dense_decision_near_the_limit_gives_the_same_draws(monkeypatch, case):
+    import flexmas_env.generator as gen
+
+    monkeypatch.setattr(gen, "_RATIO_TIE", math.inf)  # every draw decided the dense way
+    n, seed, kwargs, expected = case
+    assert _fingerprint(random_scenario(n, seed, **kwargs)) == expected
+
+
+def test_the_sparse_ratio_equals_the_dense_one():
+    import flexmas_env.generator as gen
+
+    rng = np.random.default_rng(4)
+    base = paper_scenario()
+    h = np.minimum(np.asarray(base.h_lo), np.asarray(base.h_hi))
+    for n in (1, 2, 7, 40):
+        draw = gen._draw(n, rng, min(1.0, 2.0 / max(n - 1, 1)), 0.5, max(1, n // 6))
+        lengths = rng.uniform(0.5, 1.5, n)
+        dense = np.max(np.abs(gen._initial_beta(gen._graph(draw), lengths, 0.5)) / h)
+        sparse = gen._initial_ratio_sparse(draw, lengths, 0.5, h)
+        assert sparse == pytest.approx(dense, rel=1e-12)
