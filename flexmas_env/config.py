@@ -84,9 +84,16 @@ def _check_float(name: str, value: object, allowed: str, unit: str = "") -> floa
 
 
 def check_seed(seed: object) -> int | None:
-    """``None`` or an integer ``>= 0`` (not a bool, not a float); the project's own message."""
+    """``None`` or an integer ``>= 0`` (not a bool, not a float); the project's own message.
+
+    A 0-d numpy array counts as its scalar (``np.array(3)`` is the seed 3).
+    """
     if seed is None:
         return None
+    if isinstance(seed, np.ndarray) and seed.ndim == 0:
+        if _is_integer(seed[()]) and seed[()] >= 0:
+            return int(seed[()])
+        raise _fail(f"seed must be None or an integer >= 0, got {seed!r}")
     if not _is_integer(seed) or seed < 0:
         raise _fail(f"seed must be None or an integer >= 0, got {seed!r}")
     return int(seed)

@@ -34,11 +34,17 @@ gives a sentence on a copy's last termination.
 
 Autoreset
 ---------
-As ``gymnasium.vector.AutoresetMode``:
+As ``gymnasium.vector.AutoresetMode``; ``autoreset_mode`` takes the enum
+(``AutoresetMode.NEXT_STEP``, ``AutoresetMode.SAME_STEP``) or a string
+(``"next_step"``/``"NextStep"``, ``"same_step"``/``"SameStep"``); ``DISABLED`` is
+refused. ``venv.autoreset_mode`` is the string (``"next_step"`` or ``"same_step"``),
+``venv.metadata["autoreset_mode"]`` the enum (what Gymnasium's wrappers, e.g.
+``RecordEpisodeStatistics``, read).
 
 * ``"next_step"`` (default): a copy that ended keeps its last observation; the
-  next ``step`` restarts it instead of stepping it (its action is ignored, its
-  reward 0, its flags False, its infos the reset infos).
+  next ``step`` restarts it instead of stepping it (its action is ignored whatever
+  its values, NaN included, its reward 0, its flags False, its infos the reset infos).
+  Every other copy's action must be finite (NaN and inf are refused).
 * ``"same_step"``: a copy that ends restarts in the same call; the returned
   observation is the new episode's first, and the ending's observation and infos
   come in ``infos["final_observation"][agent] (B, D)`` and ``infos["final_info"]``
@@ -46,30 +52,106 @@ As ``gymnasium.vector.AutoresetMode``:
   ``infos["_final_info"]`` ``(B,)`` bool (numeric arrays, not Gymnasium's
   object arrays of None).
 
-Seeding: ``reset(seed=s)`` seeds copy ``k`` with ``s + k``; ``reset(seed=[s0, s1, ...])``
-gives each copy its own; copy ``k`` then plays exactly the episodes of
+Seeding: ``reset(seed=s)`` seeds copy ``k`` with ``s + k`` (``s`` an integer, a numpy
+integer or a 0-d integer array); ``reset(seed=[s0, s1, ...])`` gives each copy its
+own; copy ``k`` then plays exactly the episodes of
 ``parallel_env(...).reset(seed=s + k)`` (each copy continues its own generator on
-autoreset). Every keyword argument of :func:`flexmas_env.parallel_env` is accepted.
+autoreset). Every keyword argument of :func:`flexmas_env.parallel_env` is accepted
+(another is refused, naming it and listing the allowed ones).
+
+The ``infos`` arrays are the caller's: none is a view of the engine's state.
 """
 
 from __future__ import annotations
 
 import copy as _copy
+import inspect
 import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium
 import numpy as np
+from gymnasium.vector import AutoresetMode
 
 from flexmas_env.config import check_seed, make_config
 from flexmas_env.engine import INFO_KEYS, TERMINATION_REASONS, NetworkEngine
 from flexmas_env.flexmas_v0 import METADATA, _state_names_and_space
 
-__all__ = ["FlexMASVectorEnv", "vector_env", "AUTORESET_MODES"]
+__all__ = [
+    "FlexMASVectorEnv",
+    "vector_env",
+    "AUTORESET_MODES",
+    "check_autoreset_mode",
+    "check_num_envs",
+    "check_vector_options",
+]
 
-#: The autoreset modes (``gymnasium.vector.AutoresetMode`` values).
+#: The autoreset modes (the names of ``venv.autoreset_mode``).
 AUTORESET_MODES = ("next_step", "same_step")
+_ENUMS = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP}
+_NAMES = {
+    "next_step": "next_step",
+    "NextStep": "next_step",
+    AutoresetMode.NEXT_STEP: "next_step",
+    "same_step": "same_step",
+    "SameStep": "same_step",
+    AutoresetMode.SAME_STEP: "same_step",
+}
+#: The keyword arguments of ``vector_env`` beyond those of ``parallel_env``.
+_OWN_OPTIONS = ("num_envs", "autoreset_mode", "render_copy")
+_ENV_OPTIONS = tuple(inspect.signature(make_config).parameters)
+
+
+def check_autoreset_mode(value: object) -> str:
+    """``"next_step"`` or ``"same_step"`` from the enum or one of its spellings; else one line."""
+    try:
+        name = _NAMES.get(value)  # type: ignore[call-overload]
+    except TypeError:  # unhashable
+        name = None
+    if name is None:
+        raise ValueError(
+            "vector_env: autoreset_mode must be gymnasium.vector.AutoresetMode.NEXT_STEP or "
+            "SAME_STEP, or one of 'next_step', 'NextStep', 'same_step', 'SameStep' "
+            f"(DISABLED is not supported: a copy restarts on its own), got {value!r}"
+        )
+    return name
+
+
+def check_num_envs(value: object) -> int:
+    """``num_envs``: an integer >= 1 (not a bool, not a float)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"vector_env: num_envs must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def _check_render_copy(value: object, num_envs: int) -> int:
+    if (
+        isinstance(value, (bool, np.bool_))
+        or not isinstance(value, (int, np.integer))
+        or not 0 <= value < num_envs
+    ):
+        raise ValueError(
+            f"vector_env: render_copy must be an integer in [0, {num_envs}) (a copy), got {value!r}"
+        )
+    return int(value)
+
+
+def check_vector_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    """Check ``num_envs``, ``autoreset_mode`` and ``render_copy`` of ``options`` (those given).
+
+    Returns the checked values (``autoreset_mode`` as its name); the other keys are
+    left alone. Used by :func:`vector_env` and by
+    :func:`flexmas_env.plain.env_kwargs_from_data` (``vector=True``).
+    """
+    out: dict[str, Any] = {}
+    if "num_envs" in options:
+        out["num_envs"] = check_num_envs(options["num_envs"])
+    if "autoreset_mode" in options:
+        out["autoreset_mode"] = check_autoreset_mode(options["autoreset_mode"])
+    if "render_copy" in options:
+        out["render_copy"] = _check_render_copy(options["render_copy"], out.get("num_envs", 1))
+    return out
 
 
 class FlexMASVectorEnv:
@@ -79,35 +161,38 @@ class FlexMASVectorEnv:
     ----------
     num_envs : int
         ``B >= 1``.
-    autoreset_mode : {"next_step", "same_step"}
+    autoreset_mode : gymnasium.vector.AutoresetMode or str
+        ``NEXT_STEP`` (``"next_step"``, ``"NextStep"``) or ``SAME_STEP``
+        (``"same_step"``, ``"SameStep"``).
     render_copy : int
-        The copy :meth:`render` draws (settable).
+        The copy :meth:`render` draws, in ``[0, B)`` (settable).
     **kwargs
         Every keyword argument of :func:`flexmas_env.parallel_env`.
     """
 
-    metadata = {**METADATA, "autoreset_mode": "next_step"}
+    metadata = {**METADATA, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(
         self,
         num_envs: int = 1,
-        autoreset_mode: str = "next_step",
+        autoreset_mode: str | AutoresetMode = "next_step",
         render_copy: int = 0,
         **kwargs: Any,
     ) -> None:
-        if isinstance(autoreset_mode, str) is False or autoreset_mode not in AUTORESET_MODES:
-            mode = getattr(autoreset_mode, "value", autoreset_mode)  # a gymnasium AutoresetMode
-            if mode not in AUTORESET_MODES:
-                raise ValueError(
-                    f"vector_env: autoreset_mode must be one of {AUTORESET_MODES}, got "
-                    f"{autoreset_mode!r}"
-                )
-            autoreset_mode = mode
+        unknown = [k for k in kwargs if k not in _ENV_OPTIONS]
+        if unknown:
+            raise ValueError(
+                f"vector_env: unknown option(s) {unknown}; allowed: {list(_OWN_OPTIONS)} and "
+                f"the options of parallel_env {list(_ENV_OPTIONS)}"
+            )
+        num_envs = check_num_envs(num_envs)
+        autoreset_mode = check_autoreset_mode(autoreset_mode)
+        render_copy = _check_render_copy(render_copy, num_envs)
         self.config = make_config(**kwargs)
         self._engine = engine = NetworkEngine(self.config, num_envs)
         self.num_envs = B = engine.num_envs
         self.autoreset_mode = autoreset_mode
-        self.metadata = {**type(self).metadata, "autoreset_mode": autoreset_mode}
+        self.metadata = {**type(self).metadata, "autoreset_mode": _ENUMS[autoreset_mode]}
         self.render_mode = self.config.render_mode
         self.possible_agents = list(engine.agents)
         self.agents = list(engine.agents)
@@ -131,7 +216,7 @@ class FlexMASVectorEnv:
         )
         self._act_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(B, 4), dtype=np.float32)
         self.single_state_names, self.single_state_space = _state_names_and_space(engine)
-        self.render_copy = int(render_copy)
+        self._render_copy = render_copy
         self._needs_reset = np.zeros(B, dtype=bool)
         self._obs = None
         self._renderer = None
@@ -159,6 +244,15 @@ class FlexMASVectorEnv:
     @property
     def horizon(self) -> float:
         return self._engine.horizon
+
+    @property
+    def render_copy(self) -> int:
+        """The copy :meth:`render` draws, in ``[0, num_envs)``."""
+        return self._render_copy
+
+    @render_copy.setter
+    def render_copy(self, value: int) -> None:
+        self._render_copy = _check_render_copy(value, self.num_envs)
 
     @property
     def trigger_counts(self) -> np.ndarray:
@@ -209,7 +303,7 @@ class FlexMASVectorEnv:
         B = self.num_envs
         if seed is None:
             return [None] * B
-        if isinstance(seed, (list, tuple, np.ndarray)):
+        if isinstance(seed, (list, tuple)) or (isinstance(seed, np.ndarray) and seed.ndim):
             if len(seed) != B:
                 raise ValueError(
                     f"vector_env: seed must hold {B} entries (one per copy), got {len(seed)}"
@@ -246,7 +340,15 @@ class FlexMASVectorEnv:
             raise RuntimeError("vector_env: call reset() before step()")
         eng = self._engine
         pending = self._needs_reset
+        if self.autoreset_mode == "next_step" and pending.any():
+            A = np.asarray(actions)
+            if A.shape == (self.num_envs, self.n_agents, 4) and A.dtype.kind in "fiu":
+                # the copies restarted below: their actions are ignored, whatever their values
+                A = A.astype(np.float64, copy=True)
+                A[pending] = 0.0
+                actions = A
         obs, rew, term, trunc, infos = eng.step(actions)
+        infos["triggered"] = infos["triggered"].copy()  # the engine keeps it (render draws it)
         if self.autoreset_mode == "next_step":
             if pending.any():  # restart the copies that ended at the previous step
                 robs, rinfo = eng.reset(None, mask=pending)
@@ -339,8 +441,6 @@ class FlexMASVectorEnv:
             )
             return None
         b = self.render_copy
-        if not 0 <= b < self.num_envs:
-            raise ValueError(f"vector_env: render_copy must be in [0, {self.num_envs}), got {b}")
         eng = self._engine
         if self._renderer is None:
             from flexmas_env.render import BeamRenderer
@@ -367,7 +467,7 @@ class FlexMASVectorEnv:
 
 
 def vector_env(
-    num_envs: int = 1, autoreset_mode: str = "next_step", **kwargs: Any
+    num_envs: int = 1, autoreset_mode: str | AutoresetMode = "next_step", **kwargs: Any
 ) -> FlexMASVectorEnv:
     """``num_envs`` copies of ``flexmas_v0`` in one batched engine (module docstring)."""
     return FlexMASVectorEnv(num_envs=num_envs, autoreset_mode=autoreset_mode, **kwargs)

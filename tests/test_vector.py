@@ -6,6 +6,7 @@ import copy
 import dataclasses
 import pickle
 
+import gymnasium
 import numpy as np
 import pytest
 
@@ -177,3 +178,174 @@ def test_render_draws_one_copy():
     img = v.render()
     assert img.ndim == 3 and img.dtype == np.uint8
     v.close()
+
+
+# ====================================================== issue 15: autoreset modes, options
+@pytest.mark.parametrize(
+    ("given", "name"),
+    [
+        ("next_step", "next_step"),
+        ("NextStep", "next_step"),
+        ("same_step", "same_step"),
+        ("SameStep", "same_step"),
+        (gymnasium.vector.AutoresetMode.NEXT_STEP, "next_step"),
+        (gymnasium.vector.AutoresetMode.SAME_STEP, "same_step"),
+    ],
+)
+def test_autoreset_mode_takes_gymnasiums_enum_and_its_spellings(given, name):
+    v = flexmas_env.vector_env(2, autoreset_mode=given, max_cycles=2)
+    assert v.autoreset_mode == name
+    enum = {"next_step": "NEXT_STEP", "same_step": "SAME_STEP"}[name]
+    assert v.metadata["autoreset_mode"] is getattr(gymnasium.vector.AutoresetMode, enum)
+    v.reset(seed=0)
+    for _ in range(3):
+        _, _, term, trunc, infos = v.step_arrays(np.zeros((2, 6, 4)))
+    assert ("final_observation" in infos) == (name == "same_step")
+    assert pickle.loads(pickle.dumps(v)).metadata["autoreset_mode"] is v.metadata["autoreset_mode"]
+
+
+@pytest.mark.parametrize("bad", [gymnasium.vector.AutoresetMode.DISABLED, "disabled", "x", 1, [1]])
+def test_other_autoreset_modes_are_refused_in_one_line(bad):
+    with pytest.raises(ValueError, match=r"^vector_env: autoreset_mode must be") as info:
+        flexmas_env.vector_env(2, autoreset_mode=bad)
+    assert "\n" not in str(info.value) and "DISABLED is not supported" in str(info.value)
+
+
+class _AgentOneVectorEnv(gymnasium.vector.VectorEnv):
+    """A third-party style adapter: agent 1's view, the metadata copied from the env."""
+
+    def __init__(self, venv):
+        self.venv = venv
+        self.num_envs = venv.num_envs
+        self.metadata = dict(venv.metadata)
+        a = venv.possible_agents[0]
+        self.single_observation_space = venv.single_observation_space(a)
+        self.single_action_space = venv.single_action_space(a)
+        self.observation_space = venv.observation_space(a)
+        self.action_space = venv.action_space(a)
+
+    def reset(self, *, seed=None, options=None):
+        obs, infos = self.venv.reset_arrays(seed=seed)
+        return obs[:, 0], {}
+
+    def step(self, actions):
+        A = np.repeat(np.asarray(actions)[:, None, :], self.venv.n_agents, axis=1)
+        obs, rew, term, trunc, _ = self.venv.step_arrays(A)
+        return obs[:, 0], rew[:, 0], term, trunc, {}
+
+
+@pytest.mark.parametrize("mode", ["next_step", "same_step"])
+def test_gymnasiums_record_episode_statistics_reads_the_copied_metadata(mode):
+    from gymnasium.wrappers.vector import RecordEpisodeStatistics
+
+    venv = flexmas_env.vector_env(2, autoreset_mode=mode, max_cycles=3)
+    env = RecordEpisodeStatistics(_AgentOneVectorEnv(venv))
+    env.reset(seed=0)
+    episodes = []
+    for _ in range(8):
+        _, _, _, _, infos = env.step(np.zeros((2, 4), np.float32))
+        if "episode" in infos:
+            episodes.extend(infos["episode"]["l"][infos["_episode"]].tolist())
+    # 8 steps: episodes of 3 steps end at steps 3, 6 (same_step) or 3, 7 (next_step)
+    assert episodes == [3, 3, 3, 3]
+
+
+def test_actions_of_restarting_copies_are_ignored_whatever_their_values():
+    v = flexmas_env.vector_env(3, max_cycles=2)  # next_step: copy restarted on step 3
+    twin = flexmas_env.vector_env(3, max_cycles=2)
+    v.reset(seed=0)
+    twin.reset(seed=0)
+    A = np.full((3, 6, 4), 0.5)
+    for _ in range(2):
+        v.step_arrays(A)
+        twin.step_arrays(A)
+    bad = A.copy()
+    bad[0] = np.nan
+    bad[1] = np.inf
+    bad[2, 3] = -np.inf
+    got = v.step_arrays(bad)  # all three copies restart: every action is ignored
+    want = twin.step_arrays(np.zeros((3, 6, 4)))
+    for x, y in zip(got[:4], want[:4], strict=True):
+        np.testing.assert_array_equal(x, y)
+    # the next step uses every copy's action: NaN and inf are refused, naming the copy
+    for value in (np.nan, np.inf, -np.inf):
+        bad = A.copy()
+        bad[1, 2, 0] = value
+        with pytest.raises(ValueError, match=r"^flexmas_v0: copy 1, manipulator_3: .*finite"):
+            v.step_arrays(bad)
+        with pytest.raises(ValueError, match=r"^flexmas_v0: copy 1, manipulator_3: .*finite"):
+            v.step({a: bad[:, i] for i, a in enumerate(v.possible_agents)})
+
+
+@pytest.mark.parametrize("mode", ["next_step", "same_step"])
+def test_inf_actions_are_refused_not_clipped(mode):
+    v = flexmas_env.vector_env(2, autoreset_mode=mode)
+    v.reset(seed=0)
+    A = np.zeros((2, 6, 4))
+    A[1, 0, 1] = np.inf
+    with pytest.raises(ValueError, match=r"^flexmas_v0: copy 1, manipulator_1: .*finite"):
+        v.step_arrays(A)
+    with pytest.raises(ValueError, match=r"^flexmas_v0: copy 1, manipulator_1: .*finite"):
+        v.step({a: A[:, i] for i, a in enumerate(v.possible_agents)})
+    assert np.all(v.times == 0.0)
+
+
+def test_infos_are_not_views_of_the_engine_state():
+    v = flexmas_env.vector_env(2, render_mode="rgb_array", horizon=0.01)
+    v.reset(seed=0)
+    A = np.zeros((2, 6, 4))
+    A[..., 2:] = 1.0  # every agent transmits
+    _, _, _, _, infos = v.step_arrays(A)
+    before = v.engine.last_triggered.copy()
+    assert before.all()
+    img = v.render()
+    for key in INFO_KEYS:
+        infos[key][...] = 0
+    np.testing.assert_array_equal(v.engine.last_triggered, before)
+    np.testing.assert_array_equal(v.render(), img)  # what render draws is unchanged
+    v.close()
+
+
+def test_a_0d_array_seed_is_a_seed():
+    v = flexmas_env.vector_env(2, init_angle=0.2)
+    o1, _ = v.reset_arrays(seed=np.array(3))
+    o2, _ = v.reset_arrays(seed=3)
+    np.testing.assert_array_equal(o1, o2)
+    e = flexmas_env.parallel_env(init_angle=0.2)
+    s1, _ = e.reset(seed=np.array(4))
+    s2, _ = e.reset(seed=4)
+    assert all(np.array_equal(s1[a], s2[a]) for a in s1)
+    for bad in (np.array(3.0), np.array(True), np.array(-1)):
+        with pytest.raises(ValueError, match=r"^flexmas_v0: seed must be None or an integer"):
+            v.reset(seed=bad)
+        with pytest.raises(ValueError, match=r"^flexmas_v0: seed must be None or an integer"):
+            e.reset(seed=bad)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"render_copy": "x"}, r"render_copy must be an integer in \[0, 2\)"),
+        ({"render_copy": 2}, r"render_copy must be an integer in \[0, 2\)"),
+        ({"render_copy": True}, r"render_copy must be an integer in \[0, 2\)"),
+        ({"render_copy": 1.0}, r"render_copy must be an integer in \[0, 2\)"),
+        ({"bogus": 1}, r"unknown option\(s\) \['bogus'\]; allowed: .*'render_copy'.*'horizon'"),
+        ({"num_envs": 0}, r"num_envs must be an integer >= 1, got 0"),
+        ({"num_envs": "2"}, r"num_envs must be an integer >= 1, got '2'"),
+        ({"num_envs": 2.0}, r"num_envs must be an integer >= 1, got 2.0"),
+    ],
+)
+def test_bad_vector_options_are_refused_in_one_line(kwargs, match):
+    with pytest.raises(ValueError, match=r"^vector_env: " + match) as info:
+        flexmas_env.vector_env(**{"num_envs": 2, **kwargs})
+    assert "\n" not in str(info.value) and "make_config" not in str(info.value)
+
+
+def test_render_copy_is_checked_when_set():
+    v = flexmas_env.vector_env(2, render_copy=1)
+    assert v.render_copy == 1
+    v.render_copy = np.int64(0)
+    assert v.render_copy == 0 and type(v.render_copy) is int
+    with pytest.raises(ValueError, match=r"^vector_env: render_copy must be an integer in"):
+        v.render_copy = "1"
+    assert v.render_copy == 0
