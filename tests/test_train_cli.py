@@ -366,12 +366,83 @@ def test_existing_folder_is_refused_without_force(ppo_run, tmp_path, capsys):
     other.mkdir()
     (other / "notes.txt").write_text("mine")
     assert main(args_for(tiny_config(tmp_path), other, "ppo", "full", "--force")) == 2
-    assert "not a run folder" in one_line_error(capsys)
+    assert "not a flexmas-train run folder" in one_line_error(capsys)
     assert (other / "notes.txt").read_text() == "mine"
     argv += ["--force", "--timesteps", "96", "--eval-every", "0", "--set", "final_eval.seeds=[]"]
     assert main(argv) == 0  # --force replaces the previous run
     assert json.loads((run / "config.json").read_text())["mode"] == "full"
     assert not (run / "evaluation.json").exists()
+
+
+def test_force_never_clears_a_folder_flexmas_train_did_not_mark(tmp_path, capsys):
+    """A project folder that merely holds a config.json (or a run_state.json) is not a
+    run: --force refuses it, one line, and every file stays."""
+    for name in ("config.json", "run_state.json"):
+        proj = tmp_path / f"project_{name}"
+        (proj / "src").mkdir(parents=True)
+        (proj / "src" / "main.py").write_text("print('mine')\n")
+        (proj / name).write_text("{}\n")
+        before = sorted(p.relative_to(proj) for p in proj.rglob("*"))
+        argv = args_for(tiny_config(tmp_path), proj, "ppo", "full", "--force")
+        assert main(argv) == 2
+        err = one_line_error(capsys)
+        assert "flexmas_run.json" in err and "--force clears only" in err, err
+        assert sorted(p.relative_to(proj) for p in proj.rglob("*")) == before
+        assert (proj / "src" / "main.py").read_text() == "print('mine')\n"
+
+
+def test_force_clears_only_what_a_run_writes(ppo_run, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(ppo_run, run)
+    marker = json.loads((run / "flexmas_run.json").read_text())
+    assert (marker["format"], marker["version"], marker["package"]) == (
+        "flexmas-train-run",
+        1,
+        "flexmas_env",
+    )
+    (run / "notes.txt").write_text("mine")
+    (run / "data").mkdir()
+    (run / "data" / "x.csv").write_text("1\n")
+    (run / ".model.tmp.zip").write_bytes(b"partial")  # a write cut short
+    argv = args_for(tiny_config(tmp_path), run, "ppo", "full", "--force")
+    argv += ["--timesteps", "96", "--eval-every", "0", "--set", "final_eval.seeds=[]"]
+    argv += ["--checkpoint-every", "0", "--set", "output.tensorboard=false"]
+    assert main(argv) == 0
+    assert (run / "notes.txt").read_text() == "mine"
+    assert (run / "data" / "x.csv").read_text() == "1\n"
+    for gone in ("evaluation.json", "best_model.zip", "evaluations.csv", "tb", ".model.tmp.zip"):
+        assert not (run / gone).exists(), gone
+    assert json.loads((run / "config.json").read_text())["mode"] == "full"
+    assert (run / "flexmas_run.json").is_file()
+
+
+def test_a_run_folder_without_the_marker_evaluates_and_resumes_but_is_not_forced(
+    ppo_run, tmp_path, capsys
+):
+    """The committed runs under results/learning/ predate the marker."""
+    import shutil
+
+    committed = sorted((ROOT / "results" / "learning").glob("*/config.json"))
+    assert committed and not any((c.parent / "flexmas_run.json").exists() for c in committed)
+    old = tmp_path / "old"
+    shutil.copytree(ppo_run, old)
+    (old / "flexmas_run.json").unlink()
+    mtime = (old / "model.zip").stat().st_mtime_ns
+    assert main(args_for(tiny_config(tmp_path), old, "ppo", "full", "--force")) == 2
+    err = one_line_error(capsys)
+    assert "older flexmas-train" in err and "flexmas_run.json" in err, err
+    assert (old / "model.zip").stat().st_mtime_ns == mtime
+    assert load_trained(old).mode == "trigger"
+    assert main(["--resume", "--out", str(old)]) == 0  # complete: nothing to do
+    assert not (old / "flexmas_run.json").exists()
+    # a marker of a newer format version is not cleared either
+    shutil.copytree(ppo_run, tmp_path / "newer")
+    marker = tmp_path / "newer" / "flexmas_run.json"
+    marker.write_text(json.dumps({**json.loads(marker.read_text()), "version": 99}))
+    assert main(args_for(tiny_config(tmp_path), tmp_path / "newer", "ppo", "full", "--force")) == 2
+    assert "version 99" in one_line_error(capsys)
 
 
 @pytest.mark.parametrize(

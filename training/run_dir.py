@@ -17,16 +17,27 @@ Layout (``DIR`` is ``--out``)::
     DIR/checkpoints/step_<agent-steps>_model.zip and step_<agent-steps>_vecnormalize.npz
     DIR/checkpoints/latest.json  the newest complete checkpoint (written last)
     DIR/checkpoints/replay_buffer.npz   SAC: the replay buffer of the newest checkpoint
+    DIR/flexmas_run.json         the marker: this folder was made by flexmas-train
+                                 (``{"format": "flexmas-train-run", "version": 1,
+                                 "package": "flexmas_env", ...}``)
 
 Every file is written to a temporary name and renamed into place, so a file that
 exists is complete; a checkpoint is listed in ``latest.json`` only once its model
-and statistics are on disk.
+and statistics are on disk. Files get the modes of ``open()`` under the umask
+(``0644`` under the usual ``022``), all of them alike.
+
+``--force`` replaces only a folder that holds the marker, and removes only the
+names above (and ``--backend rllib``'s ``checkpoint/`` and ``progress.json``, and
+the temporaries of interrupted writes); anything else in the folder stays. A run
+folder without the marker (one of an older flexmas-train, such as those under
+``results/learning/``) is still evaluated and resumed, but ``--force`` refuses it.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import fnmatch
 import json
 import os
 import shutil
@@ -38,11 +49,43 @@ import numpy as np
 
 from training.normalize import save_stats, stats_path
 
-__all__ = ["RunDir", "RunDirError", "STATE_NAME"]
+__all__ = ["RunDir", "RunDirError", "STATE_NAME", "MARKER_NAME", "MARKER_FORMAT", "MARKER_VERSION"]
 
 STATE_NAME = "run_state.json"
-#: Files whose presence marks a folder as a run folder (``--force`` clears only those).
-_RUN_MARKERS = ("config.json", STATE_NAME)
+#: The marker file: only flexmas-train writes it, when it starts a run in a folder.
+MARKER_NAME = "flexmas_run.json"
+MARKER_FORMAT = "flexmas-train-run"
+#: The newest marker version this code reads (a newer one is refused by ``--force``).
+MARKER_VERSION = 1
+#: Files whose presence makes a folder a run (one of any version; ``--resume`` needs
+#: ``config.json``).
+_RUN_FILES = ("config.json", STATE_NAME)
+#: What a run writes at the top of its folder: ``--force`` removes these and nothing else.
+_OWNED_FILES = (
+    MARKER_NAME,
+    "config.json",
+    STATE_NAME,
+    "model.zip",
+    "vecnormalize.npz",
+    "best_model.zip",
+    "best_vecnormalize.npz",
+    "evaluation.json",
+    "progress.csv",
+    "evaluations.csv",
+    "learning_curve.png",
+    "progress.json",  # --backend rllib
+)
+_OWNED_FOLDERS = ("tb", "checkpoints", "checkpoint")  # checkpoint/: --backend rllib
+#: The temporaries of writes that were cut short (write_json, save_model, save_stats,
+#: plot_learning_curve, truncate_csv, the write probe).
+_OWNED_TEMPORARIES = (
+    ".*.tmp",
+    ".*.tmp.zip",
+    ".*.tmp.png",
+    "*.npz.tmp.npz",
+    "*.csv.tmp",
+    ".write-test-*",
+)
 
 
 class RunDirError(ValueError):
@@ -53,10 +96,22 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
+def _file_mode() -> int:
+    """The mode ``open()`` gives a new file: ``0o666`` under the process's umask."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def write_json(path: Path, doc: Any) -> None:
-    """Write JSON atomically (a temporary file in the same folder, renamed)."""
+    """Write JSON atomically (a temporary file in the same folder, renamed).
+
+    The file gets the mode of an ordinary ``open()`` (``mkstemp``'s ``0600`` would
+    make the JSON files of a run private and its other files not).
+    """
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, _file_mode())
         with os.fdopen(fd, "w") as fh:
             json.dump(doc, fh, indent=2, allow_nan=False)
             fh.write("\n")
@@ -128,17 +183,88 @@ class RunDir:
     def replay_buffer(self) -> Path:
         return self.checkpoints / "replay_buffer.npz"
 
+    @property
+    def marker(self) -> Path:
+        return self.path / MARKER_NAME
+
     # ----------------------------------------------------------------- checks
     def is_run(self) -> bool:
-        return any((self.path / m).exists() for m in _RUN_MARKERS)
+        """A run folder of any flexmas-train (marked or not): ``config.json`` or the state."""
+        return any((self.path / m).exists() for m in _RUN_FILES)
+
+    def marker_problem(self) -> str | None:
+        """None if the folder holds a valid marker, else why not (a phrase)."""
+        m = self.marker
+        if not m.is_file() or m.is_symlink():
+            return f"no {MARKER_NAME} marker"
+        try:
+            doc = json.loads(m.read_text())
+        except (OSError, UnicodeDecodeError, ValueError):
+            return f"{MARKER_NAME} is not a flexmas-train marker"
+        if (
+            not isinstance(doc, dict)
+            or doc.get("format") != MARKER_FORMAT
+            or doc.get("package") != "flexmas_env"
+        ):
+            return f"{MARKER_NAME} is not a flexmas-train marker"
+        version = doc.get("version")
+        if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+            return f"{MARKER_NAME} has no valid version"
+        if version > MARKER_VERSION:
+            return (
+                f"{MARKER_NAME} version {version} is newer than this flexmas-train knows "
+                f"({MARKER_VERSION})"
+            )
+        return None
+
+    def is_marked(self) -> bool:
+        """The folder holds a valid marker: flexmas-train made it (``--force`` may clear it)."""
+        return self.marker_problem() is None
+
+    def write_marker(self) -> None:
+        from importlib import metadata
+
+        try:
+            version = metadata.version("flexmas_env")
+        except metadata.PackageNotFoundError:  # pragma: no cover - a source tree
+            version = None
+        write_json(
+            self.marker,
+            {
+                "format": MARKER_FORMAT,
+                "version": MARKER_VERSION,
+                "package": "flexmas_env",
+                "package_version": version,
+                "written_by": "flexmas-train",
+                "created_at": _now(),
+            },
+        )
+
+    def _owned(self, child: Path) -> bool:
+        name = child.name
+        if name in _OWNED_FILES or name in _OWNED_FOLDERS:
+            return True
+        return any(fnmatch.fnmatchcase(name, pat) for pat in _OWNED_TEMPORARIES)
+
+    def clear(self) -> list[str]:
+        """Remove what a run writes (module docstring) and nothing else; the names kept."""
+        kept = []
+        for child in sorted(self.path.iterdir()):
+            if not self._owned(child):
+                kept.append(child.name)
+            elif child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
+        return kept
 
     def prepare(self, force: bool = False, resume: bool = False) -> None:
         """Create the folder (or check the existing one) and prove it writable.
 
-        A new or empty folder is used as it is. An existing non-empty folder is
-        refused unless ``resume`` (it must be a run folder) or ``force`` (it must be
-        a run folder, which is then cleared); a non-empty folder that is not a run
-        is never cleared.
+        A new or empty folder is used as it is (and marked). An existing non-empty
+        folder is refused unless ``resume`` (it must be a run folder: marked or not)
+        or ``force`` (it must hold flexmas-train's marker; what a run writes is then
+        removed, anything else stays); a folder without the marker is never cleared.
 
         Raises
         ------
@@ -146,6 +272,8 @@ class RunDir:
             One line naming the folder.
         """
         p = self.path
+        self.created = False
+        self.marked = False
         if p.exists() and not p.is_dir():
             raise RunDirError(f"--out {p}: exists and is not a folder")
         busy = p.is_dir() and any(p.iterdir())
@@ -158,16 +286,18 @@ class RunDir:
                     f"--out {p}: the folder exists and is not empty; pass --force to replace "
                     "the run in it, --resume to continue it, or choose another folder"
                 )
-            if not self.is_run():
-                raise RunDirError(
-                    f"--out {p}: not a run folder (no config.json); --force clears only run "
-                    "folders, choose an empty or new folder"
+            problem = self.marker_problem()
+            if problem is not None:
+                what = (
+                    "a run folder of an older flexmas-train"
+                    if self.is_run()
+                    else "not a flexmas-train run folder"
                 )
-            for child in p.iterdir():
-                if child.is_dir() and not child.is_symlink():
-                    shutil.rmtree(child)
-                else:
-                    child.unlink()
+                raise RunDirError(
+                    f"--out {p}: {what} ({problem}); --force clears only folders "
+                    "flexmas-train marked: remove it yourself or choose another folder"
+                )
+            self.clear()
         self.created = not p.exists()
         try:
             p.mkdir(parents=True, exist_ok=True)
@@ -175,11 +305,20 @@ class RunDir:
             os.write(fd, b"ok")
             os.close(fd)
             os.unlink(probe)
+            if not resume:
+                self.write_marker()
+                self.marked = True
         except OSError as exc:
             raise RunDirError(f"--out {p}: not writable: {exc.strerror or exc}") from None
 
     def discard_if_empty(self) -> None:
-        """Remove the folder again if :meth:`prepare` created it and nothing was written."""
+        """Undo :meth:`prepare` when nothing else was written: the marker, and the folder
+        if :meth:`prepare` created it."""
+        if getattr(self, "marked", False):
+            others = [c for c in self.path.iterdir() if c.name != MARKER_NAME]
+            if not others:
+                with contextlib.suppress(OSError):
+                    self.marker.unlink()
         if getattr(self, "created", False):
             with contextlib.suppress(OSError):
                 self.path.rmdir()

@@ -39,11 +39,13 @@ evaluation callback's best, ``eval.every > 0``) and ``evaluation.json`` (the fin
 policy on the held-out ``final_eval.seeds`` with the episode metrics of
 ``flexmas-eval``). :func:`training.policy.load_trained` loads a run for evaluation.
 
-Reliability: ``--out`` is created and proven writable before anything is built;
-an existing non-empty folder is refused (``--force`` replaces a previous run,
-``--resume`` continues it). SIGINT, SIGTERM and SIGHUP stop training at the next
-env step, save a checkpoint and the state, draw the curve and exit ``128 +
-signal`` (a second signal stops at once); ``--resume`` then continues from the
+Reliability: ``--out`` is created and proven writable before anything is built,
+and marked as a run folder (``flexmas_run.json``); an existing non-empty folder is
+refused (``--force`` replaces a previous run: only in a folder holding that marker,
+and only what a run writes is removed; ``--resume`` continues a run, marked or
+not). SIGINT, SIGTERM and SIGHUP stop training at the next env step, save a
+checkpoint and the state, draw the curve and exit ``128 + signal`` (a second
+signal stops at once); ``--resume`` then continues from the
 newest checkpoint to the same total budget (and, if only the final evaluation was
 missing, runs just that).
 
@@ -339,8 +341,8 @@ def run(
     torch.set_num_threads(1)
     say = log if log is not None else (lambda *a: None)
     rd = RunDir(out)
-    rd.prepare(force=force, resume=resume)
     _check_features(cfg)
+    rd.prepare(force=force, resume=resume)
     state = rd.read_state() if resume else {}
     total = int(cfg["total_timesteps"])
     title = f"{cfg['algo'].upper()} / {cfg['mode']} ({rd.path.name})"
