@@ -50,6 +50,19 @@ Either way every agent has the single env's spaces, so one shared module
 (``policy_mapping_fn`` to a single module id) serves both, and a policy trained
 on one acts on the other. Never rely on the order of ``agents``: RLlib's
 PettingZoo wrapper builds it from a set.
+
+Endings (RLlib's ``MultiAgentEnv`` contract)
+--------------------------------------------
+An agent that ends (``terminated`` or ``truncated``) gets its last observation,
+reward and flags in the step that ends it, and nothing after; ``"__all__"`` marks
+the end of the RLlib episode. ``agents`` lists the agents of the dicts the last
+``reset``/``step`` returned, those that ended in that step included: RLlib's env
+check (``check_multiagent_environments``, run by ``build_algo()``) refuses a step
+whose dicts name an agent missing from ``agents``, so an adapter that empties
+``agents`` in the step that ends it (as PettingZoo's ``ParallelEnv`` does) fails it
+whenever the episode ends on the check's single step. An ended agent leaves
+``agents`` with the next step; after the last step ``agents`` keeps the agents
+that ended in it until :meth:`reset`, and another ``step`` raises ``RuntimeError``.
 """
 
 from __future__ import annotations
@@ -147,11 +160,13 @@ class _PettingZooEnv(ParallelPettingZooEnv):
         return obs, {}
 
     def step(self, action_dict):
+        # par_env.step raises RuntimeError after the end (its agents are empty then)
         obs, rew, term, trunc, _ = self.par_env.step(action_dict)
+        # The agents of this step's dicts, the ended ones included (module docstring,
+        # "Endings"); par_env.agents is empty after the last step, ours is not.
+        self.agents = list(obs)
         term["__all__"] = all(term.values())
         trunc["__all__"] = all(trunc.values())
-        if term["__all__"] or trunc["__all__"]:
-            self.agents = []
         return obs, rew, term, trunc, {}
 
     def render(self):
@@ -163,10 +178,13 @@ class BatchedFlexMASEnv(MultiAgentEnv):
 
     Agent ``"manipulator_i#b"`` is agent ``i`` of copy ``b``; all copies start
     together at :meth:`reset` (copy ``b`` seeded ``seed + b``). A copy that
-    terminates (a violation) drops out: its agents send ``terminated`` once and are
-    absent until the next reset, while its slot in the engine runs on unread. The
-    RLlib episode ends when every copy has ended (all copies truncate together at
-    the horizon). Infos are empty.
+    terminates (a violation) drops out: its agents send ``terminated`` once, with
+    their last observation, and are absent from the dicts until the next reset,
+    while its slot in the engine runs on unread. ``agents`` keeps them for the step
+    that ends them and drops them with the next one (the module docstring's
+    "Endings": RLlib's env check needs it). The RLlib episode ends when every copy
+    has ended (all copies truncate together at the horizon); stepping it then
+    raises ``RuntimeError`` until :meth:`reset`. Infos are empty.
 
     Parameters
     ----------
@@ -192,7 +210,8 @@ class BatchedFlexMASEnv(MultiAgentEnv):
         act_space = venv.single_action_space(self.base_agents[0])
         self.observation_spaces = dict.fromkeys(self._flat_ids, obs_space)
         self.action_spaces = dict.fromkeys(self._flat_ids, act_space)
-        self._alive = np.ones(B, dtype=bool)
+        self._alive = np.ones(B, dtype=bool)  # copies whose agents act in the next step
+        self._listed = np.ones(B, dtype=bool)  # copies whose agents are in self.agents
         self._actions = np.zeros((B, N, 4))
         self._index = {aid: (b, i) for b, row in enumerate(self._ids) for i, aid in enumerate(row)}
 
@@ -213,10 +232,21 @@ class BatchedFlexMASEnv(MultiAgentEnv):
         obs, _ = self._venv.reset_arrays(seed=seed, options=options)
         obs = obs.copy()  # RLlib keeps the arrays: never hand out the engine's buffers
         self._alive[:] = True
-        self.agents = list(self._flat_ids)
+        self._set_agents(self._alive)
         return self._obs_dict(obs, self._alive), {}
 
+    def _set_agents(self, copies: np.ndarray) -> None:
+        """``agents``: the agents of the copies ``copies`` (B,), rebuilt only on a change."""
+        if not np.array_equal(copies, self._listed):
+            self.agents = [aid for b in np.flatnonzero(copies) for aid in self._ids[b]]
+            self._listed = copies.copy()
+
     def step(self, action_dict: Mapping[str, Any]):
+        live = self._alive
+        if not live.any():
+            raise RuntimeError(
+                "BatchedFlexMASEnv: step() after every copy has ended; call reset() first"
+            )
         A = self._actions
         A[:] = 0.0
         index = self._index
@@ -225,7 +255,6 @@ class BatchedFlexMASEnv(MultiAgentEnv):
             A[b, i] = act
         obs, rew, term, trunc, _ = self._venv.step_arrays(A)
         obs = obs.copy()
-        live = self._alive
         ended = (term | trunc) & live
         obs_d: dict[str, np.ndarray] = {}
         rew_d: dict[str, float] = {}
@@ -239,16 +268,15 @@ class BatchedFlexMASEnv(MultiAgentEnv):
                 rew_d[aid] = float(rb[i])
                 term_d[aid] = t
                 trunc_d[aid] = tr
+        # agents: those of this step's dicts, the copies ended now included (RLlib's env
+        # check); they leave it with the next step, when they are no longer in the dicts.
+        self._set_agents(live)
         self._alive = live = live & ~ended
         done = not live.any()
         # The episode ends with the last copy. Truncated when some copy truncated now (the
         # horizon: those agents bootstrap), else terminated; each agent keeps its own flags.
         trunc_d["__all__"] = done and bool((trunc & ended).any())
         term_d["__all__"] = done and not trunc_d["__all__"]
-        if done:
-            self.agents = []
-        elif ended.any():
-            self.agents = [aid for b in np.flatnonzero(live) for aid in self._ids[b]]
         return obs_d, rew_d, term_d, trunc_d, {}
 
     def render(self):

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
+
+import flexmas_env
 
 pytest.importorskip("ray")
 
@@ -109,6 +112,31 @@ def test_train_rllib_one_iteration_then_evaluate(ray_local, tmp_path, capsys):
     pol = json.loads((out / "metrics.json").read_text())["policies"][0]
     assert pol["model"]["framework"] == "rllib" and pol["sampling"]["frame_skip"] == 5
     assert pol["execution"]["mode"] == "batched"
+
+
+def test_train_rllib_when_every_episode_ends_on_its_first_step(ray_local, tmp_path, capsys):
+    """The default (batched) variant passes RLlib's env check (``build_algo()``) and trains
+    when a large ``init_angle`` ends every copy on the check's single step."""
+    cfg = tmp_path / "wide.toml"
+    cfg.write_text(TOML.replace("frame_skip = 5", "frame_skip = 5\ninit_angle = 4.0"))
+    # what RLlib's check does: reset with seed 42 (copies 42, 43), one step: both copies end
+    venv = flexmas_env.vector_env(num_envs=2, horizon=0.05, frame_skip=5, init_angle=4.0)
+    for a in (-1.0, 0.0, 1.0):  # whatever the check's sampled actions
+        venv.reset_arrays(seed=42)
+        assert venv.step_arrays(np.full((2, 6, 4), a))[2].all()
+    run = tmp_path / "run"
+    code = train.main(["--backend", "rllib", "--config", str(cfg), "--out", str(run)])
+    assert code == 0, capsys.readouterr().err
+    record = json.loads((run / "config.json").read_text())
+    assert record["config"]["env"] == {
+        "horizon": 0.05,
+        "frame_skip": 5,
+        "init_angle": 4.0,
+        "variant": "batched",
+        "num_copies": 2,
+    }
+    ev = json.loads((run / "evaluation.json").read_text())
+    assert ev["seeds"] == [1000, 1001] and len(ev["episodes"]) == 2
 
 
 def test_rllib_policy_folder_checked(tmp_path, capsys):

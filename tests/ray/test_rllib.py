@@ -26,6 +26,20 @@ from training.rllib_train import (  # noqa: E402
 
 TINY = {"horizon": 0.05, "frame_skip": 5}
 PLAIN = {"scenario": {"generator": "random", "n_agents": 4, "seed": 2}, "horizon": 0.05}
+#: |beta| < 1: every copy terminates on its first step (tests/ray/tight.py).
+TIGHT = {"scenario": {"factory": "tests.ray.tight:scenario"}, "horizon": 0.05}
+#: |beta| < 4 from +-0.1 rad: of 4 copies reset with seed 42 (RLlib's check), copy 2 alone
+#: terminates on the first step.
+MIXED = {
+    "scenario": {"factory": "tests.ray.tight:scenario", "kwargs": {"h": 4.0}},
+    "init_angle": 0.1,
+    "horizon": 0.05,
+    "frame_skip": 10,  # 5 steps to the horizon
+    "variant": "batched",
+    "num_copies": 4,
+}
+#: One step to the horizon (frame_skip 10 at dt 1 ms): every copy truncates on it.
+ONE_STEP = {"horizon": 0.01, "frame_skip": 10}
 
 
 def test_registered_env_from_plain_data_passes_parallel_api_test():
@@ -53,6 +67,44 @@ def test_rllib_env_checker_accepts_both_variants():
     check_multiagent_environments(env_creator({**TINY, "variant": "batched", "num_copies": 2}))
 
 
+BATCHED2 = {"variant": "batched", "num_copies": 2}
+
+
+@pytest.mark.parametrize(
+    "cfg, ended, how",
+    [
+        (TIGHT, {0}, "terminated"),
+        (ONE_STEP, {0}, "truncated"),
+        ({**TIGHT, **BATCHED2}, {0, 1}, "terminated"),
+        ({**ONE_STEP, **BATCHED2}, {0, 1}, "truncated"),
+        (MIXED, {2}, None),  # one copy ends, the RLlib episode goes on
+    ],
+    ids=["parallel-term", "parallel-trunc", "batched-term", "batched-trunc", "batched-one-copy"],
+)
+def test_rllib_env_check_passes_when_the_check_step_ends_the_episode(cfg, ended, how):
+    """RLlib's check (``build_algo()`` runs it) with an ending on its single step."""
+    from ray.rllib.utils.pre_checks.env import check_multiagent_environments
+
+    env = env_creator(cfg)
+    seen = []
+    step = env.step
+
+    def spy(actions):
+        out = step(actions)
+        seen.append((out, list(env.agents)))
+        return out
+
+    env.step = spy
+    check_multiagent_environments(env)
+    # the check's step did end what it should (else this test would prove nothing)
+    ((obs, rew, term, trunc, _), agents) = seen[0]
+    done = {parse_agent_id(a)[1] for a in obs if term[a] or trunc[a]}
+    assert done == ended
+    assert term["__all__"] == (how == "terminated") and trunc["__all__"] == (how == "truncated")
+    # the contract the check enforces: every agent the step returned is in env.agents
+    assert set(obs) == set(rew) == set(term) - {"__all__"} == set(agents)
+
+
 def test_batched_variant_matches_single_envs():
     env = env_creator({**PLAIN, "variant": "batched", "num_copies": 3})
     assert isinstance(env, BatchedFlexMASEnv) and len(env.possible_agents) == 12
@@ -72,7 +124,25 @@ def test_batched_variant_matches_single_envs():
         if term["__all__"] or trunc["__all__"]:
             break
     assert steps == single.max_cycles and trunc["__all__"] and not term["__all__"]
-    assert env.agents == []
+    # the agents of the last step stay listed (RLlib's contract); the episode is over
+    assert sorted(env.agents) == sorted(obs) == sorted(env.possible_agents)
+    with pytest.raises(RuntimeError, match="after every copy has ended; call reset"):
+        env.step(act)
+    obs, _ = env.reset(seed=10)
+    assert sorted(env.agents) == sorted(obs) == sorted(env.possible_agents)
+
+
+def test_parallel_variant_keeps_the_ended_agents_listed():
+    env = env_creator(TIGHT)
+    obs, _ = env.reset(seed=0)
+    obs, rew, term, trunc, _ = env.step({a: np.zeros(4, np.float32) for a in obs})
+    assert term["__all__"] and all(term[a] for a in env.possible_agents)
+    assert sorted(env.agents) == sorted(obs) == sorted(env.possible_agents)
+    assert env.par_env.agents == []  # PettingZoo's own contract, unchanged underneath
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step({a: np.zeros(4, np.float32) for a in obs})
+    obs, _ = env.reset(seed=1)
+    assert sorted(env.agents) == sorted(obs) == sorted(env.possible_agents)
 
 
 def test_a_copy_that_terminates_drops_out():
@@ -92,10 +162,15 @@ def test_a_copy_that_terminates_drops_out():
         if term.get("manipulator_1#0", False):
             seen_term = True
             assert not term["__all__"] and not trunc["__all__"]
-            assert all(not aid.endswith("#0") for aid in env.agents)
+            assert all(term[aid] for aid in obs if aid.endswith("#0"))
+            assert not any(term[aid] for aid in obs if aid.endswith("#1"))
+            # copy 0's agents: listed in the step that ends them, with their last obs
+            assert sorted(env.agents) == sorted(obs) == sorted(env.possible_agents)
             live = {aid: act[aid] for aid in obs if aid.endswith("#1")}
             obs, rew, term, trunc, _ = env.step(live)
-            assert all(aid.endswith("#1") for aid in obs)
+            # ... and gone with the next one, from the dicts and from agents
+            assert obs and all(aid.endswith("#1") for aid in obs)
+            assert sorted(env.agents) == sorted(obs) == sorted(rew)
             break
     assert seen_term, "copy 0 never violated the bound"
 
@@ -176,6 +251,37 @@ def test_one_ppo_iteration_checkpoint_restored_and_acting(ray_local, tmp_path, v
     # the checkpoint folder itself works as well
     again = load_rllib_policy(ckpt)
     np.testing.assert_array_equal(again(obs)["manipulator_3"], a1["manipulator_3"])
+
+
+@pytest.mark.parametrize(
+    "env, runners",
+    [
+        (TIGHT, 0),  # parallel: every RLlib episode is one step long; the local runner checks
+        (MIXED, 1),  # batched: copies drop out at once or later; a remote runner checks
+    ],
+    ids=["parallel-local", "batched-remote"],
+)
+def test_ppo_builds_and_trains_when_episodes_end_on_the_first_step(
+    ray_local, tmp_path, env, runners
+):
+    """``build_algo()`` (RLlib's env check on each runner) and sampling through endings."""
+    cfg = {
+        "env": env,
+        "num_env_runners": runners,
+        "seed": 3,
+        "model": {"fcnet_hiddens": [16]},
+        "ppo": {"train_batch_size_per_learner": 40, "minibatch_size": 20, "num_epochs": 1},
+    }
+    out = tmp_path / "run"
+    assert train_rllib(cfg, out, iterations=1).is_dir()
+    (row,) = [json.loads(line) for line in (out / "progress.json").read_text().splitlines()]
+    # episodes were completed and counted, every agent of a step once
+    assert row["env_steps"] >= 40 and row["episode_return_mean"] is not None
+    n_agents = 6 * env.get("num_copies", 1)
+    if env is TIGHT:  # all 6 agents in every (one-step) episode
+        assert row["agent_steps"] == n_agents * row["env_steps"]
+    else:
+        assert 0 < row["agent_steps"] <= n_agents * row["env_steps"]
 
 
 def test_load_errors(tmp_path):
