@@ -29,8 +29,9 @@ engine copies it, and the copy continues bit for bit.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -375,6 +376,49 @@ class NetworkEngine:
             )
         infos = self._reset_infos(raw)
         return obs32, infos
+
+    def get_rows(self, rows: np.ndarray) -> dict[str, Any]:
+        """The dynamic state of the copies ``rows`` (indices), for :meth:`set_rows`:
+        the simulator's (:meth:`NetworkSimulator.get_rows`), the held commands, the
+        trigger times and flags and the cost rates of the last sample."""
+        rows = np.asarray(rows, dtype=np.int64)
+        return {
+            "sim": self.sim.get_rows(rows),
+            "held": self.held[rows].copy(),
+            "last_trigger": self.last_trigger[rows].copy(),
+            "last_triggered": self.last_triggered[rows].copy(),
+            "prev_rate": self._prev_rate[:, rows].transpose(1, 0, 2).copy(),
+        }
+
+    def set_rows(self, rows: np.ndarray, state: Mapping[str, Any]) -> None:
+        """Start new episodes in the copies ``rows`` (increasing) from ``state``.
+
+        A staggered start (:mod:`flexmas_env.modes`): the copies take the state (of any
+        copies of an engine of the same config, :meth:`get_rows`), their clocks
+        included, and start an episode there: event counts and cycles at 0, so the
+        episode lasts ``max_cycles`` steps from the copy's clock.
+        """
+        rows = np.asarray(rows, dtype=np.int64)
+        self.sim.set_rows(rows, state["sim"])
+        self.held[rows] = state["held"]
+        self.last_trigger[rows] = state["last_trigger"]
+        self.last_triggered[rows] = state["last_triggered"]
+        self._prev_rate[:, rows] = state["prev_rate"].transpose(1, 0, 2)
+        self.counts[rows] = 0
+        self.cycles[rows] = 0
+        for b in rows.tolist():
+            self._final.pop(b, None)
+
+    def observe(self) -> np.ndarray:
+        """The scaled observations of every copy's current state, float32 ``(B, N, D)``."""
+        return self._scaled(self._observe())
+
+    def generator(self, copy: int) -> np.random.Generator:
+        """Copy ``copy``'s random generator (seeded at its reset; drawn on by the modes)."""
+        rng = self._rngs[copy]
+        if rng is None:
+            raise RuntimeError(f"engine: copy {copy} has not been reset")
+        return rng
 
     def _reset_infos(self, raw: np.ndarray) -> dict[str, np.ndarray]:
         B, N = self.num_envs, self.n_agents

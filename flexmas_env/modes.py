@@ -17,13 +17,46 @@ mode              policy action (per     what reaches the env
                   ``[c1, c2, f1, f2]``   (``c`` clipped to ``[-1, 1]``), held between the
                                          policy's transmissions ``f``
 ``safe-trigger``  ``Box(-1, 1, (2,))``   as ``trigger``, and an input transmits anyway
-                                         whenever ``|vartheta_{k-1} - v_k| >= e_max``
+                                         whenever ``|vartheta_{k-1} - v_k| >=
+                                         c_s S + r_s |vartheta_{k-1}|``
+``threshold``     ``Box(-1, 1, (2,))``   the law's command ``v_k``, transmitted by the
+                  (``a_m`` per input)    tuned send-on-delta rule with ``c_m, r_m`` times
+                                         ``10**a_m``, held for ``decision_interval``
 ================  =====================  ================================================
 
-A flag ``> 0`` transmits (as in the env), so PPO's and SAC's Gaussian/squashed
-actions apply unchanged. ``command_law`` is ``"practical"`` (default: the
-faithful law chatters, which a learned trigger would have to follow) or
-``"faithful"`` (:data:`flexmas_env.reference.VARIANTS`).
+``threshold`` (a learned trigger that starts as the best hand-tuned one)
+-----------------------------------------------------------------------
+The policy sets the thresholds of the mixed send-on-delta rule
+(:class:`flexmas_env.reference.triggers.SendOnDeltaETC`, tuned values
+:data:`flexmas_env.reference.gains.TUNED_SEND_ON_DELTA`): input ``m`` transmits at
+sample ``k`` when ``|vartheta_{k-1} - v_k| >= 10**a_m (c_m S_m + r_m |vartheta_{k-1}|)``,
+``S_m`` the action scale, ``a_m`` the action clipped to ``[-1, 1]`` (a decade either
+way). ``a = 0`` is exactly the tuned rule: with a zero action the closed loop is
+bit for bit ``send-on-delta-practical`` (:class:`PaperETCController` with
+``trigger="send-on-delta"``), first-sample transmission included, so an untrained
+policy (action means 0) is the best hand-designed trigger and learning is measured
+against it. One policy step is one decision: the action is held for
+``decision_interval`` seconds (default :data:`DEFAULT_DECISION_INTERVAL`, 10 ms: a whole
+number ``K`` of samples), the rule decides at every sample, and the step's reward
+is the sum over its samples (the discount ``gamma`` is per decision: ``gamma**(1/K)``
+per sample). A decision is shorter when a copy's episode ends inside it (the step
+stops at that sample for every copy), and a step that restarts a copy
+(``next_step`` autoreset) is one sample long.
+
+Staggered starts (``start_time_max``, any mode: a stationary training distribution)
+---------------------------------------------------------------------------------
+With ``start_time_max = T0 > 0`` every episode of a copy starts at its own time
+``t0`` on a 0.1 s grid in ``[0, T0]``, drawn from the copy's generator (so from its
+seed, reproducibly), from the state that the tuned rule's closed loop
+(``send-on-delta`` on this mode's command law) reaches there: the beams, clocks,
+actuators' play, held commands and trigger times, the copy's parameters and
+disturbance phases, the command law's adaptive estimates and ``v_{k-1}`` and the
+mode's held command (:mod:`flexmas_env.starts`: one warm-up of ``T0`` at the first
+reset, snapshots every 0.1 s). The episode then lasts the env's ``horizon`` from
+``t0``, its event count starting at 0; :attr:`ModeVectorEnv.start_steps` gives each
+copy's ``t0`` in samples. Time entries are scaled by a fixed 20 s, not the horizon,
+so a policy trained on 2 s episodes from ``t0`` sees the times of a 20 s evaluation.
+Evaluation (``flexmas-eval``) always starts at ``t = 0``.
 
 Order of operations at sample ``k`` (the paper's, as in :class:`PaperETCController`)
 ---------------------------------------------------------------------------------
@@ -33,7 +66,7 @@ end of the previous step), and the extra entries are ``e_k = vartheta_{k-1} - v_
 and ``s_k``. Then ``step_arrays(actions_k)``:
 
 1. flags: the policy's (``> 0``), or-ed in ``safe-trigger`` with the forced ones
-   ``|e_k| >= e_max``;
+   ``|e_k| >= c_s S + r_s |vartheta_{k-1}|``; in ``threshold`` the rule's;
 2. ``vartheta_k = where(flag, command_k, vartheta_{k-1})`` with ``command_k = v_k``
    (``residual``: plus the correction); raw, unclipped values, as the controller's;
 3. ``law.advance()``: the adaptive laws (27)-(28) over the sample;
@@ -93,8 +126,15 @@ Defaults (and why)
   law's own command after its transient (the paper run's ``v`` has rms 2.6 N /
   1.9 N m after the first second): enough to reshape the steady command, not
   enough to overrule the law's transient (``|v|`` up to 387 N / 212 N m).
-* :data:`DEFAULT_E_MAX_FRACTION` ``= 0.1``: ``e_max = 0.1 * action_scale`` per
-  agent and input when ``e_max`` is not given (2.11 N, 2.53 N m on the paper
+* ``safe-trigger``'s bound ``c_s S + r_s |vartheta_{k-1}|``: by default
+  (:data:`DEFAULT_SAFE_FACTOR`) twice the tuned send-on-delta values, so the bound
+  alone (a policy that never transmits) is the tuned rule at twice its thresholds:
+  its event count is the floor no policy of this mode can go below
+  (``python benchmarks/safe_trigger_floor.py`` prints it; docs/learning.md). With
+  ``e_max`` given instead, the bound is absolute: ``|e_k| >= e_max`` (the old default,
+  :data:`DEFAULT_E_MAX_FRACTION` ``= 0.1`` of the action scale, gives a floor of
+  1.125 times the paper's practical trigger's events on the randomized scenario).
+* The old default bound ``e_max = 0.1 * action_scale`` (2.11 N, 2.53 N m on the paper
   scenario): the size of the paper run's command after its transient (rms 2.6 N /
   1.9 N m, median 1.5 N / 1.0 N m after the first second; the paper trigger fires
   at a median error of 1.7 N / 1.0 N m), so the hold error never exceeds the
@@ -136,8 +176,11 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from flexmas_env.observations import OBS_LIMIT
+from flexmas_env.observations import MAX_HORIZON, OBS_LIMIT
 from flexmas_env.reference.controller import VARIANTS, CommandLaw, InterfaceSpec
+from flexmas_env.reference.gains import tuned_send_on_delta_params
+from flexmas_env.reference.triggers import send_on_delta
+from flexmas_env.starts import StartPool
 from flexmas_env.vector import vector_env
 
 __all__ = [
@@ -148,27 +191,41 @@ __all__ = [
     "S_SCALE",
     "DEFAULT_RESIDUAL_FRACTION",
     "DEFAULT_E_MAX_FRACTION",
+    "DEFAULT_SAFE_FACTOR",
+    "DEFAULT_DECISION_INTERVAL",
     "ModeVectorEnv",
     "make_mode_env",
     "decide",
 ]
 
 #: The modes.
-MODES: tuple[str, ...] = ("full", "trigger", "residual", "safe-trigger")
+MODES: tuple[str, ...] = ("full", "trigger", "residual", "safe-trigger", "threshold")
 #: The command-law variants (``command_law=``); ``"practical"`` is the default.
 COMMAND_LAWS: tuple[str, ...] = tuple(VARIANTS)
 #: The options of :class:`ModeVectorEnv` (``mode_options`` of :func:`make_mode_env`).
-MODE_OPTIONS: tuple[str, ...] = ("command_law", "residual_fraction", "e_max")
+MODE_OPTIONS: tuple[str, ...] = (
+    "command_law",
+    "residual_fraction",
+    "e_max",
+    "safe_c",
+    "safe_r",
+    "decision_interval",
+    "start_time_max",
+)
 #: The per-mode info keys (every mode but ``full``).
 MODE_INFO_KEYS: tuple[str, ...] = ("law_command", "mode_command", "held_command", "forced")
 #: Scales of the sliding variables ``s1, s2`` in the observation (module docstring).
 S_SCALE: tuple[float, float] = (0.25, 0.5)
 #: Default bound of the residual correction, as a fraction of the action scale.
 DEFAULT_RESIDUAL_FRACTION = 0.1
-#: Default ``e_max`` of ``safe-trigger``, as a fraction of the action scale.
+#: The old default ``e_max`` of ``safe-trigger``, as a fraction of the action scale.
 DEFAULT_E_MAX_FRACTION = 0.1
+#: ``safe-trigger``'s default ``(c_s, r_s)``: this factor times the tuned send-on-delta values.
+DEFAULT_SAFE_FACTOR = 2.0
+#: ``threshold``'s default decision interval [s] (10 samples at 1 ms).
+DEFAULT_DECISION_INTERVAL = 0.01
 
-_LAW_MODES = ("trigger", "residual", "safe-trigger")
+_LAW_MODES = ("trigger", "residual", "safe-trigger", "threshold")
 _FLAGS = np.array([-1.0, 1.0], dtype=np.float32)
 
 
@@ -177,15 +234,19 @@ def decide(
     action: np.ndarray,
     v: np.ndarray,
     held: np.ndarray,
-    e_max: np.ndarray | None,
+    bound: tuple[np.ndarray, np.ndarray] | None,
     residual_step: np.ndarray | None,
     inv_action_scale: np.ndarray,
+    force: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One sample's decision of a mode with a command law (``trigger``, ``residual``,
-    ``safe-trigger``), for :class:`ModeVectorEnv` and any evaluator that drives the env.
+    ``safe-trigger``, ``threshold``), for :class:`ModeVectorEnv` and any evaluator that
+    drives the env (the trained-policy loader).
 
     1. the flags: the policy's (``action[..., -2:] > 0``), or-ed in ``safe-trigger`` with
-       ``|vartheta_{k-1} - v_k| >= e_max`` (the forced ones);
+       the rule ``|vartheta_{k-1} - v_k| >= c_s S + r_s |vartheta_{k-1}|`` (the forced ones);
+       in ``threshold`` the tuned rule with its ``c S`` and ``r`` times ``10**a``
+       (:func:`~flexmas_env.reference.triggers.send_on_delta`), or-ed with ``force``;
     2. the command: ``v_k``, plus in ``residual`` ``clip(action[..., :2]) * residual_step``;
     3. the hold: ``vartheta_k = where(flag, command, vartheta_{k-1})``;
     4. the env action: ``[clip(vartheta_k / action_scale, -1, 1), +-1]`` float32.
@@ -196,9 +257,14 @@ def decide(
     action : ndarray, shape (B, N, A)
     v, held : ndarray, shape (B, N, 2)
         The law's command ``v_k`` and the held command ``vartheta_{k-1}`` [N, N m].
-    e_max, residual_step : ndarray or None
-        ``safe-trigger``'s bound and ``residual``'s ``fraction * action_scale``.
+    bound : (c_abs, r) of ndarray (N, 2), or None
+        ``safe-trigger``'s bound and ``threshold``'s tuned rule: ``c S`` [N, N m] and ``r``.
+    residual_step : ndarray or None
+        ``residual``'s ``fraction * action_scale``.
     inv_action_scale : ndarray, shape (N, 2)
+    force : ndarray of bool, shape (B,), optional
+        ``threshold``: copies at an episode's first sample (every input transmits, as
+        the tuned rule's trigger does).
 
     Returns
     -------
@@ -208,15 +274,24 @@ def decide(
     command : ndarray, shape (B, N, 2)
         The mode's command before the hold.
     forced : ndarray of bool, shape (B, N, 2)
+        The transmissions forced by the bound (``safe-trigger``) or by ``force``.
     """
     B, N = action.shape[:2]
-    flags = action[..., -2:] > 0.0
-    if mode == "safe-trigger":
-        forced = np.abs(held - v) >= e_max
-        forced &= ~flags
-        flags = flags | forced
-    else:
+    if mode == "threshold":
+        f = np.power(10.0, np.clip(action, -1.0, 1.0, dtype=np.float64))
+        flags = send_on_delta(held - v, held, bound[0] * f, bound[1] * f)
         forced = np.zeros((B, N, 2), dtype=bool)
+        if force is not None and force.any():
+            forced[force] = ~flags[force]
+            flags |= forced
+    else:
+        flags = action[..., -2:] > 0.0
+        if mode == "safe-trigger":
+            forced = send_on_delta(held - v, held, bound[0], bound[1])
+            forced &= ~flags
+            flags = flags | forced
+        else:
+            forced = np.zeros((B, N, 2), dtype=bool)
     if mode == "residual":
         corr = np.clip(action[..., :2], -1.0, 1.0, dtype=np.float64)
         cmd = v + corr * residual_step
@@ -256,8 +331,19 @@ class ModeVectorEnv:
         ``residual`` only: the correction is ``residual_fraction * action_scale * c``,
         ``c`` in ``[-1, 1]``; in ``(0, 1]``, default :data:`DEFAULT_RESIDUAL_FRACTION`.
     e_max : float or array_like, shape (2,) or (N, 2), optional
-        ``safe-trigger`` only: the bound on ``|vartheta - v|`` per input, in the
-        command's units [N, N m], > 0; default ``DEFAULT_E_MAX_FRACTION * action_scale``.
+        ``safe-trigger`` only: an absolute bound on ``|vartheta - v|`` per input, in the
+        command's units [N, N m], > 0, instead of the mixed bound (not with ``safe_c``).
+    safe_c, safe_r : float or array_like, shape (2,) or (N, 2), optional
+        ``safe-trigger`` only: the mixed bound ``|vartheta - v| >= c_s S + r_s |vartheta|``;
+        ``c_s`` > 0 (a fraction of the action scale), ``r_s`` >= 0, each at most 10;
+        default :data:`DEFAULT_SAFE_FACTOR` times the tuned send-on-delta values.
+    decision_interval : float, optional
+        ``threshold`` only: how long one decision holds [s], a whole number of samples
+        from one sample to 1 s; default :data:`DEFAULT_DECISION_INTERVAL`.
+    start_time_max : float, optional
+        Staggered starts (module docstring): each episode starts at a ``t0`` uniform in
+        ``[0, start_time_max]`` [s] (0, the default: at ``t = 0``); ``start_time_max``
+        plus the horizon at most 20000 s.
 
     Attributes
     ----------
@@ -278,6 +364,10 @@ class ModeVectorEnv:
         command_law: str | None = None,
         residual_fraction: float | None = None,
         e_max: float | Sequence[float] | np.ndarray | None = None,
+        safe_c: float | Sequence[float] | np.ndarray | None = None,
+        safe_r: float | Sequence[float] | np.ndarray | None = None,
+        decision_interval: float | None = None,
+        start_time_max: float | None = None,
     ) -> None:
         if isinstance(venv, ModeVectorEnv):
             raise ValueError("modes: venv is a ModeVectorEnv already; wrap the vector env itself")
@@ -293,8 +383,15 @@ class ModeVectorEnv:
             raise ValueError("modes: command_law does not apply to mode 'full' (no command law)")
         if mode != "residual" and residual_fraction is not None:
             raise ValueError(f"modes: residual_fraction applies to mode 'residual', not {mode!r}")
-        if mode != "safe-trigger" and e_max is not None:
-            raise ValueError(f"modes: e_max applies to mode 'safe-trigger', not {mode!r}")
+        for name, val in (("e_max", e_max), ("safe_c", safe_c), ("safe_r", safe_r)):
+            if mode != "safe-trigger" and val is not None:
+                raise ValueError(f"modes: {name} applies to mode 'safe-trigger', not {mode!r}")
+        if e_max is not None and (safe_c is not None or safe_r is not None):
+            raise ValueError("modes: give e_max (an absolute bound) or safe_c/safe_r, not both")
+        if mode != "threshold" and decision_interval is not None:
+            raise ValueError(
+                f"modes: decision_interval applies to mode 'threshold', not {mode!r}"
+            )
         if command_law is None and mode != "full":
             command_law = "practical"
         if command_law is not None and (
@@ -329,7 +426,11 @@ class ModeVectorEnv:
         idx = {n: k for k, n in enumerate(base_names)}
         self.residual_fraction: float | None = None
         self.e_max: np.ndarray | None = None
+        self.bound: tuple[np.ndarray, np.ndarray] | None = None
+        self.decision_samples = 1
+        self.decision_interval: float | None = None
         self.law: CommandLaw | None = None
+        self.start_time_max = self._check_start_time(start_time_max)
         if mode == "full":
             extra_names: tuple[str, ...] = ()
             extra_scale = np.zeros(0)
@@ -347,14 +448,25 @@ class ModeVectorEnv:
             clash = sorted(set(extra_names) & set(base_names))
             if clash:
                 raise ValueError(f"modes: the env's observation has entries named {clash} already")
-            self._n_act = 2 if mode in ("trigger", "safe-trigger") else 4
+            self._n_act = 2 if mode in ("trigger", "safe-trigger", "threshold") else 4
             self._residual_step = None
             if mode == "residual":
                 f = DEFAULT_RESIDUAL_FRACTION if residual_fraction is None else residual_fraction
                 self.residual_fraction = _positive_float("residual_fraction", f, 1.0)
                 self._residual_step = self.residual_fraction * self.action_scale  # (N, 2)
             if mode == "safe-trigger":
-                self.e_max = self._check_e_max(e_max)
+                if e_max is not None:
+                    self.e_max = self._check_e_max(e_max)
+                    self.bound = (self.e_max, np.zeros((N, 2)))
+                else:
+                    tuned = tuned_send_on_delta_params(N)
+                    c = self._check_rule("safe_c", safe_c, DEFAULT_SAFE_FACTOR * tuned.c, True)
+                    r = self._check_rule("safe_r", safe_r, DEFAULT_SAFE_FACTOR * tuned.r, False)
+                    self.bound = (c * self.action_scale, r)
+            if mode == "threshold":
+                tuned = tuned_send_on_delta_params(N)
+                self.bound = (tuned.c * self.action_scale, np.array(tuned.r))
+                self._set_decision_interval(decision_interval)
             self._inv_action_scale = 1.0 / self.action_scale
             self._inv_extra_scale = 1.0 / extra_scale
         self.observation_names = base_names + extra_names
@@ -381,7 +493,68 @@ class ModeVectorEnv:
         self._t = np.zeros(B)
         self._first = np.ones(B, dtype=bool)
         self._pending = np.zeros(B, dtype=bool)  # next_step: copies the next step restarts
+        self._t0_steps = np.zeros(B, dtype=np.int64)  # each episode's start t0 [samples]
+        self._pool: StartPool | None = None
         self._started = False
+
+    def _check_rule(self, name: str, value: Any, default: np.ndarray, strict: bool) -> np.ndarray:
+        """``safe_c`` / ``safe_r``: a number or an array (2,) or (N, 2), in (0, 10] / [0, 10]."""
+        N = self.n_agents
+        if value is None:
+            return np.array(default, dtype=np.float64)
+        rng = "(0, 10]" if strict else "[0, 10]"
+        try:
+            if isinstance(value, (bool, str)):
+                raise TypeError
+            a = np.array(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"modes: {name} must be a number in {rng} or an array of them of shape (2,) or "
+                f"({N}, 2), got {value!r}"
+            ) from None
+        ok = np.isfinite(a) & (a <= 10.0) & ((a > 0.0) if strict else (a >= 0.0))
+        if a.shape not in ((), (2,), (N, 2)) or not np.all(ok):
+            raise ValueError(
+                f"modes: {name} must be a number in {rng} or an array of them of shape (2,) or "
+                f"({N}, 2), got {value!r}"
+            )
+        return np.broadcast_to(a, (N, 2)).copy()
+
+    def _set_decision_interval(self, value: Any) -> None:
+        """A whole number of samples, from one sample to 1 s."""
+        dt = self.sample_time
+        if value is None:
+            value = max(DEFAULT_DECISION_INTERVAL, dt)
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ValueError(
+                f"modes: decision_interval must be a number of seconds in [{dt:g}, 1], a whole "
+                f"number of samples of {dt:g} s, got {value!r}"
+            )
+        k = float(value) / dt
+        K = round(k) if math.isfinite(k) else 0
+        if not (1 <= K and K * dt <= 1.0 + 1e-12 and abs(k - K) <= 1e-9 * max(1.0, k)):
+            raise ValueError(
+                f"modes: decision_interval must be a number of seconds in [{dt:g}, 1], a whole "
+                f"number of samples of {dt:g} s, got {value!r}"
+            )
+        self.decision_samples = K
+        self.decision_interval = K * dt
+
+    def _check_start_time(self, value: Any) -> float:
+        """``start_time_max``: seconds in ``[0, 20000 - horizon]`` (0: every episode at t = 0)."""
+        if value is None:
+            return 0.0
+        top = MAX_HORIZON - self.venv.horizon
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ValueError(
+                f"modes: start_time_max must be a number of seconds in [0, {top:g}], got {value!r}"
+            )
+        v = float(value)
+        if not (math.isfinite(v) and 0.0 <= v <= top):
+            raise ValueError(
+                f"modes: start_time_max must be a number of seconds in [0, {top:g}], got {value!r}"
+            )
+        return v
 
     def _check_e_max(self, e_max: Any) -> np.ndarray:
         N = self.n_agents
@@ -568,6 +741,28 @@ class ModeVectorEnv:
             np.zeros(shape), np.zeros(shape), np.zeros(shape), np.zeros(shape, dtype=bool)
         )
 
+    # ========================================================== staggered starts
+    def _stagger(self, mask: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Move the copies ``mask`` (just restarted at ``t = 0``) to their drawn ``t0``
+        (:mod:`flexmas_env.starts`); returns every copy's observations afterwards."""
+        if self._pool is None:  # built once, at the first reset, from these fresh copies
+            self._pool = StartPool(
+                self.venv, obs, self.start_time_max, self.command_law or "practical"
+            )
+        pool = self._pool
+        eng = self.venv.engine
+        rows, picks = [], []
+        for b in np.flatnonzero(mask).tolist():
+            j, p = pool.draw(eng.generator(b))
+            self._t0_steps[b] = pool.steps[j]
+            if j > 0:
+                rows.append(b)
+                picks.append((j, p))
+        if not rows:
+            return obs
+        pool.apply(self, np.array(rows), picks)
+        return eng.observe()
+
     # ===================================================================== reset
     def reset_arrays(
         self, seed: int | Sequence[int | None] | None = None, options: dict | None = None
@@ -575,25 +770,37 @@ class ModeVectorEnv:
         """Reset every copy: extended observations ``(B, N, D')`` and the infos."""
         obs, infos = self.venv.reset_arrays(seed, options)
         self._started = True
-        self._first = np.ones(self.num_envs, dtype=bool)
-        self._pending = np.zeros(self.num_envs, dtype=bool)
+        B = self.num_envs
+        self._first = np.ones(B, dtype=bool)
+        self._pending = np.zeros(B, dtype=bool)
+        self._t0_steps = np.zeros(B, dtype=np.int64)
+        if self.law is not None:
+            self.law.reset(B)
+            self._held = np.zeros((B, self.n_agents, 2))
+        if self.start_time_max > 0.0:
+            obs = self._stagger(self._first, obs)
         if self.law is None:
             return obs, infos
-        self.law.reset(self.num_envs)
-        self._held = np.zeros((self.num_envs, self.n_agents, 2))
         self._evaluate(obs)
         infos.update(self._zero_infos())
         return self._extend(obs, self._v, self._s), infos
+
+    @property
+    def start_steps(self) -> np.ndarray:
+        """Each copy's episode start ``t0`` in samples, ``(B,)`` (0 without staggered starts)."""
+        return self._t0_steps.copy()
 
     # ====================================================================== step
     def step_arrays(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """One sample with the policy's actions ``(B, N, A)``.
+        """One decision with the policy's actions ``(B, N, A)``: one sample, or in
+        ``threshold`` mode ``decision_interval`` of them (rewards summed).
 
         Returns extended observations ``(B, N, D')`` float32, rewards ``(B, N)``,
         terminated and truncated ``(B,)`` bool and the infos (the env's and
-        :data:`MODE_INFO_KEYS`).
+        :data:`MODE_INFO_KEYS`; in ``threshold`` mode those of the decision's last
+        sample, with ``infos["samples"]``, the samples the decision held).
         """
         if not self._started:
             raise RuntimeError("modes: call reset_arrays() before step_arrays()")
@@ -605,20 +812,54 @@ class ModeVectorEnv:
                 f"({B}, {N}, {self._n_act}), got {A.dtype} {A.shape}"
             )
         if self.law is None:  # full: the env itself
-            out = self.venv.step_arrays(A)
-            self._first = (
+            obs, rew, term, trunc, infos = self.venv.step_arrays(A)
+            restarted = (
                 self._pending
                 if self.autoreset_mode == "next_step"
-                else out[4]["_final_observation"].copy()
+                else infos["_final_observation"].copy()
             )
-            self._pending = out[2] | out[3]
-            return out
-        if not np.isfinite(A.sum()):
+            self._first = restarted
+            self._pending = term | trunc
+            if self.start_time_max > 0.0 and restarted.any():
+                obs = self._stagger(restarted, obs)
+            return obs, rew, term, trunc, infos
+        if A.dtype.kind == "f" and not np.isfinite(A.sum()):
             raise ValueError("modes: actions must be finite (NaN and inf are refused)")
+        K = self.decision_samples
+        if K == 1 or self._pending.any():  # a restarting step is one sample (see above)
+            out = self._sample(A, True)
+            if self.mode == "threshold":
+                out[4]["samples"] = np.ones(B, dtype=np.int64)
+            return out
+        total = np.zeros((B, N))
+        for j in range(K):
+            last = j == K - 1
+            ext, rew, term, trunc, infos = self._sample(A, last)
+            total += rew
+            if not last and (term | trunc).any():  # a copy ended: the decision stops here
+                ext = self._extend(self._obs, self._v, self._s)
+                if self.autoreset_mode == "same_step" and infos["final_observation"] is None:
+                    infos["final_observation"] = ext.copy()
+                break
+        infos["samples"] = np.full(B, j + 1, dtype=np.int64)
+        return ext, total, term, trunc, infos
 
+    def _sample(
+        self, A: np.ndarray, extend: bool
+    ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """One sample of a mode with a law: decide, advance the law, step the env, restart
+        and stagger ended copies, evaluate the law on the new observation."""
         v = self._v
+        force = self._first & (self._t0_steps == 0) if self.mode == "threshold" else None
         act, held, cmd, forced = decide(
-            self.mode, A, v, self._held, self.e_max, self._residual_step, self._inv_action_scale
+            self.mode,
+            A,
+            v,
+            self._held,
+            self.bound,
+            self._residual_step,
+            self._inv_action_scale,
+            force,
         )
         self._held = held
         self.law.advance()  # the adaptive laws over the sample
@@ -649,7 +890,14 @@ class ModeVectorEnv:
                 infos["final_observation"] = None  # set below (no copy ended: the observation)
             infos.update(step_infos)
         self._first = restarted.copy()
+        if self.start_time_max > 0.0 and restarted.any():
+            obs = self._stagger(restarted, obs)
+        elif restarted.any():
+            self._t0_steps[restarted] = 0
+        self._obs = obs
         self._evaluate(obs)
+        if not extend:
+            return None, rew, term, trunc, infos
         ext = self._extend(obs, self._v, self._s)
         if self.autoreset_mode == "same_step" and infos["final_observation"] is None:
             infos["final_observation"] = ext.copy()

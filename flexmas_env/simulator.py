@@ -51,7 +51,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
@@ -485,6 +486,47 @@ class NetworkSimulator:
         self.actuator.reset(mask=mask)
         self._k[idx] = 0
         self._k_uniform = bool(np.all(self._k == self._k[0]))
+
+    def get_rows(self, rows: np.ndarray) -> dict[str, Any]:
+        """The whole state of the copies ``rows`` (indices), for :meth:`set_rows`.
+
+        The beams' state with the held force slot and the signals, the clocks, the
+        actuators' play, the copies' parameters and disturbance phases (None where the
+        copies share the scenario's).
+        """
+        rows = np.asarray(rows, dtype=np.int64)
+        return {
+            "buf": self._buf[:, rows].transpose(1, 0, 2).copy(),
+            "k": self._k[rows].copy(),
+            "tau": self.actuator._tau[rows].copy(),
+            "params": None
+            if self._params is None
+            else [self.copy_parameters(b) for b in rows.tolist()],
+            "phase": None if self._phase is None else self._phase[rows].copy(),
+        }
+
+    def set_rows(self, rows: np.ndarray, state: Mapping[str, Any]) -> None:
+        """Put the copies ``rows`` (increasing indices) into ``state`` (:meth:`get_rows`
+        of this or another simulator of the same scenario and grid, any copies)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        if rows.size == 0:
+            return
+        if np.any(np.diff(rows) <= 0):
+            raise ValueError("simulator: set_rows needs increasing copy indices")
+        if state["buf"].shape != (rows.size, self.n_agents, self._buf.shape[2]):
+            raise ValueError("simulator: set_rows: the state has another shape")
+        mask = np.zeros(self.batch_size, dtype=bool)
+        mask[rows] = True
+        if state["params"] is not None:
+            self.set_parameters(mask, state["params"])
+        elif self._params is not None:
+            self.set_parameters(mask, None)
+        if state["phase"] is not None:
+            self.set_disturbance_phase(mask, state["phase"])
+        self._buf[:, rows] = state["buf"].transpose(1, 0, 2)
+        self._k[rows] = state["k"]
+        self._k_uniform = bool(np.all(self._k == self._k[0]))
+        self.actuator._tau[rows] = state["tau"]
 
     def set_parameters(
         self,

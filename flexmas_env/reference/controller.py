@@ -789,6 +789,29 @@ class CommandLaw:
         self._t: float | np.ndarray = 0.0
         self._Xs: np.ndarray | None = None  # scaled network input of the last call (M, 2, 5)
 
+    def get_rows(self, mask: np.ndarray) -> dict[str, np.ndarray]:
+        """The adaptive estimates and ``v_{k-1}`` of the copies ``mask`` (B,), per copy."""
+        rows = self._rows(mask)
+        n = self.n_agents
+        return {
+            "E": self._E[rows].reshape(-1, n, *self._E.shape[1:]),
+            "v_prev": self._v_prev[rows].reshape(-1, n, 2),
+        }
+
+    def set_rows(self, mask: np.ndarray, state: Mapping[str, np.ndarray]) -> None:
+        """Put the copies ``mask`` (B,) into ``state`` (:meth:`get_rows` of a law of the
+        same interface, any copies, in copy order); like a masked reset, it discards a
+        computed sample not yet advanced."""
+        rows = self._rows(mask)
+        E = np.asarray(state["E"]).reshape(-1, *self._E.shape[1:])
+        if E.shape[0] != rows.sum():
+            raise ValueError("CommandLaw.set_rows: the state holds another number of copies")
+        self._pending = False
+        self._E[rows] = E
+        v_prev = self._v_prev.copy()
+        v_prev[rows] = np.asarray(state["v_prev"]).reshape(-1, 2)
+        self._v_prev = v_prev
+
     @property
     def batch_size(self) -> int:
         """``B``."""
