@@ -74,6 +74,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
+import numbers
 from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import Any
@@ -201,9 +202,10 @@ class CycledUncertainty:
 
 # ------------------------------------------------------------------ validation
 def _check_fraction(field: str, value: object, *, open_low: bool = False) -> float:
-    if isinstance(value, (bool, np.bool_)):
+    # a number, not a string or a bool (no lenient conversion)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ValueError(f"{_WHO}: field {field!r} must be a real number, got {value!r}")
-    v = check_finite(_WHO, field, value)  # type: ignore[arg-type]
+    v = check_finite(_WHO, field, value)
     ok = (0.0 < v if open_low else 0.0 <= v) and v <= 1.0
     if not ok:
         interval = "(0, 1]" if open_low else "[0, 1]"
@@ -212,7 +214,8 @@ def _check_fraction(field: str, value: object, *, open_low: bool = False) -> flo
 
 
 def _check_integer(field: str, value: object, minimum: int) -> int:
-    if isinstance(value, (bool, np.bool_)):
+    # an int or numpy integer: not a bool, a float (12.0) or a string
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
         raise ValueError(f"{_WHO}: field {field!r} must be an integer >= {minimum}, got {value!r}")
     return check_int(_WHO, field, value, minimum)
 

@@ -55,7 +55,10 @@ of fields. A callable without an importable name raises a ``ValueError`` naming 
 ``scenario_from_data(scenario_to_data(s)) == s`` for every scenario it accepts.
 
 Every error is a ``ValueError`` whose message starts with the path of the field
-(``scenario.graph.edges[2]: ...``).
+(``scenario.graph.edges[2]: ...``). Nothing is converted leniently: a number field
+takes an int or a float (``5`` and ``5.0``), an integer field an int; a string
+(``"5"``) or a bool (``true``) is refused in either. A user factory or callable that
+raises is reported the same way (its exception type and message, one line).
 
 This module imports nothing of Ray; ``flexmas_env.config`` may import it.
 """
@@ -167,6 +170,10 @@ def resolve_callable(spec: str, where: str = "callable") -> Any:
         obj: Any = importlib.import_module(module_name)
     except ImportError as exc:
         raise _fail(where, f"cannot import module {module_name!r} of {spec!r}: {exc}") from None
+    except Exception as exc:  # the module's own code failed while importing
+        raise _fail(
+            where, f"importing module {module_name!r} of {spec!r} failed: {_one_line(exc)}"
+        ) from exc
     for part in attr.split("."):
         try:
             obj = getattr(obj, part)
@@ -199,14 +206,62 @@ def _factory(data: Mapping[str, Any], where: str) -> Any:
     fn = resolve_callable(data["factory"], f"{where}.factory")
     if not callable(fn):
         raise _fail(f"{where}.factory", f"{data['factory']!r} is not callable")
+    return _call(fn, f"{data['factory']}(**kwargs)", where, **kwargs)
+
+
+def _one_line(exc: BaseException) -> str:
+    """``exc`` as one line: the message of a ValueError or TypeError, else ``Type: message``."""
+    text = " ".join(str(exc).split()) or "(no message)"
+    return text if type(exc) in (ValueError, TypeError) else f"{type(exc).__name__}: {text}"
+
+
+def _call(fn: Any, what: str, where: str, **kwargs: Any) -> Any:
+    """``fn(**kwargs)`` of a user callable; whatever it raises becomes one line naming it."""
     try:
         return fn(**kwargs)
-    except (TypeError, ValueError) as exc:
-        raise _fail(where, f"{data['factory']}(**kwargs) failed: {exc}") from None
+    except Exception as exc:  # a user's code: any failure is its input's fault, named
+        raise _fail(where, f"{what} failed: {_one_line(exc)}") from exc
 
 
 # ============================================================== numbers
+def _is_number(value: Any) -> bool:
+    """An int or a float (numpy's too), not a bool and not a string."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _number(value: Any, where: str) -> Any:
+    if not _is_number(value):
+        raise _fail(
+            where, f"must be a number (an int or a float, not a string or a bool), got {value!r}"
+        )
+    return value
+
+
+def _integer(value: Any, where: str) -> Any:
+    if not _is_int(value):
+        raise _fail(where, f"must be an integer (not a float, a string or a bool), got {value!r}")
+    return value
+
+
+def _numbers(value: Any, where: str) -> None:
+    """Every leaf of a (nested) list, or of an array, is a number (no str, no bool)."""
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf":
+            raise _fail(where, f"must hold numbers, got an array of dtype {value.dtype}")
+        return
+    if isinstance(value, (list, tuple)):
+        for k, v in enumerate(value):
+            _numbers(v, f"{where}[{k}]")
+        return
+    _number(value, where)
+
+
 def _array(value: Any, where: str) -> np.ndarray:
+    _numbers(value, where)
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -237,8 +292,16 @@ def _params(cls: type, data: Any, index: int, where: str, allowed: Sequence[str]
     kw = dict(data)
     kw.setdefault("name", agent_name(index))
     for key, value in kw.items():
+        if key == "name":
+            if not isinstance(value, str):
+                raise _fail(f"{where}.name", f"must be a string, got {value!r}")
+            continue
         if isinstance(value, list):
+            for k, v in enumerate(value):
+                _number(v, f"{where}.{key}[{k}]")
             kw[key] = tuple(value)
+        else:
+            _number(value, f"{where}.{key}")
     try:
         return cls(**kw)
     except TypeError as exc:  # a missing field
@@ -298,18 +361,28 @@ def _graph_from_data(data: Any, where: str) -> SignedDigraph:
             _check_keys(data, ("W", "pinned"), where)
             if "pinned" not in data:
                 raise _fail(where, "'W' needs 'pinned' (a 0/1 per agent)")
-            return SignedDigraph(W=_array(data["W"], f"{where}.W"), pinned=data["pinned"])
+            return SignedDigraph(
+                W=_array(data["W"], f"{where}.W"), pinned=_array(data["pinned"], f"{where}.pinned")
+            )
         _check_keys(data, ("n_agents", "edges", "pinned"), where)
         missing = [k for k in ("n_agents", "edges", "pinned") if k not in data]
         if missing:
             raise _fail(where, f"missing field(s) {missing} (or give 'W' and 'pinned')")
+        _integer(data["n_agents"], f"{where}.n_agents")
         edges = data["edges"]
         if isinstance(edges, (str, bytes, Mapping)) or not isinstance(edges, Sequence):
             raise _fail(f"{where}.edges", f"must be a list of [j, i, sign], got {edges!r}")
+        for k, e in enumerate(edges):
+            if isinstance(e, (list, tuple)):
+                for m, v in enumerate(e):
+                    _integer(v, f"{where}.edges[{k}][{m}]")
+        pinned = data["pinned"]
+        for k, v in enumerate(pinned if isinstance(pinned, (list, tuple)) else [pinned]):
+            _integer(v, f"{where}.pinned" + (f"[{k}]" if isinstance(pinned, (list, tuple)) else ""))
         return SignedDigraph.from_edges(
             data["n_agents"],
             [tuple(e) if isinstance(e, list) else e for e in edges],
-            data["pinned"],
+            tuple(pinned) if isinstance(pinned, list) else pinned,
         )
     except ValueError as exc:
         if str(exc).startswith(f"{where}"):
@@ -390,12 +463,16 @@ def _uncertainty_from_data(data: Any, where: str, n: int) -> Any:
                 _check_keys(data, ("type", *_PAPER_UNC_FIELDS), where)
                 kw = {k: v for k, v in data.items() if k != "type"}
                 kw.setdefault("n_agents", n)
+                for k, v in kw.items():
+                    (_integer if k == "n_agents" else _number)(v, f"{where}.{k}")
+                if kw["n_agents"] < 1:
+                    raise _fail(f"{where}.n_agents", f"must be >= 1, got {kw['n_agents']}")
                 return PaperUncertainty(**kw)
             if kind == "cycled":
                 _check_keys(data, ("type", "base", "n_agents"), where)
                 if "base" not in data:
                     raise _fail(where, "missing field 'base'")
-                m = data.get("n_agents", n)
+                m = _integer(data.get("n_agents", n), f"{where}.n_agents")
                 base_n = data["base"].get("n_agents") if isinstance(data["base"], Mapping) else None
                 base_n = base_n or paper_scenario().n_agents  # "paper": the paper's agents
                 base = _uncertainty_from_data(data["base"], f"{where}.base", base_n)
@@ -410,7 +487,8 @@ def _uncertainty_from_data(data: Any, where: str, n: int) -> Any:
                 linear = data.get("linear")
                 if linear is not None:
                     linear = _array(linear, f"{where}.linear")
-                return FunctionUncertainty(fn, data.get("n_agents", n), linear)
+                m = _integer(data.get("n_agents", n), f"{where}.n_agents")
+                return FunctionUncertainty(fn, m, linear)
         except TypeError as exc:
             raise _wrap(where, exc) from None
         except ValueError as exc:
@@ -507,8 +585,8 @@ def scenario_from_data(data: Any, where: str = "scenario") -> NetworkScenario:
     if isinstance(data, str):
         if ":" in data:
             obj = resolve_callable(data, where)
-            if not isinstance(obj, NetworkScenario):
-                obj = obj() if callable(obj) else obj
+            if not isinstance(obj, NetworkScenario) and callable(obj):
+                obj = _call(obj, f"{data}()", where)
             if not isinstance(obj, NetworkScenario):
                 raise _fail(where, f"{data!r} gave a {type(obj).__name__}, not a NetworkScenario")
             return obj
@@ -560,7 +638,7 @@ def scenario_from_data(data: Any, where: str = "scenario") -> NetworkScenario:
         ),
         "actuators": _param_list(ActuatorParams, data["actuators"], f"{where}.actuators", n),
     }
-    for key in ("theta_d", "name"):
+    for key in ("theta_d", "name"):  # NetworkScenario refuses a string for a number itself
         if key in data:
             kw[key] = data[key]
     for key in ("h_lo", "h_hi"):
@@ -667,6 +745,13 @@ def env_kwargs_from_data(
     allowed = ENV_OPTIONS + (VECTOR_OPTIONS if vector else ())
     _check_keys(env_config, allowed, "env_config")
     kwargs = {k: _plain_scalar(v) for k, v in env_config.items()}
+    if vector:
+        from flexmas_env.vector import check_vector_options
+
+        try:
+            kwargs.update(check_vector_options(kwargs))
+        except ValueError as exc:
+            raise _fail("env_config", str(exc)) from None
     if "scenario" in kwargs:
         kwargs["scenario"] = scenario_from_data(kwargs["scenario"], "env_config.scenario")
     if isinstance(kwargs.get("reward_weights"), Mapping):

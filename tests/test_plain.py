@@ -459,3 +459,197 @@ def test_kwargs_to_data_is_json():
     data = env_kwargs_to_data(kw)
     assert json.loads(json.dumps(data)) == data
     assert data["scenario"] == {"generator": "random", "n_agents": 5, "seed": 1}
+
+
+# ============================================= issue 15: no lenient conversion, factories
+def broken_factory(**kwargs):
+    raise RuntimeError("the database is down\nsecond line")
+
+
+def key_error_factory():
+    return {}["missing"]
+
+
+def _manips(**change):
+    return [{**m, **change} for m in PAPER_FIELDS["manipulators"]]
+
+
+def _acts(**change):
+    return [{**a, **change} for a in PAPER_FIELDS["actuators"]]
+
+
+ONE_ARM = {k: v for k, v in PAPER_FIELDS["manipulators"][0].items() if k != "name"}
+SIN = {"type": "sinusoidal", "offset": [[0, 0]] * 6, "amplitude": [[[1]] * 2] * 6}
+SIN |= {"omega": [[[1]] * 2] * 6, "phase": [[[0]] * 2] * 6}
+NUMBER = r"must be a number \(an int or a float, not a string or a bool\), got "
+INTEGER = r"must be an integer \(not a float, a string or a bool\), got "
+
+
+@pytest.mark.parametrize(
+    "data, match",
+    [
+        (fields(manipulators=_manips(EI="5")), r"^scenario.manipulators\[0\].EI: " + NUMBER),
+        (fields(manipulators=_manips(EI=True)), r"^scenario.manipulators\[0\].EI: " + NUMBER),
+        (fields(manipulators={**ONE_ARM, "m": "0.1"}), r"^scenario.manipulators.m: " + NUMBER),
+        (fields(actuators=_acts(p=["0.5", 0.5])), r"^scenario.actuators\[0\].p\[0\]: " + NUMBER),
+        (fields(actuators=_acts(Br=True)), r"^scenario.actuators\[0\].Br: " + NUMBER),
+        (
+            fields(graph={"W": [[0, "1"], [1, 0]], "pinned": [1, 0]}),
+            r"^scenario.graph.W\[0\]\[1\]: " + NUMBER,
+        ),
+        (
+            fields(graph={"W": [[0, 1], [1, 0]], "pinned": [True, 0]}),
+            r"^scenario.graph.pinned\[0\]: " + NUMBER,
+        ),
+        (
+            fields(graph={"n_agents": "2", "edges": [[1, 2, 1]], "pinned": [1]}),
+            r"^scenario.graph.n_agents: " + INTEGER,
+        ),
+        (
+            fields(graph={"n_agents": 2.0, "edges": [[1, 2, 1]], "pinned": [1]}),
+            r"^scenario.graph.n_agents: " + INTEGER,
+        ),
+        (
+            fields(graph={"n_agents": 2, "edges": [[1, 2, True]], "pinned": [1]}),
+            r"^scenario.graph.edges\[0\]\[2\]: " + INTEGER,
+        ),
+        (
+            fields(graph={"n_agents": 2, "edges": [[1, 2, 1]], "pinned": ["1"]}),
+            r"^scenario.graph.pinned\[0\]: " + INTEGER,
+        ),
+        (
+            fields(graph={"n_agents": 2, "edges": [[1, 2, 1]], "pinned": True}),
+            r"^scenario.graph.pinned: " + INTEGER,
+        ),
+        (
+            fields(disturbance={**SIN, "offset": [["0", 0]] * 6}),
+            r"^scenario.disturbance.offset\[0\]\[0\]: " + NUMBER,
+        ),
+        (
+            fields(disturbance={**SIN, "omega": [[[True]] * 2] * 6}),
+            r"^scenario.disturbance.omega\[0\]\[0\]\[0\]: " + NUMBER,
+        ),
+        (
+            fields(uncertainty={"type": "paper", "coef_tip": "0.2"}),
+            r"^scenario.uncertainty.coef_tip: " + NUMBER,
+        ),
+        (
+            fields(uncertainty={"type": "paper", "n_agents": True}),
+            r"^scenario.uncertainty.n_agents: " + INTEGER,
+        ),
+        (
+            fields(uncertainty={"type": "cycled", "base": "paper", "n_agents": "6"}),
+            r"^scenario.uncertainty.n_agents: " + INTEGER,
+        ),
+        (
+            fields(
+                uncertainty={"type": "function", "fn": f"{ME}:damping_uncertainty", "n_agents": 6.0}
+            ),
+            r"^scenario.uncertainty.n_agents: " + INTEGER,
+        ),
+        (
+            fields(
+                uncertainty={
+                    "type": "function",
+                    "fn": f"{ME}:damping_uncertainty",
+                    "linear": [["0"]],
+                }
+            ),
+            r"^scenario.uncertainty.linear\[0\]\[0\]: " + NUMBER,
+        ),
+        (fields(theta_d=True), r"field 'theta_d' must be a real number"),
+        (fields(h_lo=["4", 4]), r"field 'h_lo\[0\]' must be a real number"),
+        (
+            {"generator": "random", "n_agents": "6", "seed": 0},
+            r"^scenario: random_scenario: field 'n_agents' must be an integer",
+        ),
+        (
+            {"generator": "random", "n_agents": 6, "seed": 0, "edge_probability": "0.2"},
+            r"^scenario: random_scenario: field 'edge_probability' must be a real number",
+        ),
+        (
+            {"generator": "random", "n_agents": 6.0, "seed": 0},
+            r"^scenario: random_scenario: field 'n_agents' must be an integer",
+        ),
+    ],
+)
+def test_strings_and_bools_are_not_numbers_in_plain_data(data, match):
+    with pytest.raises(ValueError, match=match) as info:
+        scenario_from_data(data)
+    assert "\n" not in str(info.value)
+
+
+def test_ints_stay_valid_for_number_fields():
+    ints = fields(
+        manipulators=[
+            {k: (round(v) if k == "l" else v) for k, v in m.items()}
+            for m in PAPER_FIELDS["manipulators"]
+        ],
+        actuators=_acts(uL=[-10, -10], uR=10),
+        theta_d=1,
+        h_lo=[25, 26],
+    )
+    sc = scenario_from_data(ints)
+    assert sc.manipulators[0].l == 1.0 and sc.actuators[0].uR == (10.0, 10.0)
+    assert sc.theta_d == 1.0 and sc.h_lo == (25.0, 26.0)
+    np_scalars = fields(manipulators=_manips(EI=np.float64(5.0), m=np.int64(0)))
+    assert scenario_from_data(np_scalars).manipulators[0].EI == 5.0
+
+
+@pytest.mark.parametrize(
+    "data, match",
+    [
+        (
+            {"factory": f"{ME}:broken_factory", "kwargs": {"n": 1}},
+            r"^scenario: tests.test_plain:broken_factory\(\*\*kwargs\) failed: RuntimeError: "
+            r"the database is down second line$",
+        ),
+        (
+            {"generator": f"{ME}:broken_factory", "n_agents": 3},
+            r"^scenario: tests.test_plain:broken_factory\(\*\*kwargs\) failed: RuntimeError",
+        ),
+        (
+            f"{ME}:key_error_factory",
+            r"^scenario: tests.test_plain:key_error_factory\(\) failed: "
+            r"KeyError: 'missing'$",
+        ),
+        (
+            fields(disturbance={"factory": f"{ME}:broken_factory"}),
+            r"^scenario.disturbance: tests.test_plain:broken_factory\(\*\*kwargs\) failed: "
+            r"RuntimeError",
+        ),
+    ],
+)
+def test_a_user_factory_that_raises_is_reported_in_one_line(data, match):
+    with pytest.raises(ValueError, match=match) as info:
+        scenario_from_data(data)
+    assert "\n" not in str(info.value)
+    with pytest.raises(ValueError, match=r"^env_config\.scenario"):
+        env_kwargs_from_data({"scenario": data})
+
+
+@pytest.mark.parametrize(
+    "cfg, match",
+    [
+        ({"num_envs": 0}, r"^env_config: vector_env: num_envs must be an integer >= 1, got 0"),
+        ({"num_envs": "2"}, r"^env_config: vector_env: num_envs must be an integer >= 1"),
+        ({"num_envs": 2.0}, r"^env_config: vector_env: num_envs must be an integer >= 1"),
+        ({"autoreset_mode": "x"}, r"^env_config: vector_env: autoreset_mode must be"),
+        ({"autoreset_mode": "Disabled"}, r"^env_config: vector_env: autoreset_mode must be"),
+        ({"num_envs": 2, "render_copy": 2}, r"^env_config: vector_env: render_copy must be"),
+        ({"render_copy": "0"}, r"^env_config: vector_env: render_copy must be"),
+    ],
+)
+def test_vector_options_are_checked_in_plain_data(cfg, match):
+    with pytest.raises(ValueError, match=match):
+        env_kwargs_from_data(cfg, vector=True)
+
+
+def test_vector_options_from_plain_data_build_the_env():
+    kw = env_kwargs_from_data(
+        {"num_envs": 3, "autoreset_mode": "SameStep", "render_copy": 2, "horizon": 0.01},
+        vector=True,
+    )
+    assert kw["autoreset_mode"] == "same_step"
+    v = flexmas_env.vector_env(**kw)
+    assert v.num_envs == 3 and v.autoreset_mode == "same_step" and v.render_copy == 2
