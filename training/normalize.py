@@ -19,11 +19,19 @@ in a ``.npz`` (read back with ``allow_pickle=False``):
 (``clip((obs - mean) / sqrt(var + epsilon), -clip_obs, clip_obs)`` in float64,
 then float32), so a policy evaluated outside the VecEnv sees the observations it
 was trained on. :func:`restore` puts them back into a ``VecNormalize`` (resume).
+
+:func:`load_stats` refuses, in one line naming the file and the entry, a file that
+is missing, truncated or not such a ``.npz``, and statistics that no ``VecNormalize``
+can hold (a negative or non-finite variance, non-finite means, wrong shapes or
+types, counts, clips or ``epsilon`` not ``> 0``, ``gamma`` outside ``[0, 1]``).
 """
 
 from __future__ import annotations
 
+import math
 import os
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -85,33 +93,99 @@ def save_stats(vec_normalize: Any, path: str | Path) -> Path:
     return path
 
 
+#: The scalar statistics and what each must be (``()`` float64 entries).
+_SCALARS = {
+    "obs_count": ("a finite number > 0", lambda v: math.isfinite(v) and v > 0),
+    "ret_mean": ("a finite number", math.isfinite),
+    "ret_var": ("a finite number >= 0", lambda v: math.isfinite(v) and v >= 0),
+    "ret_count": ("a finite number > 0", lambda v: math.isfinite(v) and v > 0),
+    "clip_obs": ("a finite number > 0", lambda v: math.isfinite(v) and v > 0),
+    "clip_reward": ("a finite number > 0", lambda v: math.isfinite(v) and v > 0),
+    "epsilon": ("a finite number > 0", lambda v: math.isfinite(v) and v > 0),
+    "gamma": ("a number in [0, 1]", lambda v: 0.0 <= v <= 1.0),
+}
+
+
+def _read(path: str | Path) -> dict[str, np.ndarray]:
+    """The arrays of the ``.npz``; one-line ``ValueError`` for a missing, truncated or
+    corrupt file, a pickled entry or a missing key."""
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not hasattr(data, "files"):  # a plain .npy, not an archive
+            raise ValueError(f"{path}: not a normalization statistics file (not a .npz)")
+        with data:
+            missing = [k for k in _KEYS if k not in data.files]
+            if missing:
+                raise ValueError(f"{path}: not a normalization statistics file (lacks {missing})")
+            return {k: data[k] for k in _KEYS}
+    except ValueError as exc:
+        if str(exc).startswith(f"{path}: "):
+            raise
+        text = " ".join(str(exc).split())
+        raise ValueError(
+            f"{path}: cannot read the normalization statistics (not a .npz of plain arrays): {text}"
+        ) from None
+    except (OSError, EOFError, zipfile.BadZipFile, zlib.error, KeyError) as exc:
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise ValueError(
+            f"{path}: cannot read the normalization statistics (truncated or not a .npz): {text}"
+        ) from None
+
+
 def load_stats(path: str | Path) -> dict[str, Any]:
-    """The statistics written by :func:`save_stats` (``allow_pickle=False``).
+    """The statistics written by :func:`save_stats` (``allow_pickle=False``), checked.
+
+    Statistics that no ``VecNormalize`` can have are refused: ``obs_mean`` and
+    ``obs_var`` must be non-empty float vectors of one length, finite, the variances
+    ``>= 0``; the scalars finite (counts, clips and ``epsilon`` ``> 0``, ``ret_var >= 0``,
+    ``gamma`` in ``[0, 1]``); ``norm_obs`` and ``norm_reward`` bools.
 
     Raises
     ------
     ValueError
-        The file is not such a statistics file.
+        One line naming the file and the entry: not such a statistics file (missing,
+        truncated, corrupt, another format) or statistics that cannot be valid.
     """
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in _KEYS if k not in data.files]
-            if missing:
-                raise ValueError(f"{path}: not a normalization statistics file (lacks {missing})")
-            out = {k: data[k] for k in _KEYS}
-    except (OSError, EOFError) as exc:
-        raise ValueError(f"{path}: cannot read the normalization statistics: {exc}") from None
+    out = _read(path)
+
+    def bad(key: str, text: str) -> ValueError:
+        return ValueError(f"{path}: {key} {text}")
+
+    if out["format"].shape != () or out["format"].dtype.kind != "U":
+        raise bad("format", f"must be the string {FORMAT!r}")
     if str(out["format"]) != FORMAT:
         raise ValueError(f"{path}: unknown statistics format {str(out['format'])!r}")
-    stats: dict[str, Any] = {k: out[k].copy() for k in ("obs_mean", "obs_var")}
-    for k in ("obs_count", "ret_mean", "ret_var", "ret_count", "clip_obs", "clip_reward"):
-        stats[k] = float(out[k])
-    stats["epsilon"] = float(out["epsilon"])
-    stats["gamma"] = float(out["gamma"])
-    stats["norm_obs"] = bool(out["norm_obs"])
-    stats["norm_reward"] = bool(out["norm_reward"])
-    if stats["obs_mean"].ndim != 1 or stats["obs_mean"].shape != stats["obs_var"].shape:
-        raise ValueError(f"{path}: obs_mean and obs_var must be vectors of one length")
+    stats: dict[str, Any] = {}
+    for key in ("obs_mean", "obs_var"):
+        arr = out[key]
+        if arr.dtype.kind not in "fiu" or arr.ndim != 1 or arr.size == 0:
+            raise bad(key, f"must be a non-empty vector of numbers, got {arr.dtype} {arr.shape}")
+        arr = arr.astype(np.float64)
+        if not np.isfinite(arr).all():
+            i = int(np.flatnonzero(~np.isfinite(arr))[0])
+            raise bad(key, f"must be finite, got {arr[i]} at index {i}")
+        stats[key] = arr
+    if stats["obs_mean"].shape != stats["obs_var"].shape:
+        raise ValueError(
+            f"{path}: obs_mean and obs_var must be vectors of one length, got "
+            f"{stats['obs_mean'].shape[0]} and {stats['obs_var'].shape[0]}"
+        )
+    if (stats["obs_var"] < 0).any():
+        i = int(np.flatnonzero(stats["obs_var"] < 0)[0])
+        raise bad("obs_var", f"must be >= 0 (a variance), got {stats['obs_var'][i]} at index {i}")
+    for key, (words, ok) in _SCALARS.items():
+        arr = out[key]
+        if arr.shape != () or arr.dtype.kind not in "fiu":
+            raise bad(key, f"must be one number, got {arr.dtype} {arr.shape}")
+        value = float(arr)
+        if not ok(value):
+            raise bad(key, f"must be {words}, got {value}")
+        stats[key] = value
+    for key in ("norm_obs", "norm_reward"):
+        arr = out[key]
+        if arr.shape != () or arr.dtype.kind != "b":
+            raise bad(key, f"must be one bool, got {arr.dtype} {arr.shape}")
+        stats[key] = bool(arr)
     return stats
 
 
