@@ -14,8 +14,9 @@ mode              policy action (per     what reaches the env
                   (transmit flags)       transmissions the policy decides (a learned
                                          event trigger)
 ``residual``      ``Box(-1, 1, (4,))``   ``v_k + residual_fraction * action_scale * c``
-                  ``[c1, c2, f1, f2]``   (``c`` clipped to ``[-1, 1]``), held between the
-                                         policy's transmissions ``f``
+                  ``[c1, c2, a1, a2]``   (``c`` clipped to ``[-1, 1]``), transmitted as in
+                                         ``threshold`` with the exponents ``a``; held for
+                                         ``decision_interval`` (action 0: the tuned rule)
 ``safe-trigger``  ``Box(-1, 1, (2,))``   as ``trigger``, and an input transmits anyway
                                          whenever ``|vartheta_{k-1} - v_k| >=
                                          c_s S + r_s |vartheta_{k-1}|``
@@ -35,7 +36,8 @@ way). ``a = 0`` is exactly the tuned rule: with a zero action the closed loop is
 bit for bit ``send-on-delta-practical`` (:class:`PaperETCController` with
 ``trigger="send-on-delta"``), first-sample transmission included, so an untrained
 policy (action means 0) is the best hand-designed trigger and learning is measured
-against it. One policy step is one decision: the action is held for
+against it (``residual`` adds a command correction to the same transmissions).
+One policy step is one decision: the action is held for
 ``decision_interval`` seconds (default :data:`DEFAULT_DECISION_INTERVAL`, 10 ms: a whole
 number ``K`` of samples), the rule decides at every sample, and the step's reward
 is the sum over its samples (the discount ``gamma`` is per decision: ``gamma**(1/K)``
@@ -226,6 +228,8 @@ DEFAULT_SAFE_FACTOR = 2.0
 DEFAULT_DECISION_INTERVAL = 0.01
 
 _LAW_MODES = ("trigger", "residual", "safe-trigger", "threshold")
+#: Modes whose transmissions are the tuned rule's, with thresholds set by the action.
+_RULE_MODES = ("threshold", "residual")
 _FLAGS = np.array([-1.0, 1.0], dtype=np.float32)
 
 
@@ -245,8 +249,9 @@ def decide(
 
     1. the flags: the policy's (``action[..., -2:] > 0``), or-ed in ``safe-trigger`` with
        the rule ``|vartheta_{k-1} - v_k| >= c_s S + r_s |vartheta_{k-1}|`` (the forced ones);
-       in ``threshold`` the tuned rule with its ``c S`` and ``r`` times ``10**a``
-       (:func:`~flexmas_env.reference.triggers.send_on_delta`), or-ed with ``force``;
+       in ``threshold`` and ``residual`` the tuned rule with its ``c S`` and ``r`` times
+       ``10**a`` (``a`` the action's last two entries;
+       :func:`~flexmas_env.reference.triggers.send_on_delta`), or-ed with ``force``;
     2. the command: ``v_k``, plus in ``residual`` ``clip(action[..., :2]) * residual_step``;
     3. the hold: ``vartheta_k = where(flag, command, vartheta_{k-1})``;
     4. the env action: ``[clip(vartheta_k / action_scale, -1, 1), +-1]`` float32.
@@ -263,8 +268,8 @@ def decide(
         ``residual``'s ``fraction * action_scale``.
     inv_action_scale : ndarray, shape (N, 2)
     force : ndarray of bool, shape (B,), optional
-        ``threshold``: copies at an episode's first sample (every input transmits, as
-        the tuned rule's trigger does).
+        ``threshold`` and ``residual``: copies at an episode's first sample (every input
+        transmits, as the tuned rule's trigger does).
 
     Returns
     -------
@@ -277,8 +282,8 @@ def decide(
         The transmissions forced by the bound (``safe-trigger``) or by ``force``.
     """
     B, N = action.shape[:2]
-    if mode == "threshold":
-        f = np.power(10.0, np.clip(action, -1.0, 1.0, dtype=np.float64))
+    if mode in _RULE_MODES:
+        f = np.power(10.0, np.clip(action[..., -2:], -1.0, 1.0, dtype=np.float64))
         flags = send_on_delta(held - v, held, bound[0] * f, bound[1] * f)
         forced = np.zeros((B, N, 2), dtype=bool)
         if force is not None and force.any():
@@ -338,7 +343,7 @@ class ModeVectorEnv:
         ``c_s`` > 0 (a fraction of the action scale), ``r_s`` >= 0, each at most 10;
         default :data:`DEFAULT_SAFE_FACTOR` times the tuned send-on-delta values.
     decision_interval : float, optional
-        ``threshold`` only: how long one decision holds [s], a whole number of samples
+        ``threshold`` and ``residual``: how long one decision holds [s], a whole number of samples
         from one sample to 1 s; default :data:`DEFAULT_DECISION_INTERVAL`.
     start_time_max : float, optional
         Staggered starts (module docstring): each episode starts at a ``t0`` uniform in
@@ -388,9 +393,10 @@ class ModeVectorEnv:
                 raise ValueError(f"modes: {name} applies to mode 'safe-trigger', not {mode!r}")
         if e_max is not None and (safe_c is not None or safe_r is not None):
             raise ValueError("modes: give e_max (an absolute bound) or safe_c/safe_r, not both")
-        if mode != "threshold" and decision_interval is not None:
+        if mode not in _RULE_MODES and decision_interval is not None:
             raise ValueError(
-                f"modes: decision_interval applies to mode 'threshold', not {mode!r}"
+                f"modes: decision_interval applies to modes 'threshold' and 'residual', not "
+                f"{mode!r}"
             )
         if command_law is None and mode != "full":
             command_law = "practical"
@@ -463,7 +469,7 @@ class ModeVectorEnv:
                     c = self._check_rule("safe_c", safe_c, DEFAULT_SAFE_FACTOR * tuned.c, True)
                     r = self._check_rule("safe_r", safe_r, DEFAULT_SAFE_FACTOR * tuned.r, False)
                     self.bound = (c * self.action_scale, r)
-            if mode == "threshold":
+            if mode in _RULE_MODES:
                 tuned = tuned_send_on_delta_params(N)
                 self.bound = (tuned.c * self.action_scale, np.array(tuned.r))
                 self._set_decision_interval(decision_interval)
@@ -547,12 +553,12 @@ class ModeVectorEnv:
         top = MAX_HORIZON - self.venv.horizon
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
             raise ValueError(
-                f"modes: start_time_max must be a number of seconds in [0, {top:g}], got {value!r}"
+                f"modes: start_time_max must be a number of seconds in [0, {top:.10g}], got {value!r}"
             )
         v = float(value)
         if not (math.isfinite(v) and 0.0 <= v <= top):
             raise ValueError(
-                f"modes: start_time_max must be a number of seconds in [0, {top:g}], got {value!r}"
+                f"modes: start_time_max must be a number of seconds in [0, {top:.10g}], got {value!r}"
             )
         return v
 
@@ -799,7 +805,7 @@ class ModeVectorEnv:
 
         Returns extended observations ``(B, N, D')`` float32, rewards ``(B, N)``,
         terminated and truncated ``(B,)`` bool and the infos (the env's and
-        :data:`MODE_INFO_KEYS`; in ``threshold`` mode those of the decision's last
+        :data:`MODE_INFO_KEYS`; in ``threshold``/``residual`` those of the decision's last
         sample, with ``infos["samples"]``, the samples the decision held).
         """
         if not self._started:
@@ -828,7 +834,7 @@ class ModeVectorEnv:
         K = self.decision_samples
         if K == 1 or self._pending.any():  # a restarting step is one sample (see above)
             out = self._sample(A, True)
-            if self.mode == "threshold":
+            if self.mode in _RULE_MODES:
                 out[4]["samples"] = np.ones(B, dtype=np.int64)
             return out
         total = np.zeros((B, N))
@@ -850,7 +856,7 @@ class ModeVectorEnv:
         """One sample of a mode with a law: decide, advance the law, step the env, restart
         and stagger ended copies, evaluate the law on the new observation."""
         v = self._v
-        force = self._first & (self._t0_steps == 0) if self.mode == "threshold" else None
+        force = self._first & (self._t0_steps == 0) if self.mode in _RULE_MODES else None
         act, held, cmd, forced = decide(
             self.mode,
             A,

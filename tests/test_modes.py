@@ -18,8 +18,8 @@ import pytest
 import flexmas_env
 from flexmas_env.modes import (
     COMMAND_LAWS,
-    DEFAULT_E_MAX_FRACTION,
     DEFAULT_RESIDUAL_FRACTION,
+    DEFAULT_SAFE_FACTOR,
     MODE_INFO_KEYS,
     MODES,
     S_SCALE,
@@ -28,6 +28,7 @@ from flexmas_env.modes import (
 )
 from flexmas_env.observations import OBS_LIMIT
 from flexmas_env.reference import PaperETCController, make_trigger
+from flexmas_env.reference.gains import tuned_send_on_delta_params
 
 B = 3
 N = 6
@@ -160,24 +161,34 @@ def test_trigger_mode_with_the_paper_trigger_is_paper_etc_bitwise(variant, autor
 def test_safe_trigger_bounds_the_hold_error_of_a_policy_that_never_transmits(
     variant, autoreset_mode, e_max
 ):
+    """The default bound is the mixed rule at twice the tuned values, ``e_max`` an
+    absolute one; a never-transmitting policy is forced exactly where the bound says."""
     opts = {"command_law": variant} | ({} if e_max is None else {"e_max": e_max})
     env = make_mode_env("safe-trigger", B, autoreset_mode, opts, **KW)
-    bound = DEFAULT_E_MAX_FRACTION * env.action_scale if e_max is None else np.array(e_max)
-    np.testing.assert_array_equal(env.e_max, np.broadcast_to(bound, (N, 2)))
+    c_abs, r = env.bound
+    if e_max is None:
+        tuned = tuned_send_on_delta_params(N)
+        np.testing.assert_array_equal(c_abs, DEFAULT_SAFE_FACTOR * tuned.c * env.action_scale)
+        np.testing.assert_array_equal(r, DEFAULT_SAFE_FACTOR * tuned.r)
+    else:
+        np.testing.assert_array_equal(c_abs, np.broadcast_to(e_max, (N, 2)))
+        assert np.all(r == 0.0)
     env.reset_arrays(seed=1)
     never = -np.ones((B, N, 2), dtype=np.float32)
     worst_pre = 0.0
     n_forced = 0
     for k in range(200):
         pre = env.measurement_error
-        worst_pre = max(worst_pre, float((np.abs(pre) / env.e_max).max()))
+        held_pre = env.held_command
+        limit = c_abs + r * np.abs(held_pre)
+        worst_pre = max(worst_pre, float((np.abs(pre) / limit).max()))
         _, _, _, _, info = env.step_arrays(never)
         post = info["held_command"] - info["law_command"]
-        assert np.all(np.abs(post) < env.e_max), f"step {k}"
-        # every transmission is a forced one, and a forced one is exactly |e| >= e_max
+        assert np.all(np.abs(post) < c_abs + r * np.abs(info["held_command"])), f"step {k}"
+        # every transmission is a forced one, and a forced one is exactly the bound's
         np.testing.assert_array_equal(info["triggered"], info["forced"])
         live = ~env.first_sample[:, None, None]  # restarted rows carry the reset values
-        np.testing.assert_array_equal(info["forced"], (np.abs(pre) >= env.e_max) & live)
+        np.testing.assert_array_equal(info["forced"], (np.abs(pre) >= limit) & live)
         n_forced += int(info["forced"].sum())
     assert worst_pre > 1.0 and n_forced > 0  # the bound did the work
     # a policy that always transmits is never forced
@@ -193,37 +204,93 @@ def test_safe_trigger_bounds_the_hold_error_of_a_policy_that_never_transmits(
 # --------------------------------------------------------------------------------------
 
 
+def _send_on_delta_closed_loop(autoreset_mode: str) -> dict[str, np.ndarray]:
+    """send-on-delta-practical (the tuned rule) on the plain vector env, as _paper_etc."""
+    key = ("send-on-delta", autoreset_mode)
+    if key in _REF_CACHE:
+        return _REF_CACHE[key]
+    venv = flexmas_env.vector_env(B, autoreset_mode=autoreset_mode, **KW)
+    ctl = PaperETCController(venv, trigger="send-on-delta", variant="practical")
+    ctl.reset_batch(B)
+    obs, _ = venv.reset_arrays(seed=5)
+    restart = pending = np.zeros(B, dtype=bool)
+    rec = {k: [] for k in _KEYS}
+    for _ in range(STEPS):
+        if restart.any():
+            ctl.reset_copies(restart)
+        act = ctl.act(obs)
+        rec["v"].append(ctl.continuous_command)
+        obs, rew, term, trunc, info = venv.step_arrays(act)
+        _record(rec, obs, rew, term, trunc, info, venv.trigger_counts, autoreset_mode)
+        if autoreset_mode == "same_step":
+            restart = term | trunc
+        else:
+            restart, pending = pending, term | trunc
+    _REF_CACHE[key] = out = {k: np.array(x) for k, x in rec.items()}
+    return out
+
+
+@pytest.mark.parametrize("mode", ["threshold", "residual"])
 @pytest.mark.parametrize("autoreset_mode", AUTORESET)
-def test_residual_with_zero_correction_and_the_paper_trigger_is_paper_etc(autoreset_mode):
-    ref = _paper_etc("practical", autoreset_mode)
-    env = make_mode_env("residual", B, autoreset_mode, **KW)
-    assert env.residual_fraction == DEFAULT_RESIDUAL_FRACTION
+def test_a_zero_action_is_the_tuned_rule_bit_for_bit(mode, autoreset_mode):
+    """threshold (and residual) with action 0, one sample per decision: the closed loop of
+    send-on-delta-practical, autoresets included, bit for bit."""
+    ref = _send_on_delta_closed_loop(autoreset_mode)
+    env = make_mode_env(mode, B, autoreset_mode, {"decision_interval": 1e-3}, **KW)
+    assert _restarts(ref) >= B
     env.reset_arrays(seed=5)
-    policy = PaperTriggerPolicy()
+    zero = np.zeros((B, N, 2 if mode == "threshold" else 4), dtype=np.float32)
+    _compare_with_paper_etc(env, lambda e: zero, ref, autoreset_mode)
+
+
+def test_a_decision_holds_for_its_interval_and_sums_the_rewards():
+    """decision_interval 10 ms: one step is 10 samples of the tuned rule (action 0 here),
+    the observations of every 10th sample of the reference and the summed rewards."""
+    ref = _send_on_delta_closed_loop("next_step")
+    env = make_mode_env("threshold", B, "next_step", **KW)  # the default: 10 ms
+    assert env.decision_samples == 10 and env.decision_interval == pytest.approx(0.01)
+    obs, _ = env.reset_arrays(seed=5)
+    D = len(env.venv.observation_names)
     zero = np.zeros((B, N, 2), dtype=np.float32)
-
-    def act(e):
-        return np.concatenate([zero, _flag_actions(policy.flags(e))], axis=-1)
-
-    _compare_with_paper_etc(env, act, ref, autoreset_mode)
+    for step in range(9):  # 90 samples, inside the first 100-cycle episode
+        obs, rew, term, trunc, info = env.step_arrays(zero)
+        k = 10 * step + 9
+        np.testing.assert_array_equal(obs[..., :D], ref["obs"][k])
+        np.testing.assert_allclose(rew, ref["rew"][k - 9 : k + 1].sum(axis=0), rtol=1e-12)
+        assert np.all(info["samples"] == 10) and not (term | trunc).any()
+    # a larger exponent raises the thresholds: fewer transmissions than the rule's
+    env.reset_arrays(seed=5)
+    counts = []
+    for a in (0.0, 1.0):
+        env.reset_arrays(seed=5)
+        for _ in range(9):
+            env.step_arrays(np.full((B, N, 2), a, dtype=np.float32))
+        counts.append(env.trigger_counts.sum())
+    assert counts[1] < counts[0]
 
 
 @pytest.mark.parametrize(("fraction", "c"), [(None, 1.0), (0.3, -1.0), (0.05, 2.5)])
 def test_residual_correction_shifts_the_command_by_the_fraction_of_the_action_scale(fraction, c):
-    opts = {} if fraction is None else {"residual_fraction": fraction}
+    """residual: the command is v + fraction * scale * clip(c), transmitted where the tuned
+    rule (thresholds times 10**a) says."""
+    opts = {"decision_interval": 1e-3}
+    if fraction is not None:
+        opts["residual_fraction"] = fraction
     env = make_mode_env("residual", B, "same_step", opts, **KW)
     f = DEFAULT_RESIDUAL_FRACTION if fraction is None else fraction
     shift = np.sign(c) * f * env.action_scale  # corrections are clipped to [-1, 1]
+    c_abs, r = env.bound
     env.reset_arrays(seed=2)
     rng = np.random.default_rng(0)
     scale = env.action_scale
     for k in range(150):
-        flags = rng.uniform(-1.0, 1.0, (B, N, 2)) > 0.5
-        act = np.concatenate(
-            [np.full((B, N, 2), c, dtype=np.float32), _flag_actions(flags)], axis=-1
-        )
+        a = rng.uniform(-1.0, 1.0, (B, N, 2))
+        act = np.concatenate([np.full((B, N, 2), c), a], axis=-1).astype(np.float32)
         v = env.law_command
         held_prev = env.held_command
+        first = env.first_sample[:, None, None]
+        f10 = 10.0 ** a.astype(np.float32).astype(np.float64)
+        flags = (np.abs(held_prev - v) >= c_abs * f10 + r * f10 * np.abs(held_prev)) | first
         _, _, _, _, info = env.step_arrays(act)
         live = ~env.first_sample[:, None, None]
         np.testing.assert_array_equal(info["law_command"], np.where(live, v, 0.0))
@@ -234,6 +301,7 @@ def test_residual_correction_shifts_the_command_by_the_fraction_of_the_action_sc
         a32 = np.clip((held / scale).astype(np.float32), -1.0, 1.0)
         sent = a32.astype(np.float64) * scale
         final = info["final_info"]
+        np.testing.assert_array_equal(final["triggered"], flags, err_msg=f"step {k}")
         np.testing.assert_array_equal(final["command"][flags], sent[flags], err_msg=f"step {k}")
         np.testing.assert_array_equal(final["mode_command"], v + shift)
 
@@ -244,7 +312,7 @@ def test_residual_correction_shifts_the_command_by_the_fraction_of_the_action_sc
 
 
 def _policy_actions(mode: str, rng) -> np.ndarray:
-    n = 2 if mode in ("trigger", "safe-trigger") else 4
+    n = 2 if mode in ("trigger", "safe-trigger", "threshold") else 4
     return rng.uniform(-1.0, 1.0, (B, N, n)).astype(np.float32)
 
 
@@ -258,11 +326,12 @@ def test_spaces_shapes_and_infos(mode, autoreset_mode):
         "full": (),
         "trigger": ("err1", "err2", "s1", "s2"),
         "safe-trigger": ("err1", "err2", "s1", "s2"),
+        "threshold": ("err1", "err2", "s1", "s2"),
         "residual": ("err1", "err2", "s1", "s2", "law1", "law2"),
     }[mode]
     assert env.observation_names == tuple(venv.observation_names) + extra
     assert env.extra_observation_names == extra
-    n_act = 2 if mode in ("trigger", "safe-trigger") else 4
+    n_act = 2 if mode in ("trigger", "safe-trigger", "threshold") else 4
     obs_sp, act_sp = env.single_observation_space(AGENT), env.single_action_space(AGENT)
     assert obs_sp.shape == (D + len(extra),) and obs_sp.dtype == np.float32
     assert act_sp.shape == (n_act,) and act_sp.dtype == np.float32
@@ -336,7 +405,8 @@ def test_same_step_final_observation_is_the_next_step_last_observation(mode):
     """Until the first ending (all copies truncate at max_cycles), a next_step and a
     same_step env play the same samples; at the ending step the same_step final
     observation (extended with the law's v, s of it) is the next_step observation."""
-    envs = [make_mode_env(mode, B, m, **KW) for m in AUTORESET]
+    opts = {"decision_interval": 1e-3} if mode == "residual" else {}
+    envs = [make_mode_env(mode, B, m, opts, **KW) for m in AUTORESET]
     policies = [PaperTriggerPolicy() for _ in envs]
     for e in envs:
         e.reset_arrays(seed=9)
@@ -411,6 +481,23 @@ def test_bad_options_are_refused_by_name():
         ({"mode": "safe-trigger", "e_max": "big"}, "e_max"),
         ({"mode": "trigger", "e_max": 1.0}, "e_max"),
         ({"mode": "residual", "e_max": 1.0}, "e_max"),
+        ({"mode": "safe-trigger", "safe_c": 0.0}, r"safe_c must be a number in \(0, 10\]"),
+        ({"mode": "safe-trigger", "safe_c": 11.0}, "safe_c"),
+        ({"mode": "safe-trigger", "safe_r": -0.1}, r"safe_r must be a number in \[0, 10\]"),
+        ({"mode": "safe-trigger", "safe_r": "0.1"}, "safe_r"),
+        ({"mode": "safe-trigger", "safe_c": [0.1, 0.2, 0.3]}, "safe_c"),
+        ({"mode": "safe-trigger", "e_max": 1.0, "safe_c": 0.1}, "e_max.*or safe_c"),
+        ({"mode": "threshold", "safe_r": 0.1}, "safe_r applies to mode 'safe-trigger'"),
+        ({"mode": "threshold", "decision_interval": 0.0015}, r"decision_interval.*\[0.001, 1\]"),
+        ({"mode": "threshold", "decision_interval": 0.0}, "decision_interval"),
+        ({"mode": "threshold", "decision_interval": 2.0}, "decision_interval"),
+        ({"mode": "threshold", "decision_interval": float("nan")}, "decision_interval"),
+        ({"mode": "threshold", "decision_interval": "0.01"}, "decision_interval"),
+        ({"mode": "trigger", "decision_interval": 0.01}, "decision_interval applies to"),
+        ({"mode": "threshold", "start_time_max": -1.0}, r"start_time_max.*\[0, 19999.98\]"),
+        ({"mode": "threshold", "start_time_max": 20000.0}, "start_time_max"),
+        ({"mode": "threshold", "start_time_max": True}, "start_time_max"),
+        ({"mode": "full", "start_time_max": float("inf")}, "start_time_max"),
     ]
     for kwargs, name in bad:
         with pytest.raises(ValueError, match=name):

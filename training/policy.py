@@ -90,7 +90,8 @@ class ModeLogic:
     Per sample ``k`` (:meth:`observe` then :meth:`decide`): ``v_k, s_k = law(obs_k)``,
     the extended observation ``[obs_k, e_k / scale, s_k / S_SCALE, (v_k / scale)]``
     (clipped to ``+-OBS_LIMIT``); then, with the network's action, the flags (the
-    policy's ``> 0``; in ``safe-trigger`` or-ed with ``|e_k| >= e_max``), the hold
+    policy's ``> 0``; in ``safe-trigger`` or-ed with its bound; in ``threshold`` the tuned
+    rule with the held network action's thresholds), the hold
     ``vartheta_k = where(flag, command_k, vartheta_{k-1})``, ``law.advance()`` and the env
     action ``[clip(vartheta_k / action_scale, -1, 1), +-1]`` (float32). ``full``: the
     observation as it is and the action as it is (float32).
@@ -118,7 +119,8 @@ class ModeLogic:
         self.action_scale = np.asarray(template.action_scale, dtype=np.float64)
         self._inv_action_scale = 1.0 / self.action_scale
         self._inv_extra_scale = 1.0 / np.asarray(template.observation_scale[self.D :])
-        self.e_max = None if template.e_max is None else np.array(template.e_max)
+        self.bound = template.bound  # safe-trigger's and threshold's rule (c S, r), or None
+        self.decision_samples = int(template.decision_samples)
         self.residual_fraction = template.residual_fraction
         if self.mode == "residual":
             self._residual_step = self.residual_fraction * self.action_scale
@@ -134,6 +136,9 @@ class ModeLogic:
             self._held = np.zeros((B, self.n_agents, 2))
             self._v = np.zeros((B, self.n_agents, 2))
             self._s = np.zeros((B, self.n_agents, 2))
+            self._k = np.zeros(B, dtype=np.int64)  # samples since the episode's start
+            self._first = np.ones(B, dtype=bool)
+            self._action = np.zeros((B, self.n_agents, self.act_dim))  # threshold: held
 
     def observe(self, obs: np.ndarray) -> np.ndarray:
         """The extended observation ``(B, N, D')`` float32 of the plain ``obs (B, N, D)``."""
@@ -145,6 +150,8 @@ class ModeLogic:
             if restart.any():
                 self.law.reset(mask=restart)
                 self._held[restart] = 0.0
+                self._k[restart] = 0
+                self._first[restart] = True
         self._started = True
         self._v, self._s = self.law(obs)
         B, N, D = obs.shape
@@ -162,20 +169,45 @@ class ModeLogic:
         out[..., D:] = ext
         return out
 
-    def decide(self, action: np.ndarray) -> np.ndarray:
-        """The env action ``(B, N, 4)`` float32 for the network's action ``(B, N, A)``."""
-        A = np.asarray(action)
+    @property
+    def due(self) -> np.ndarray:
+        """``(B,)`` bool: copies whose network decides at this sample (every sample, but in
+        ``threshold``/``residual`` every ``decision_samples`` samples from the episode's
+        start)."""
+        if self.law is None or self.decision_samples == 1:
+            return np.ones(self.batch_size, dtype=bool)
+        return self._k % self.decision_samples == 0
+
+    def decide(self, action: np.ndarray | None) -> np.ndarray:
+        """The env action ``(B, N, 4)`` float32 for the network's action ``(B, N, A)``.
+
+        In ``threshold`` and ``residual`` the action of the copies :attr:`due` is taken and
+        held (the others' rows of ``action`` are ignored; it may be None when none is due),
+        and an episode's first sample transmits every input, as the tuned rule does.
+        """
         if self.law is None:
-            return A.astype(np.float32)
+            return np.asarray(action).astype(np.float32)
+        force = None
+        if self.mode in ("threshold", "residual"):
+            due = self.due
+            if due.any():
+                self._action[due] = np.asarray(action)[due]
+            A = self._action
+            force = self._first
+        else:
+            A = np.asarray(action)
         act, self._held, _, _ = decide(
             self.mode,
             A,
             self._v,
             self._held,
-            self.e_max,
+            self.bound,
             getattr(self, "_residual_step", None),
             self._inv_action_scale,
+            force,
         )
+        self._first = np.zeros(self.batch_size, dtype=bool)
+        self._k += 1
         self.law.advance()
         return act
 
@@ -462,6 +494,8 @@ class TrainedPolicy:
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Env actions ``(B, N, 4)`` float32 for the plain env's observations ``(B, N, D)``."""
         mode_obs = self.logic.observe(self._check_obs(obs))
+        if not self.logic.due.any():  # threshold mode between decisions: the held action
+            return self.logic.decide(None)
         a = self.predict(mode_obs)
         self.last_mode_action = a
         return self.logic.decide(a)
