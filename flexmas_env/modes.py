@@ -553,12 +553,14 @@ class ModeVectorEnv:
         top = MAX_HORIZON - self.venv.horizon
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
             raise ValueError(
-                f"modes: start_time_max must be a number of seconds in [0, {top:.10g}], got {value!r}"
+                f"modes: start_time_max must be a number of seconds in [0, {top:.10g}], got "
+                f"{value!r}"
             )
         v = float(value)
         if not (math.isfinite(v) and 0.0 <= v <= top):
             raise ValueError(
-                f"modes: start_time_max must be a number of seconds in [0, {top:.10g}], got {value!r}"
+                f"modes: start_time_max must be a number of seconds in [0, {top:.10g}], got "
+                f"{value!r}"
             )
         return v
 
