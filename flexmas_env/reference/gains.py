@@ -681,10 +681,12 @@ def paper_etc43_params(n_agents: int | None = None) -> Etc43Params:
 #: events on the training seeds 100000-100015 of the randomized scenario (init_angle 0.2,
 #: init_deflection 0.01, param_spread 10, random disturbance phases; 20 s at 1 ms; practical
 #: law) subject to int |alpha1|, int |alpha2| and the largest deflection after 5 s at most
-#: 1.1 x those of paper-etc-practical and no broken constraint, by the grid of
-#: ``python benchmarks/tune_send_on_delta.py`` (its table: docs/reference_controller.md).
+#: 1.1 x those of paper-etc-practical and no broken constraint, by the two-stage grid of
+#: ``python benchmarks/tune_send_on_delta.py`` (49 candidates; results/tuning/, its table in
+#: docs/reference_controller.md): 0.618 x paper-etc-practical's events there, tracking
+#: integrals 1.000 / 1.001 x, deflection after 5 s 0.949 x.
 TUNED_SEND_ON_DELTA: Mapping[str, tuple[float, float]] = MappingProxyType(
-    {"c": (0.03, 0.03), "r": (0.15, 0.15)}
+    {"c": (0.028, 0.02), "r": (0.28, 0.2)}
 )
 
 
