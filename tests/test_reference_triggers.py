@@ -19,6 +19,7 @@ from flexmas_env.reference.triggers import (
     TRIGGER_NAMES,
     PaperDynamicETC,
     RelativeThresholdETC,
+    SendOnDeltaETC,
     StaticDecayingETC,
     TimeTriggered,
     Trigger,
@@ -44,9 +45,16 @@ ZERO = arr(0.0, 0.0)
 # --------------------------------------------------------------------------------------
 
 
+def _make(name: str, n_agents: int):
+    """make_trigger, with an action scale for the send-on-delta rule."""
+    if name == "send-on-delta":
+        return make_trigger(name, n_agents, scale=np.full((n_agents, 2), 10.0))
+    return make_trigger(name, n_agents)
+
+
 @pytest.mark.parametrize("name", TRIGGER_NAMES)
 def test_first_sample_triggers_everything_and_reset(name):
-    trig = make_trigger(name, n_agents=3)
+    trig = _make(name, n_agents=3)
     assert isinstance(trig, Trigger)
     trig.reset(4, 3)
     z = np.zeros((4, 3, 2))
@@ -61,7 +69,7 @@ def test_first_sample_triggers_everything_and_reset(name):
 
 @pytest.mark.parametrize("name", TRIGGER_NAMES)
 def test_shape_checks_and_reset_required(name):
-    trig = make_trigger(name, n_agents=2)
+    trig = _make(name, n_agents=2)
     z = np.zeros((1, 2, 2))
     with pytest.raises(RuntimeError, match="reset"):
         trig.should_trigger(z, z, z, 0.0, DT)
@@ -77,8 +85,38 @@ def test_shape_checks_and_reset_required(name):
             trig.reset(1, 5)  # parameters are for 2 agents
 
 
+def test_send_on_delta_decides_on_hand_computed_cases():
+    """|e| >= c S + r |vartheta| per input, the equality included; the tuned values."""
+    S = np.array([[10.0, 20.0]])
+    trig = make_trigger("send-on-delta", 1, scale=S)
+    assert type(trig) is SendOnDeltaETC
+    np.testing.assert_array_equal(trig.params.broadcast(1).c, [[0.028, 0.02]])
+    np.testing.assert_array_equal(trig.params.broadcast(1).r, [[0.28, 0.2]])
+    trig.reset(4, 1)
+    z = np.zeros((4, 1, 2))
+    trig.should_trigger(z, z, z, 0.0, DT)  # the first sample transmits everything
+    vartheta = np.tile([[[1.0, -2.0]]], (4, 1, 1))
+    # thresholds: 0.028 * 10 + 0.28 * 1 = 0.56 and 0.02 * 20 + 0.2 * 2 = 0.8
+    e = np.array([[[0.56, 0.8]], [[-0.56, -0.8]], [[0.5599, 0.7999]], [[0.0, -5.0]]])
+    got = trig.should_trigger(e, z, vartheta, DT, DT)
+    want = [[[True, True]], [[True, True]], [[False, False]], [[False, True]]]
+    np.testing.assert_array_equal(got, want)
+    # per-copy thresholds (a sweep), then reset restores the tuned ones
+    trig.set_thresholds(np.array([1.0, 1.0, 0.001, 0.001])[:, None, None], 0.0)
+    got = trig.should_trigger(np.full((4, 1, 2), 0.5), z, vartheta, DT, DT)
+    np.testing.assert_array_equal(got[:, 0, 0], [False, False, True, True])
+    trig.reset(4, 1)
+    np.testing.assert_array_equal(trig.c_abs, [[0.28, 0.4]])
+    with pytest.raises(ValueError, match="c must be finite and > 0"):
+        trig.set_thresholds(0.0, 0.1)
+    with pytest.raises(ValueError, match="scale"):
+        make_trigger("send-on-delta", 2)
+    with pytest.raises(ValueError, match="scale"):
+        make_trigger("send-on-delta", 2, scale=np.full((2, 2), -1.0))
+
+
 def test_make_trigger_names():
-    assert TRIGGER_NAMES == ("paper", "paper-alt", "etc-39", "etc-43", "time")
+    assert TRIGGER_NAMES == ("paper", "paper-alt", "etc-39", "etc-43", "time", "send-on-delta")
     kinds = {
         "paper": PaperDynamicETC,
         "paper-alt": PaperDynamicETC,
@@ -93,6 +131,7 @@ def test_make_trigger_names():
         make_trigger("nope", 6)
     for name in TRIGGER_NAMES:
         assert repr(name) in str(info.value)
+    assert type(_make("send-on-delta", 6)) is SendOnDeltaETC
     # paper-alt really uses the second parameter set
     alt = make_trigger("paper-alt", 6)
     np.testing.assert_array_equal(alt.params.deltabar[0], [5.0, 1.5])

@@ -756,7 +756,7 @@ class SendOnDeltaETC(Trigger):
 
     def _reset_internal(self, batch_size: int, n_agents: int) -> None:
         if self.scale.shape != (n_agents, 2):
-            raise ValueError(f"scale has shape {self.scale.shape}, not ({n_agents}, 2)")
+            raise ValueError(f"scale is for {self.scale.shape[0]} agents, not {n_agents}")
         p = _params_for(self.params, n_agents)
         self.c_abs = p.c * self.scale  # (N, 2) [N, N m]
         self.r = p.r
