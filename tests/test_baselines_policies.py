@@ -39,6 +39,8 @@ EXPECTED = {
     "etc-43-practical",
     "time-triggered",
     "time-triggered-practical",
+    "send-on-delta",
+    "send-on-delta-practical",
     "random",
 }
 
