@@ -7,8 +7,8 @@ A configuration is a plain dict (JSON- and TOML-ready) with these keys;
 key                    meaning
 =====================  ====================================================================
 ``algo``               ``"ppo"`` or ``"sac"``
-``mode``               ``"full"``, ``"trigger"``, ``"residual"``, ``"safe-trigger"``
-                       (:mod:`flexmas_env.modes`)
+``mode``               ``"full"``, ``"trigger"``, ``"residual"``, ``"safe-trigger"``,
+                       ``"threshold"`` (:data:`flexmas_env.modes.MODES`)
 ``seed``               training seed: torch, NumPy, the action space and the envs (copy
                        ``k`` of the batch starts from ``seed + k``); >= 0
 ``total_timesteps``    the budget in agent-steps (SB3's count: one per slot per step)
@@ -16,12 +16,18 @@ key                    meaning
 ``env_kwargs``         keyword arguments of :func:`flexmas_env.parallel_env` (``horizon``,
                        ``frame_skip``, ``init_angle``, ...)
 ``mode_options``       :data:`flexmas_env.modes.MODE_OPTIONS` (``command_law``,
-                       ``residual_fraction``, ``e_max``)
+                       ``residual_fraction``, ``e_max``, ``safe_c``, ``safe_r``,
+                       ``decision_interval``, ``start_time_max``: staggered starts in
+                       training; evaluations always start at ``t = 0``)
 ``algo_kwargs``        keyword arguments of SB3's ``PPO`` / ``SAC`` over the defaults
                        (PPO: :data:`training.train.PPO_DEFAULTS`); ``learning_rate`` and
                        PPO's ``clip_range`` may be a schedule (:func:`make_schedule`)
 ``policy_kwargs``      SB3's ``policy_kwargs`` (``net_arch``, ``activation_fn`` by name:
                        ``"tanh"``, ``"relu"``, ...); empty: SB3's default network
+``policy_init``        ``flag_bias``: the initial bias of the flag outputs' means in the
+                       flag modes (``full``, ``trigger``, ``safe-trigger``), in [-10, 10],
+                       default -2 ("rarely transmit"); not for ``threshold``/``residual``,
+                       whose action 0 is the tuned rule
 ``normalize``          ``VecNormalize`` options: ``norm_obs``, ``norm_reward``,
                        ``clip_obs``, ``clip_reward`` (``gamma`` is the algorithm's)
 ``checkpoint``         ``every`` (agent-steps between checkpoints, 0: only at the end and on
@@ -50,6 +56,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from flexmas_env.modes import MODES
+
 __all__ = [
     "ALGOS",
     "MODES",
@@ -66,7 +74,10 @@ __all__ = [
 ]
 
 ALGOS: tuple[str, ...] = ("ppo", "sac")
-MODES: tuple[str, ...] = ("full", "trigger", "residual", "safe-trigger")
+#: Modes whose policy outputs transmit flags (``policy_init.flag_bias`` applies).
+FLAG_MODES: tuple[str, ...] = ("full", "trigger", "safe-trigger")
+#: The initial bias of the flag outputs' means: ``-2``, "rarely transmit".
+DEFAULT_FLAG_BIAS = -2.0
 #: Activation functions of ``policy_kwargs.activation_fn``, by name (torch.nn classes).
 ACTIVATIONS: tuple[str, ...] = ("tanh", "relu", "elu", "leaky_relu", "gelu", "silu")
 
@@ -80,6 +91,7 @@ DEFAULTS: dict[str, Any] = {
     "mode_options": {},
     "algo_kwargs": {},
     "policy_kwargs": {},
+    "policy_init": {"flag_bias": None},
     "normalize": {"norm_obs": True, "norm_reward": True, "clip_obs": 10.0, "clip_reward": 10.0},
     "checkpoint": {"every": 1_000_000, "keep": 0},
     "eval": {"every": 0, "seeds": [2000, 2001, 2002, 2003], "horizon": None},
@@ -407,8 +419,9 @@ def resolve(cfg: Mapping[str, Any], check_env: bool = True) -> dict[str, Any]:
     out["total_timesteps"] = _int(out, "total_timesteps", 1)
     out["num_envs"] = _int(out, "num_envs", 1)
 
-    for table in ("normalize", "checkpoint", "eval", "final_eval", "output"):
+    for table in ("policy_init", "normalize", "checkpoint", "eval", "final_eval", "output"):
         _check_keys(out[table], DEFAULTS[table], table)
+    out["policy_init"] = _policy_init(out["mode"], dict(out["policy_init"]))
     nz = out["normalize"]
     nz["norm_obs"] = _bool(nz, "norm_obs", "normalize")
     nz["norm_reward"] = _bool(nz, "norm_reward", "normalize")
@@ -466,6 +479,26 @@ def resolve(cfg: Mapping[str, Any], check_env: bool = True) -> dict[str, Any]:
             "ppo", out["num_envs"] * n_agents, out["algo_kwargs"]
         )
     return out
+
+
+def _policy_init(mode: str, table: dict[str, Any]) -> dict[str, Any]:
+    """``policy_init.flag_bias``: a number in [-10, 10] for the flag modes (default
+    :data:`DEFAULT_FLAG_BIAS`), None otherwise."""
+    bias = table.get("flag_bias")
+    if mode not in FLAG_MODES:
+        if bias is not None:
+            raise ConfigError(
+                f"policy_init.flag_bias applies to the flag modes {', '.join(FLAG_MODES)}, not "
+                f"{mode!r} (its action 0 is the tuned rule)"
+            )
+        return {"flag_bias": None}
+    if bias is None:
+        return {"flag_bias": DEFAULT_FLAG_BIAS}
+    if isinstance(bias, bool) or not isinstance(bias, (int, float)) or not (
+        math.isfinite(bias) and -10.0 <= bias <= 10.0
+    ):
+        raise ConfigError(f"policy_init.flag_bias must be a number in [-10, 10], got {bias!r}")
+    return {"flag_bias": float(bias)}
 
 
 def _n_agents(env_kwargs: Mapping[str, Any]) -> int:

@@ -199,7 +199,7 @@ def build_model(cfg: Mapping[str, Any], venv: Any, tensorboard_log: str | None =
     torch.set_num_threads(1)
     cls = {"ppo": PPO, "sac": SAC}[cfg["algo"]]
     try:
-        return cls(
+        model = cls(
             "MlpPolicy",
             venv,
             seed=cfg["seed"],
@@ -212,30 +212,62 @@ def build_model(cfg: Mapping[str, Any], venv: Any, tensorboard_log: str | None =
     except (TypeError, ValueError, AssertionError) as exc:
         msg = str(exc).splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConfigError(f"{cfg['algo'].upper()} refused the config: {msg}") from None
+    init_flag_bias(model, cfg.get("policy_init", {}).get("flag_bias"))
+    return model
+
+
+def init_flag_bias(model: Any, bias: float | None) -> None:
+    """Set the initial bias of the flag outputs' means (the last two action entries):
+    PPO's ``action_net``, SAC's ``actor.mu`` (then squashed by tanh). None: unchanged."""
+    if bias is None:
+        return
+    import torch
+
+    layer = model.policy.action_net if hasattr(model.policy, "action_net") else model.actor.mu
+    with torch.no_grad():
+        layer.bias[-2:] = float(bias)
 
 
 # ------------------------------------------------------------------------- signals
 class _Signals:
-    """SIGINT/SIGTERM/SIGHUP: while training, set the stop flag (a second one raises
-    KeyboardInterrupt); otherwise raise KeyboardInterrupt at once."""
+    """SIGINT/SIGTERM/SIGHUP for the whole command: the first one asks the run to stop at
+    the next safe point (``requested``: the flag the callbacks and the run read), a second
+    one raises KeyboardInterrupt at once.
 
-    def __init__(self, flag: Any) -> None:
-        self.flag = flag
-        self.training = False
+    Nothing is raised on the first signal, whatever the phase: before the run folder
+    exists the command stops after its checks (nothing written), while the model is
+    built or trained the run stops at the next env step and saves a checkpoint, in the
+    final evaluation it stops at the next env step (the trained model is saved). The
+    message is written with ``os.write`` (a ``print`` from a handler can hit the stream
+    in the middle of another write: "reentrant call").
+    """
+
+    _SAY = {
+        "setup": "stopping before the run starts",
+        "run": "stopping at the next step and saving a checkpoint",
+        "final": "stopping the final evaluation (the trained model is saved)",
+    }
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
         self.last: int | None = None
+        self.phase = "setup"
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
 
     def __call__(self, signum: int, frame: Any) -> None:
         self.last = signum
-        if self.training and not self.flag.requested:
-            self.flag.signum = signum
-            print(
-                f"{PROG}: {signal.Signals(signum).name}: stopping at the next step and saving a "
-                "checkpoint (send it again to stop at once)",
-                file=sys.stderr,
-                flush=True,
-            )
-            return
-        raise KeyboardInterrupt(signum)
+        if self.requested:
+            raise KeyboardInterrupt(signum)
+        self.signum = signum
+        what = self._SAY.get(self.phase)
+        if what:
+            name = signal.Signals(signum).name
+            line = f"{PROG}: {name}: {what} (send it again to stop at once)\n"
+            with contextlib.suppress(OSError):
+                os.write(2, line.encode())
 
 
 @contextlib.contextmanager
@@ -256,6 +288,27 @@ def _handle_signals(handler: _Signals):
     finally:
         for sig, prev in old.items():
             signal.signal(sig, prev)
+
+
+class _Interrupted(Exception):
+    """The final evaluation saw the stop flag (raised between two env steps)."""
+
+
+class _StoppablePolicy:
+    """A policy that raises :class:`_Interrupted` at its next batched step once a signal
+    came (the final evaluation then stops between two env steps); else the policy."""
+
+    def __init__(self, policy: Any, signals: _Signals) -> None:
+        self._policy = policy
+        self._signals = signals
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._policy, name)
+
+    def act(self, observations: Any) -> Any:
+        if self._signals.requested:
+            raise _Interrupted
+        return self._policy.act(observations)
 
 
 # ----------------------------------------------------------------------------- run
@@ -301,17 +354,37 @@ def _resume_seed(seed: int, done: int) -> int:
 
 
 class RunResult:
-    """What :func:`run` did: ``status`` (finished / interrupted / complete), the exit code."""
+    """What :func:`run` did: ``status`` (finished / interrupted / complete), the exit code,
+    and for an interruption the line that says what was saved (``message``)."""
 
-    def __init__(self, status: str, code: int, num_timesteps: int, out: Path, signum=None):
+    def __init__(
+        self,
+        status: str,
+        code: int,
+        num_timesteps: int,
+        out: Path,
+        signum=None,
+        message: str | None = None,
+    ):
         self.status = status
         self.code = code
         self.num_timesteps = num_timesteps
         self.out = out
         self.signum = signum
+        self.message = message
 
     def __repr__(self) -> str:
         return f"RunResult({self.status!r}, code={self.code}, num_timesteps={self.num_timesteps})"
+
+
+def _count(value: Any) -> int:
+    """An agent-step count of ``run_state.json`` (0 if missing or of another type)."""
+    return int(value) if isinstance(value, int) and not isinstance(value, bool) else 0
+
+
+def _seconds(value: Any) -> float:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    return float(value) if ok else 0.0
 
 
 def run(
@@ -322,201 +395,298 @@ def run(
     force: bool = False,
     argv: Sequence[str] | None = None,
     log: Any = None,
+    signals: _Signals | None = None,
 ) -> RunResult:
     """Train (or resume) one run into ``out``; ``cfg`` is resolved already (:func:`resolve`).
+
+    ``signals``: the handler of a caller that installed one (``flexmas-train`` does, for
+    the whole command); without it the run installs its own for its duration.
 
     Raises
     ------
     ConfigError, RunDirError
         Before any training.
     """
+    if signals is None:
+        signals = _Signals()
+        with _handle_signals(signals):
+            return _run(cfg, out, resume, force, argv, log, signals)
+    return _run(cfg, out, resume, force, argv, log, signals)
+
+
+def _run(
+    cfg: Mapping[str, Any],
+    out: str | Path,
+    resume: bool,
+    force: bool,
+    argv: Sequence[str] | None,
+    log: Any,
+    signals: _Signals,
+) -> RunResult:
     import torch
 
-    from training.callbacks import Checkpoints, HeldOutEval, Progress, StopFlag, StopOnSignal
+    from training.callbacks import Checkpoints, HeldOutEval, Progress, StopOnSignal
     from training.evaluation import final_evaluation, plot_learning_curve, truncate_csv
-    from training.normalize import ObsNormalizer, load_stats, restore
+    from training.normalize import ObsNormalizer
     from training.policy import TrainedPolicy
-    from training.run_dir import RunDir, load_replay_buffer, write_json
+    from training.run_dir import RunDir, RunDirError, write_json
 
     torch.set_num_threads(1)
     say = log if log is not None else (lambda *a: None)
     rd = RunDir(out)
     _check_features(cfg)
     rd.prepare(force=force, resume=resume)
+    signals.phase = "run"
     state = rd.read_state() if resume else {}
     total = int(cfg["total_timesteps"])
     title = f"{cfg['algo'].upper()} / {cfg['mode']} ({rd.path.name})"
 
-    flag = StopFlag()
-    handler = _Signals(flag)
-    with _handle_signals(handler):
-        try:
-            ckpt = rd.latest_checkpoint() if resume else None
-            done = int(ckpt["num_timesteps"]) if ckpt else 0
-            trained = resume and rd.model.is_file() and int(state.get("num_timesteps", 0)) >= total
-            if trained and rd.evaluation.is_file():
-                say(
-                    f"{PROG}: {rd.path}: the run is complete ({state.get('num_timesteps')} of "
-                    f"{total} agent-steps); nothing to resume"
-                )
-                return RunResult("complete", 0, int(state.get("num_timesteps", 0)), rd.path)
-            wall0 = float(state.get("train_wall_time", 0.0)) if ckpt else 0.0
-            if not trained:
-                try:
-                    venv = make_training_env(cfg)
-                    tb = str(rd.tensorboard) if cfg["output"]["tensorboard"] else None
-                    model = None if ckpt else build_model(cfg, venv, tb)
-                except ConfigError:
-                    if not resume:
-                        rd.discard_if_empty()
-                    raise
-            if not resume:
-                rd.write_config(dict(cfg))
-            rd.write_state(
-                status="running",
-                total_timesteps=total,
-                num_timesteps=int(state.get("num_timesteps", done)) if trained else done,
-                resumed_from=done if resume else None,
-                argv=list(argv) if argv is not None else None,
-                versions=_versions(),
-                **({} if resume else {"started_at": _now()}),
+    def interrupted(n: int, message: str, **fields: Any) -> RunResult:
+        signum = int(signals.signum or signal.SIGINT)
+        name = signal.Signals(signum).name
+        rd.write_state(status="interrupted", num_timesteps=n, signal=name, **fields)
+        return RunResult("interrupted", 128 + signum, n, rd.path, signum, message)
+
+    try:
+        n_state = _count(state.get("num_timesteps"))
+        trained = resume and rd.model.is_file() and n_state >= total
+        if trained and rd.evaluation.is_file():
+            say(
+                f"{PROG}: {rd.path}: the run is complete ({n_state} of {total} agent-steps); "
+                "nothing to resume"
             )
-            if not trained:
+            return RunResult("complete", 0, n_state, rd.path)
+        ckpt = None
+        if resume and not trained:
+            try:
+                ckpt = rd.latest_checkpoint()
+            except RunDirError as exc:
+                raise RunDirError(f"--resume: {exc}") from None
+        done = int(ckpt["num_timesteps"]) if ckpt else 0
+        wall0 = _seconds(state.get("train_wall_time")) if ckpt else 0.0
+        if not trained:
+            try:
+                venv = make_training_env(cfg)
+                tb = str(rd.tensorboard) if cfg["output"]["tensorboard"] else None
                 if ckpt:
-                    restore(venv, load_stats(ckpt["normalization"]))
-                    model = _load_checkpoint(cfg, ckpt["model"], venv, tb)
-                    if cfg["algo"] == "sac" and "replay_buffer" in ckpt:
-                        if Path(ckpt["replay_buffer"]).is_file():
-                            load_replay_buffer(model.replay_buffer, Path(ckpt["replay_buffer"]))
-                    model.set_random_seed(_resume_seed(cfg["seed"], done))
-                    for p in (rd.progress, rd.evaluations):
-                        truncate_csv(p, done)
-                    say(f"{PROG}: resuming {rd.path} at {done} of {total} agent-steps")
+                    model = _load_checkpoint(cfg, ckpt, venv, tb)
                 else:
-                    if resume:
-                        for p in (rd.progress, rd.evaluations):
-                            p.unlink(missing_ok=True)
-                        say(f"{PROG}: {rd.path} has no checkpoint; starting it over")
-                n_slots = venv.num_envs
-                interval = (
-                    int(cfg["algo_kwargs"]["n_steps"]) * n_slots
-                    if cfg["algo"] == "ppo"
-                    else 64 * n_slots
-                )
-                callbacks = [
-                    StopOnSignal(flag),
-                    Progress(rd.progress, interval, wall_offset=wall0),
-                ]
-                if cfg["checkpoint"]["every"]:
-                    callbacks.append(
-                        Checkpoints(
-                            rd,
-                            cfg["checkpoint"]["every"],
-                            cfg["checkpoint"]["keep"],
-                            replay_buffer=cfg["algo"] == "sac",
-                        )
-                    )
-                ev = cfg["eval"]
-                if ev["every"]:
-                    ekw = dict(cfg["env_kwargs"])
-                    if ev["horizon"] is not None:
-                        ekw["horizon"] = ev["horizon"]
-                    callbacks.append(
-                        HeldOutEval(
-                            rd,
-                            dict(cfg),
-                            ev["every"],
-                            ev["seeds"],
-                            ekw,
-                            flag=flag,
-                            wall_offset=wall0,
-                            best=float(state.get("best_mean_return", -math.inf))
-                            if ckpt
-                            else -math.inf,
-                        )
-                    )
-                say(
-                    f"{PROG}: {cfg['algo'].upper()} mode {cfg['mode']}, {n_slots} slots "
-                    f"({cfg['num_envs']} copies x {n_slots // cfg['num_envs']} agents), "
-                    f"{total} agent-steps -> {rd.path}"
-                )
-                t0 = time.perf_counter()
-                handler.training = True
-                remaining = max(0, total - int(model.num_timesteps))
-                if remaining > 0:
-                    model.learn(
-                        total_timesteps=remaining,
-                        callback=callbacks,
-                        reset_num_timesteps=ckpt is None,
-                        tb_log_name=cfg["algo"],
-                        progress_bar=cfg["output"]["progress_bar"],
-                    )
-                handler.training = False
-                wall = wall0 + time.perf_counter() - t0
-                n = int(model.num_timesteps)
-                if flag.requested:
-                    rd.save_checkpoint(
-                        model,
-                        venv,
-                        keep=cfg["checkpoint"]["keep"],
+                    model = build_model(cfg, venv, tb)
+            except (ConfigError, RunDirError):
+                if not resume:
+                    rd.discard_if_empty()
+                raise
+        if not resume:
+            rd.write_config(dict(cfg))
+        rd.write_state(
+            status="running",
+            total_timesteps=total,
+            num_timesteps=n_state if trained else done,
+            resumed_from=done if resume else None,
+            argv=list(argv) if argv is not None else None,
+            versions=_versions(),
+            **({} if resume else {"started_at": _now()}),
+        )
+        if not trained:
+            if ckpt:
+                if ckpt.get("note"):
+                    print(f"{PROG}: note: {ckpt['note']}", file=sys.stderr, flush=True)
+                model.set_random_seed(_resume_seed(cfg["seed"], done))
+                for p in (rd.progress, rd.evaluations):
+                    truncate_csv(p, done)
+                say(f"{PROG}: resuming {rd.path} at {done} of {total} agent-steps")
+            elif resume:
+                for p in (rd.progress, rd.evaluations):
+                    p.unlink(missing_ok=True)
+                say(f"{PROG}: {rd.path} has no checkpoint; starting it over")
+            n_slots = venv.num_envs
+            interval = (
+                int(cfg["algo_kwargs"]["n_steps"]) * n_slots
+                if cfg["algo"] == "ppo"
+                else 64 * n_slots
+            )
+            callbacks = [
+                StopOnSignal(signals),
+                Progress(rd.progress, interval, wall_offset=wall0),
+            ]
+            if cfg["checkpoint"]["every"]:
+                callbacks.append(
+                    Checkpoints(
+                        rd,
+                        cfg["checkpoint"]["every"],
+                        cfg["checkpoint"]["keep"],
                         replay_buffer=cfg["algo"] == "sac",
                     )
-                    rd.write_state(
-                        status="interrupted",
-                        num_timesteps=n,
-                        train_wall_time=wall,
-                        signal=signal.Signals(flag.signum).name,
+                )
+            ev = cfg["eval"]
+            if ev["every"]:
+                ekw = dict(cfg["env_kwargs"])
+                if ev["horizon"] is not None:
+                    ekw["horizon"] = ev["horizon"]
+                callbacks.append(
+                    HeldOutEval(
+                        rd,
+                        dict(cfg),
+                        ev["every"],
+                        ev["seeds"],
+                        ekw,
+                        flag=signals,
+                        wall_offset=wall0,
+                        best=_best(state) if ckpt else -math.inf,
                     )
-                    plot_learning_curve(rd.progress, rd.evaluations, rd.curve, title)
-                    say(
-                        f"{PROG}: interrupted at {n} of {total} agent-steps; checkpoint saved "
-                        f"(continue with --resume --out {rd.path})"
-                    )
-                    venv.close()
-                    return RunResult("interrupted", 128 + flag.signum, n, rd.path, flag.signum)
-                rd.save_model(model, venv, rd.model)
-                rd.save_checkpoint(model, venv, keep=cfg["checkpoint"]["keep"], replay_buffer=False)
-                rd.write_state(status="trained", num_timesteps=n, train_wall_time=wall)
+                )
+            say(
+                f"{PROG}: {cfg['algo'].upper()} mode {cfg['mode']}, {n_slots} slots "
+                f"({cfg['num_envs']} copies x {n_slots // cfg['num_envs']} agents), "
+                f"{total} agent-steps -> {rd.path}"
+            )
+            t0 = time.perf_counter()
+            remaining = max(0, total - int(model.num_timesteps))
+            if remaining > 0 and not signals.requested:
+                model.learn(
+                    total_timesteps=remaining,
+                    callback=callbacks,
+                    reset_num_timesteps=ckpt is None,
+                    tb_log_name=cfg["algo"],
+                    progress_bar=cfg["output"]["progress_bar"],
+                )
+            wall = wall0 + time.perf_counter() - t0
+            n = int(model.num_timesteps)
+            if signals.requested:
+                rd.save_checkpoint(
+                    model,
+                    venv,
+                    keep=cfg["checkpoint"]["keep"],
+                    replay_buffer=cfg["algo"] == "sac",
+                )
                 plot_learning_curve(rd.progress, rd.evaluations, rd.curve, title)
-                normalizer = ObsNormalizer.from_vec_normalize(venv)
-                policy = TrainedPolicy(model, dict(cfg), normalizer)
                 venv.close()
-            else:
-                from training.policy import load_trained
+                return interrupted(
+                    n,
+                    f"interrupted at {n} of {total} agent-steps; checkpoint in "
+                    f"{rd.checkpoints} (continue with --resume --out {rd.path})",
+                    train_wall_time=wall,
+                )
+            signals.phase = "final"
+            rd.save_model(model, venv, rd.model)
+            rd.save_checkpoint(model, venv, keep=cfg["checkpoint"]["keep"], replay_buffer=False)
+            rd.write_state(status="trained", num_timesteps=n, train_wall_time=wall)
+            plot_learning_curve(rd.progress, rd.evaluations, rd.curve, title)
+            normalizer = ObsNormalizer.from_vec_normalize(venv)
+            policy = TrainedPolicy(model, dict(cfg), normalizer)
+            venv.close()
+        else:
+            from training.policy import load_trained
 
+            signals.phase = "final"
+            try:
                 policy = load_trained(rd.path)
-                n = int(state.get("num_timesteps", 0))
-            if cfg["final_eval"]["seeds"]:
-                say(f"{PROG}: evaluating on seeds {_seed_text(cfg['final_eval']['seeds'])}")
-                doc = final_evaluation(policy, cfg)
-                doc["num_timesteps"] = n
-                write_json(rd.evaluation, doc)
-                say(f"{PROG}: mean return per agent {doc['mean_return']:.6g} -> {rd.evaluation}")
-            rd.write_state(status="finished", num_timesteps=n, finished_at=_now())
-            say(f"{PROG}: saved {rd.model}")
-            return RunResult("finished", 0, n, rd.path)
-        except KeyboardInterrupt:
-            signum = handler.last or signal.SIGINT
-            with contextlib.suppress(Exception):
-                rd.write_state(status="interrupted", signal=signal.Signals(signum).name)
-            return RunResult("interrupted", 128 + int(signum), -1, rd.path, signum)
-        except (ConfigError, OSError, ValueError):
-            raise
-        except Exception as exc:
-            with contextlib.suppress(Exception):
-                rd.write_state(status="failed", error=f"{type(exc).__name__}: {exc}")
-            raise
+            except ValueError as exc:
+                raise RunDirError(f"--resume: {str(exc).splitlines()[0]}") from None
+            n = n_state
+        if cfg["final_eval"]["seeds"]:
+            say(f"{PROG}: evaluating on seeds {_seed_text(cfg['final_eval']['seeds'])}")
+            try:
+                if signals.requested:
+                    raise _Interrupted
+                doc = final_evaluation(_StoppablePolicy(policy, signals), cfg)
+            except _Interrupted:
+                return interrupted(
+                    n,
+                    f"interrupted in the final evaluation; the trained model is saved "
+                    f"({rd.model}; --resume --out {rd.path} runs the evaluation)",
+                )
+            doc["num_timesteps"] = n
+            write_json(rd.evaluation, doc)
+            say(f"{PROG}: mean return per agent {doc['mean_return']:.6g} -> {rd.evaluation}")
+        signals.phase = "done"
+        rd.write_state(status="finished", num_timesteps=n, finished_at=_now())
+        say(f"{PROG}: saved {rd.model}")
+        return RunResult("finished", 0, n, rd.path)
+    except KeyboardInterrupt:  # a second signal: at once
+        signum = signals.last or signal.SIGINT
+        with contextlib.suppress(Exception):
+            rd.write_state(status="interrupted", signal=signal.Signals(signum).name)
+        return RunResult(
+            "interrupted",
+            128 + int(signum),
+            -1,
+            rd.path,
+            signum,
+            f"stopped at once; the newest checkpoint in {rd.checkpoints} is what was saved",
+        )
+    except (ConfigError, OSError, ValueError):
+        raise
+    except Exception as exc:
+        with contextlib.suppress(Exception):
+            rd.write_state(status="failed", error=f"{type(exc).__name__}: {exc}")
+        raise
 
 
-def _load_checkpoint(cfg: Mapping[str, Any], path: Path, venv: Any, tb: str | None):
-    """Our own checkpoint (written by this run, so SB3's ordinary load is fine)."""
+def _best(state: Mapping[str, Any]) -> float:
+    v = state.get("best_mean_return")
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    return float(v) if ok else -math.inf
+
+
+def _load_checkpoint(
+    cfg: Mapping[str, Any], ckpt: Mapping[str, Any], venv: Any, tb: str | None
+) -> Any:
+    """The model of one of our checkpoints (written by this run, so SB3's ordinary load is
+    fine), its statistics restored into ``venv`` and (SAC) its replay buffer.
+
+    Raises
+    ------
+    RunDirError
+        One line naming the file that cannot be loaded (truncated, not ours).
+    """
     from stable_baselines3 import PPO, SAC
 
+    from training.normalize import load_stats, restore
+    from training.run_dir import load_replay_buffer
+
+    path = Path(ckpt["normalization"])
+    try:
+        restore(venv, load_stats(path))
+    except Exception as exc:
+        raise _unloadable(path, "the normalization statistics", exc) from None
+    path = Path(ckpt["model"])
     cls = {"ppo": PPO, "sac": SAC}[cfg["algo"]]
-    with open(path, "rb") as fh:
-        return cls.load(
-            fh, env=venv, device="cpu", tensorboard_log=tb, verbose=cfg["output"]["verbose"]
+    try:
+        model = cls.load(
+            str(path), env=venv, device="cpu", tensorboard_log=tb, verbose=cfg["output"]["verbose"]
         )
+    except Exception as exc:
+        raise _unloadable(path, "the model", exc) from None
+    rb = ckpt.get("replay_buffer")
+    if cfg["algo"] == "sac" and rb is not None and Path(rb).is_file():
+        try:
+            load_replay_buffer(model.replay_buffer, Path(rb))
+        except Exception as exc:
+            raise _unloadable(Path(rb), "the replay buffer", exc) from None
+    return model
+
+
+def _unloadable(path: Path, what: str, exc: BaseException) -> Exception:
+    """The one-line RunDirError of a checkpoint file that does not load."""
+    import zipfile
+
+    from training.run_dir import RunDirError
+
+    if isinstance(exc, zipfile.BadZipFile) or isinstance(exc.__cause__, zipfile.BadZipFile):
+        detail = "not a complete zip archive: truncated?"
+    else:
+        text = str(exc).strip()
+        msg = text.splitlines()[0] if text else ""
+        for name in (f"{path}: ", f"{path.name}: "):
+            while msg.startswith(name):
+                msg = msg[len(name) :]
+        detail = f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+        detail = f"truncated, or not one of this run's checkpoints? {detail}"
+    return RunDirError(
+        f"--resume: {path}: cannot load {what} of the checkpoint ({detail}); move it away to "
+        "resume from an older checkpoint, or start over with --force"
+    )
 
 
 def _seed_text(seeds: Sequence[int]) -> str:
@@ -958,7 +1128,6 @@ def _main(argv: list[str]) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a bad option (2, one line on stderr)
         return int(exc.code or 0)
-    from training.run_dir import RunDirError
 
     def fail(msg: str) -> int:
         print(f"{PROG}: error: {msg}", file=sys.stderr)
@@ -966,6 +1135,19 @@ def _main(argv: list[str]) -> int:
 
     if args.backend == "rllib":
         return _main_rllib(args, fail)
+    signals = _Signals()
+    with _handle_signals(signals):
+        try:
+            return _main_sb3(args, argv, fail, signals)
+        except KeyboardInterrupt:  # a second signal before the run started
+            signum = int(signals.last or signal.SIGINT)
+            print(f"{PROG}: interrupted before the run started", file=sys.stderr)
+            return 128 + signum
+
+
+def _main_sb3(args: argparse.Namespace, argv: list[str], fail: Any, signals: _Signals) -> int:
+    from training.run_dir import RunDirError
+
     try:
         if args.resume:
             given = [o for o in _CONFIG_OPTIONS if getattr(args, o) not in (None, [], False)]
@@ -981,10 +1163,12 @@ def _main(argv: list[str]) -> int:
                 saved = read_config(args.out)
             except ValueError as exc:
                 return fail(f"--resume: {exc}")
-            if args.progress_bar is not None:
-                saved.setdefault("output", {})["progress_bar"] = args.progress_bar
-            if args.verbose is not None:
-                saved.setdefault("output", {})["verbose"] = args.verbose
+            output = saved.setdefault("output", {})
+            if isinstance(output, dict):
+                if args.progress_bar is not None:
+                    output["progress_bar"] = args.progress_bar
+                if args.verbose is not None:
+                    output["verbose"] = args.verbose
             cfg = resolve(saved)
         else:
             cfg = configure(args)
@@ -994,6 +1178,9 @@ def _main(argv: list[str]) -> int:
             print(json.dumps(cfg, indent=2))
             return 0
         out = args.out or f"runs/{cfg['algo']}_{cfg['mode'].replace('-', '_')}"
+        if signals.requested:  # during the checks: nothing was written
+            print(f"{PROG}: interrupted before the run started; nothing written", file=sys.stderr)
+            return 128 + int(signals.signum)
         verbose = cfg["output"]["verbose"]
         res = run(
             cfg,
@@ -1002,13 +1189,14 @@ def _main(argv: list[str]) -> int:
             force=args.force,
             argv=[PROG, *argv],
             log=(lambda m: print(m, flush=True)) if verbose else None,
+            signals=signals,
         )
     except (ConfigError, RunDirError) as exc:
         return fail(str(exc).splitlines()[0])
     if res.status == "interrupted":
-        print(f"{PROG}: interrupted; checkpoint in {Path(out) / 'checkpoints'}", file=sys.stderr)
+        print(f"{PROG}: {res.message or 'interrupted'}", file=sys.stderr, flush=True)
     elif not verbose:
-        print(f"{PROG}: {res.status}: {Path(out) / 'model.zip'}")
+        print(f"{PROG}: {res.status}: {Path(out) / 'model.zip'}", flush=True)
     return res.code
 
 
