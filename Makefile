@@ -7,7 +7,7 @@ export OMP_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 export MPLBACKEND := Agg
 
-.PHONY: install test demo bench lint clean results test-ray
+.PHONY: install test demo bench lint clean results test-ray test-benchmarl
 
 install: $(STAMP)
 
@@ -56,5 +56,21 @@ $(RAY_STAMP): pyproject.toml
 test-ray: $(RAY_STAMP)
 	RAY_DISABLE_USAGE_STATS=1 $(RAY_PY) -m pytest -q -p no:cacheprovider tests/ray
 
+# BenchMARL 1.5.2 pins torchrl < 0.12 (the main venv has 0.14): its own virtualenv, where
+# tests/benchmarl (the tasks, MAPPO and IPPO runs with an evaluation and a checkpoint) and the
+# TorchRL env's tests (on torchrl 0.11) run. torch 2.13.0 (CPU build) first, as above.
+BENCHMARL_VENV ?= .venv-benchmarl
+BENCHMARL_PY := $(BENCHMARL_VENV)/bin/python
+BENCHMARL_STAMP := $(BENCHMARL_VENV)/.installed
+
+$(BENCHMARL_STAMP): pyproject.toml
+	$(PYTHON) -m venv $(BENCHMARL_VENV)
+	$(BENCHMARL_PY) -m pip install -q torch==2.13.0
+	$(BENCHMARL_PY) -m pip install -q -e ".[benchmarl]" "pytest>=7" "hypothesis>=6"
+	touch $(BENCHMARL_STAMP)
+
+test-benchmarl: $(BENCHMARL_STAMP)
+	$(BENCHMARL_PY) -m pytest -q -p no:cacheprovider tests/benchmarl tests/test_torchrl_env.py
+
 clean:
-	rm -rf $(VENV) .venv-ray .pytest_cache build *.egg-info
+	rm -rf $(VENV) .venv-ray .venv-benchmarl .pytest_cache build *.egg-info

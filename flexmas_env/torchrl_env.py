@@ -155,6 +155,8 @@ class FlexMASTorchRLEnv(EnvBase):
         st = venv.single_state_space
         self._state_low = st.low.astype(np.float32)
         self._state_high = st.high.astype(np.float32)
+        self._cpu = torch.device("cpu")
+        self._b, self._bn = torch.Size([B]), torch.Size([B, N])
         self._make_specs(B, N)
         if seed is not None:
             self.set_seed(seed)
@@ -331,14 +333,12 @@ class FlexMASTorchRLEnv(EnvBase):
         infos: dict[str, np.ndarray],
     ) -> TensorDictBase:
         B, N = self.num_envs, self.n_agents
-        dev = self.device
+        cpu = self._cpu
+        # every tensor owns its memory (astype copies): the engine reuses some of its arrays
         done = term | trunc
-        copy_flags = {
-            "done": torch.tensor(done).reshape(B, 1),
-            "terminated": torch.tensor(term).reshape(B, 1),
-            "truncated": torch.tensor(trunc).reshape(B, 1),
-        }
-        agent_flags = {k: v.reshape(B, 1, 1).expand(B, N, 1).clone() for k, v in copy_flags.items()}
+        flags = np.stack([done, term, trunc])  # (3, B)
+        copy_flags = torch.from_numpy(flags.reshape(3, B, 1))
+        agent_flags = torch.from_numpy(np.repeat(flags.reshape(3, B, 1, 1), N, axis=2))
         info = {}
         for key in INFO_KEYS:
             arr = infos[key]
@@ -346,33 +346,32 @@ class FlexMASTorchRLEnv(EnvBase):
                 arr = np.repeat(arr.reshape(B, 1, 1), N, axis=1)
             elif arr.ndim == 2:
                 arr = arr[..., None]
-            kind = arr.dtype.kind
-            if kind == "f":
-                t = torch.tensor(arr, dtype=torch.float32)
-            elif kind == "b":
-                t = torch.tensor(arr, dtype=torch.bool)
-            else:
-                t = torch.tensor(arr, dtype=torch.int64)
-            info[key] = t
-        state = np.clip(
-            np.nan_to_num(self._engine.state(), nan=0.0), self._state_low, self._state_high
-        )
+            info[key] = torch.from_numpy(arr.astype(_TORCH_DTYPE[arr.dtype.kind]))
+        state = self._engine.state()
+        np.nan_to_num(state, copy=False, nan=0.0)
+        np.clip(state, self._state_low, self._state_high, out=state)
+        bn = self._bn
         agents = {
-            "observation": torch.tensor(obs, dtype=torch.float32),
-            "info": TensorDict(info, batch_size=[B, N]),
-            **agent_flags,
+            "observation": torch.from_numpy(obs.astype(np.float32)),
+            "info": _td(info, bn, cpu),
+            "done": agent_flags[0],
+            "terminated": agent_flags[1],
+            "truncated": agent_flags[2],
         }
         if rew is not None:
-            agents["reward"] = torch.tensor(rew, dtype=torch.float32).unsqueeze(-1)
-        out = TensorDict(
+            agents["reward"] = torch.from_numpy(rew.astype(np.float32)[..., None])
+        out = _td(
             {
-                GROUP: TensorDict(agents, batch_size=[B, N]),
-                "state": torch.tensor(state),
-                **copy_flags,
+                GROUP: _td(agents, bn, cpu),
+                "state": torch.from_numpy(state),
+                "done": copy_flags[0],
+                "terminated": copy_flags[1],
+                "truncated": copy_flags[2],
             },
-            batch_size=[B],
+            self._b,
+            cpu,
         )
-        return out if dev == torch.device("cpu") else out.to(dev)
+        return out if self.device == cpu else out.to(self.device)
 
     # ================================================================= extras
     @property
@@ -399,3 +398,16 @@ class FlexMASTorchRLEnv(EnvBase):
             f"FlexMASTorchRLEnv(num_envs={self.num_envs}, n_agents={self.n_agents}, "
             f"batch_size={self.batch_size}, device={self.device})"
         )
+
+
+#: The tensors' numpy dtypes by the engine's dtype kind (floats as float32, as TorchRL's).
+_TORCH_DTYPE = {"f": np.float32, "b": np.bool_, "i": np.int64, "u": np.int64}
+
+
+def _td(source: dict, batch_size: torch.Size, device: torch.device) -> TensorDict:
+    """A TensorDict of tensors already checked by construction (shapes, devices): without
+    the constructor's per-entry validation where tensordict has the fast path."""
+    new = getattr(TensorDict, "_new_unsafe", None)
+    if new is None:
+        return TensorDict(source, batch_size=batch_size, device=device)
+    return new(source, batch_size=batch_size, device=device)
