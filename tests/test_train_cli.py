@@ -269,6 +269,83 @@ def test_one_seed_gives_identical_first_updates(tmp_path):
 
 
 # ------------------------------------------------------ signals and resuming
+#: The child of the signal tests: flexmas-train with a hold at one point of one phase.
+#: At the hold it prints ``HOLD <phase>`` and waits (at most 60 s) until its signal
+#: handler has seen a signal; the test signals on reading that line, so the signal
+#: always lands in that phase, however loaded the machine is. The child starts with
+#: SIGINT at the interactive default (``default_int_handler``): pytest may run with
+#: SIGINT ignored (a background job of a non-interactive shell), and flexmas-train keeps
+#: an inherited SIG_IGN (``test_an_ignored_sigint_stays_ignored``).
+_HOLD_CHILD = """
+import signal, sys, time
+if sys.argv[1] == "ignored":  # as inherited from nohup or a non-interactive shell's "&"
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+else:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+phase, n_hold = sys.argv[1], int(sys.argv[2])
+
+def hold():
+    print("HOLD", phase, flush=True)
+    h, t0 = signal.getsignal(signal.SIGTERM), time.monotonic()
+    while not getattr(h, "requested", False) and time.monotonic() - t0 < 60:
+        time.sleep(0.01)
+
+import training.config as config
+import training.train as t
+if phase == "checks":
+    resolve = config.resolve
+    config.resolve = lambda *a, **k: (hold(), resolve(*a, **k))[1]
+elif phase == "build":
+    build = t.build_model
+    t.build_model = lambda *a, **k: (hold(), build(*a, **k))[1]
+elif phase in ("train", "ignored"):
+    import training.callbacks as c
+    step = c.StopOnSignal._on_step
+    def on_step(self):
+        if self.model.num_timesteps > n_hold and not getattr(self, "held", False):
+            self.held = True
+            hold()
+        return step(self)
+    c.StopOnSignal._on_step = on_step
+elif phase == "final":
+    import training.policy as p
+    act = p.TrainedPolicy.act
+    def on_act(self, obs):
+        if not getattr(self, "held", False):
+            self.held = True
+            hold()
+        return act(self, obs)
+    p.TrainedPolicy.act = on_act
+sys.exit(t.main(sys.argv[3:]))
+"""
+
+
+def run_held(tmp_path, argv, phase, n_hold=0, signals=(signal.SIGINT,)):
+    """Run the child of :data:`_HOLD_CHILD`, send ``signals`` at its hold; (code, stderr)."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT))
+    err_path = tmp_path / f"stderr_{phase}.txt"
+    with open(err_path, "w") as err:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _HOLD_CHILD, phase, str(n_hold), *argv],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=err,
+            text=True,
+        )
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("HOLD"):
+                break
+        assert lines and lines[-1].strip() == f"HOLD {phase}", (lines, err_path.read_text())
+        for sig in signals:
+            proc.send_signal(sig)
+            time.sleep(0.2)
+        proc.communicate(timeout=120)
+    return proc.returncode, err_path.read_text()
+
+
 def test_sigint_saves_a_loadable_checkpoint_and_resume_completes_the_budget(tmp_path):
     total = 1920  # 20 rollouts
     out = tmp_path / "run"
@@ -276,37 +353,16 @@ def test_sigint_saves_a_loadable_checkpoint_and_resume_completes_the_budget(tmp_
     argv += ["--timesteps", str(total), "--checkpoint-every", "96", "--eval-every", "0"]
     argv += ["--set", "algo_kwargs.learning_rate='linear:1e-3'"]
     argv += ["--set", "output.tensorboard=false", "--set", "final_eval.seeds=[1000]"]
-    # slow the child down so that it is mid-run when the signal comes
-    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT))
-    code = (
-        "import time, training.callbacks as c\n"
-        "f = c.Progress._on_step\n"
-        "c.Progress._on_step = lambda self: (time.sleep(0.01), f(self))[1]\n"
-        "import sys, training.train as t\n"
-        "sys.exit(t.main(sys.argv[1:]))\n"
-    )
-    proc = subprocess.Popen(
-        [sys.executable, "-c", code, *argv],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    # the signal comes in the step after the second rollout (checkpoint and row written)
+    code, err = run_held(tmp_path, argv, "train", n_hold=2 * ROLLOUT)
+    assert code == 130, err
+    assert err.count("\n") == 2 and "SIGINT: stopping at the next step" in err, err
+    assert "interrupted at 198 of 1920 agent-steps; checkpoint in" in err, err
     latest = out / "checkpoints" / "latest.json"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None:
-        if latest.exists() and len(read_csv(out / "progress.csv")) >= 2:
-            break
-        time.sleep(0.05)
-    assert proc.poll() is None, proc.communicate()
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
     state = json.loads((out / "run_state.json").read_text())
     assert state["status"] == "interrupted" and state["signal"] == "SIGINT"
     done = state["num_timesteps"]
-    assert 0 < done < total
+    assert done == 2 * ROLLOUT + 6  # stopped at the next env step (one step of 6 slots)
     ckpt = json.loads(latest.read_text())
     assert ckpt["num_timesteps"] == done
     pol = load_trained(out / "checkpoints" / ckpt["model"])  # loadable, and it acts
@@ -334,6 +390,177 @@ def test_sigint_saves_a_loadable_checkpoint_and_resume_completes_the_budget(tmp_
     assert json.loads((out / "evaluation.json").read_text())["seeds"] == [1000]
     # resuming a finished run does nothing
     assert main(["--resume", "--out", str(out)]) == 0
+
+
+@pytest.mark.parametrize("phase", ["checks", "build", "final"])
+def test_a_signal_in_any_phase_stops_the_run_as_documented(tmp_path, phase):
+    """Before the folder exists: nothing written; while the model is built: a checkpoint
+    of it at 0 agent-steps; in the final evaluation: the trained model kept, --resume runs
+    just the evaluation. Exit 130 and one line per event, never a traceback."""
+    total = 2 * ROLLOUT
+    out = tmp_path / "run"
+    argv = args_for(tiny_config(tmp_path), out, "ppo", "full")
+    argv += ["--timesteps", str(total), "--eval-every", "0", "--checkpoint-every", "0"]
+    argv += ["--set", "output.tensorboard=false", "--set", "final_eval.seeds=[1000]"]
+    code, err = run_held(tmp_path, argv, phase)
+    assert code == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 2 and all(x.startswith("flexmas-train: ") for x in lines), err
+    if phase == "checks":
+        assert "SIGINT: stopping before the run starts" in lines[0]
+        assert lines[1] == "flexmas-train: interrupted before the run started; nothing written"
+        assert not out.exists()
+        return
+    state = json.loads((out / "run_state.json").read_text())
+    assert state["status"] == "interrupted" and state["signal"] == "SIGINT", state
+    if phase == "build":
+        ckpt = json.loads((out / "checkpoints" / "latest.json").read_text())
+        assert ckpt["num_timesteps"] == 0 == state["num_timesteps"]
+        assert (out / "config.json").is_file() and not (out / "model.zip").exists()
+        assert "interrupted at 0 of 192 agent-steps; checkpoint in" in lines[1]
+    else:
+        assert "SIGINT: stopping the final evaluation" in lines[0]
+        assert "interrupted in the final evaluation; the trained model is saved" in lines[1]
+        assert state["num_timesteps"] >= total and (out / "model.zip").is_file()
+        assert not (out / "evaluation.json").exists()
+    assert main(["--resume", "--out", str(out)]) == 0
+    state = json.loads((out / "run_state.json").read_text())
+    assert state["status"] == "finished" and state["num_timesteps"] >= total
+    assert json.loads((out / "evaluation.json").read_text())["seeds"] == [1000]
+
+
+def test_an_ignored_sigint_stays_ignored_and_sigterm_still_stops(tmp_path):
+    """SIGINT ignored at the start (nohup, a background job of a non-interactive shell)
+    is left ignored; SIGTERM stops the run at the next step (exit 143)."""
+    out = tmp_path / "run"
+    argv = args_for(tiny_config(tmp_path), out, "ppo", "full")
+    argv += ["--timesteps", "1920", "--eval-every", "0", "--checkpoint-every", "0"]
+    argv += ["--set", "output.tensorboard=false", "--set", "final_eval.seeds=[]"]
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    code, err = run_held(tmp_path, argv, "ignored", n_hold=ROLLOUT, signals=sigs)
+    assert code == 143, err
+    assert "SIGINT" not in err and "SIGTERM: stopping at the next step" in err, err
+    state = json.loads((out / "run_state.json").read_text())
+    assert state["status"] == "interrupted" and state["signal"] == "SIGTERM"
+    assert state["num_timesteps"] == ROLLOUT + 6
+
+
+@pytest.fixture(scope="module")
+def stopped_run(tmp_path_factory):
+    """A tiny PPO run stopped (as by a signal) in the step after its second rollout:
+    checkpoints at 96, 192 and 198 agent-steps, status interrupted."""
+    import training.callbacks as cb
+
+    tmp = tmp_path_factory.mktemp("stopped")
+    out = tmp / "run"
+    step = cb.StopOnSignal._on_step
+
+    def on_step(self):
+        if self.model.num_timesteps > 2 * ROLLOUT:
+            self.flag.signum = signal.SIGINT  # what the handler does on a signal
+        return step(self)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(cb.StopOnSignal, "_on_step", on_step)
+    try:
+        argv = args_for(tiny_config(tmp), out, "ppo", "full", "--timesteps", "480")
+        argv += ["--eval-every", "0", "--set", "output.tensorboard=false"]
+        argv += ["--set", "final_eval.seeds=[]"]
+        assert main(argv) == 130
+    finally:
+        mp.undo()
+    names = sorted(p.name for p in (out / "checkpoints").glob("step_*_model.zip"))
+    assert names == [f"step_{n:012d}_model.zip" for n in (96, 192, 198)]
+    return out
+
+
+def copy_run(src: Path, tmp_path: Path) -> Path:
+    import shutil
+
+    dst = tmp_path / "run"
+    shutil.copytree(src, dst, symlinks=True)
+    return dst
+
+
+def test_resume_from_the_newest_complete_checkpoint_when_the_newest_is_incomplete(
+    stopped_run, tmp_path, capsys
+):
+    run = copy_run(stopped_run, tmp_path)
+    before = [r for r in read_csv(run / "progress.csv") if r["timesteps"] <= 192]
+    assert before
+    (run / "checkpoints" / "step_000000000198_vecnormalize.npz").unlink()
+    assert main(["--resume", "--out", str(run)]) == 0
+    err = capsys.readouterr().err
+    assert "step_000000000198_vecnormalize.npz missing" in err, err
+    assert "resuming from step_000000000192_model.zip" in err, err
+    state = json.loads((run / "run_state.json").read_text())
+    assert state["status"] == "finished" and state["resumed_from"] == 192
+    assert 480 <= state["num_timesteps"] < 480 + ROLLOUT
+    rows = read_csv(run / "progress.csv")
+    assert rows[: len(before)] == before  # the curve up to 192 is kept, not restarted
+    steps = [r["timesteps"] for r in rows]
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)
+
+
+@pytest.mark.parametrize(
+    "damage",
+    ["model", "stats", "latest_list", "latest_type", "outside", "absolute", "symlink", "none"],
+)
+def test_resume_refuses_a_damaged_checkpoint_with_one_line(
+    stopped_run, tmp_path, capsys, monkeypatch, damage
+):
+    """Truncated files, a latest.json of the wrong type or naming a file outside
+    checkpoints/: exit 2, one line naming the file; the state is left as it was and
+    nothing outside the run is loaded."""
+    import shutil
+
+    from stable_baselines3 import PPO
+
+    run = copy_run(stopped_run, tmp_path)
+    ck = run / "checkpoints"
+    latest = ck / "latest.json"
+    entry = json.loads(latest.read_text())
+    model, stats = ck / entry["model"], ck / entry["normalization"]
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    for p in (model, stats):  # complete, loadable copies outside the run
+        shutil.copy(p, outside / p.name)
+    named = latest
+    if damage in ("model", "stats"):
+        named = model if damage == "model" else stats
+        named.write_bytes(named.read_bytes()[: named.stat().st_size // 2])
+    elif damage == "latest_list":
+        latest.write_text("[1, 2]\n")
+    elif damage == "latest_type":
+        latest.write_text(json.dumps({**entry, "num_timesteps": "198"}))
+    elif damage == "outside":
+        latest.write_text(json.dumps({**entry, "model": f"../../outside/{model.name}"}))
+    elif damage == "absolute":
+        latest.write_text(json.dumps({**entry, "model": str(outside / model.name)}))
+    elif damage == "symlink":
+        link = ck / "step_000000000999_model.zip"
+        link.symlink_to(outside / model.name)
+        (ck / "step_000000000999_vecnormalize.npz").symlink_to(outside / stats.name)
+        latest.write_text(json.dumps({**entry, "num_timesteps": 999, "model": link.name}))
+    elif damage == "none":
+        for p in ck.glob("step_*_vecnormalize.npz"):
+            p.unlink()
+    loaded = []
+    load = PPO.load.__func__
+
+    def recording_load(cls, path, *a, **k):
+        loaded.append(Path(path).resolve())
+        return load(cls, path, *a, **k)
+
+    monkeypatch.setattr(PPO, "load", classmethod(recording_load))
+    assert main(["--resume", "--out", str(run)]) == 2
+    err = one_line_error(capsys)
+    assert str(named) in err, err
+    assert all(p.is_relative_to(ck.resolve()) for p in loaded), loaded
+    if damage != "model":
+        assert not loaded
+    state = json.loads((run / "run_state.json").read_text())
+    assert state["status"] == "interrupted" and state["num_timesteps"] == 198
 
 
 # --------------------------------------------------------------- refusals (exit 2)

@@ -20,7 +20,8 @@ __all__ = ["StopFlag", "StopOnSignal", "Checkpoints", "Progress", "HeldOutEval"]
 
 
 class StopFlag:
-    """Set by the signal handlers of :mod:`training.train`; read by the callbacks."""
+    """A stop request read by the callbacks (``requested``); :mod:`training.train`'s signal
+    handler is one (any object with ``requested`` is)."""
 
     def __init__(self) -> None:
         self.signum: int | None = None

@@ -376,20 +376,102 @@ class RunDir:
         return entry
 
     def latest_checkpoint(self) -> dict[str, Any] | None:
-        """The entry of ``latest.json`` with absolute paths, or None (no checkpoint yet)."""
+        """The newest complete checkpoint, with absolute paths; None if the run saved none.
+
+        ``latest.json`` names it; if the checkpoint it names is incomplete (its model or
+        statistics missing), the newest complete ``step_<N>_model.zip`` with its
+        statistics is taken instead, and the entry's ``note`` says so (its
+        ``replay_buffer`` then is not used: it belongs to the newer checkpoint).
+        Nothing outside ``checkpoints/`` is ever named in the result.
+
+        Raises
+        ------
+        RunDirError
+            One line naming ``latest.json``: unreadable, of the wrong types, or naming a
+            file outside ``checkpoints/``; or no complete checkpoint is left.
+        """
+        entry = self._read_latest() if (self.latest.exists() or self.latest.is_symlink()) else None
+        note = None
+        if entry is not None:
+            model = entry["model"]
+            missing = [p.name for p in (model, stats_path(model)) if not _regular(p)]
+            if not missing:
+                return entry
+            note = f"checkpoint {model.name} of {self.latest} is incomplete ({missing[0]} missing)"
+        found = []
+        if self.checkpoints.is_dir():
+            for p in self.checkpoints.glob("step_*_model.zip"):
+                n = _step_of(p.name)
+                if n is not None and _regular(p) and _regular(stats_path(p)):
+                    found.append((n, p))
+        if not found:
+            if note is not None:
+                raise RunDirError(f"{note} and no other complete checkpoint is left")
+            return None
+        n, model = max(found)
+        return {
+            "num_timesteps": n,
+            "model": model,
+            "normalization": stats_path(model),
+            "note": (note or f"{self.latest} is missing") + f"; resuming from {model.name}",
+        }
+
+    def _read_latest(self) -> dict[str, Any]:
+        where = self.latest
+        if self.latest.is_symlink():
+            raise RunDirError(f"{where}: a symbolic link; refusing to follow it")
         try:
             entry = json.loads(self.latest.read_text())
-        except (OSError, ValueError):
-            return None
-        if not isinstance(entry, dict) or "model" not in entry:
-            return None
-        model = self.checkpoints / entry["model"]
-        if not model.is_file() or not stats_path(model).is_file():
-            return None
-        out = dict(entry, model=model, normalization=stats_path(model))
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            msg = exc.strerror if isinstance(exc, OSError) else str(exc).splitlines()[0]
+            raise RunDirError(f"{where}: cannot read it ({msg})") from None
+        if not isinstance(entry, dict):
+            raise RunDirError(f"{where}: must hold a JSON object, got {type(entry).__name__}")
+        n = entry.get("num_timesteps")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise RunDirError(f"{where}: num_timesteps must be an integer >= 0, got {n!r}")
+        name = entry.get("model")
+        if not isinstance(name, str) or _step_of(name) is None:
+            raise RunDirError(
+                f"{where}: model must be the name of a checkpoint step_<N>_model.zip in "
+                f"{self.checkpoints}, got {name!r}; refusing to follow it"
+            )
+        if _step_of(name) != n:
+            raise RunDirError(f"{where}: model {name} does not match num_timesteps {n}")
+        out = dict(entry, model=self._inside(name, "model"))
+        out["normalization"] = stats_path(out["model"])
         if "replay_buffer" in entry:
-            out["replay_buffer"] = self.checkpoints / entry["replay_buffer"]
+            rb = entry["replay_buffer"]
+            if rb != self.replay_buffer.name:
+                raise RunDirError(
+                    f"{where}: replay_buffer must be {self.replay_buffer.name!r}, got {rb!r}; "
+                    "refusing to follow it"
+                )
+            out["replay_buffer"] = self._inside(rb, "replay_buffer")
         return out
+
+    def _inside(self, name: str, key: str) -> Path:
+        """``checkpoints/name``, refused unless it is (or would be) a plain file there."""
+        p = self.checkpoints / name
+        if p.is_symlink() or p.resolve().parent != self.checkpoints.resolve():
+            raise RunDirError(
+                f"{self.latest}: {key} {name!r} is not a file in {self.checkpoints}; "
+                "refusing to follow it"
+            )
+        return p
+
+
+def _step_of(name: str) -> int | None:
+    """``N`` of a checkpoint name ``step_<N>_model.zip`` (digits only), else None."""
+    prefix, suffix = "step_", "_model.zip"
+    if not (name.startswith(prefix) and name.endswith(suffix)):
+        return None
+    digits = name[len(prefix) : -len(suffix)]
+    return int(digits) if digits.isascii() and digits.isdigit() else None
+
+
+def _regular(p: Path) -> bool:
+    return p.is_file() and not p.is_symlink()
 
 
 # ------------------------------------------------------------------ replay buffer

@@ -43,11 +43,20 @@ Reliability: ``--out`` is created and proven writable before anything is built,
 and marked as a run folder (``flexmas_run.json``); an existing non-empty folder is
 refused (``--force`` replaces a previous run: only in a folder holding that marker,
 and only what a run writes is removed; ``--resume`` continues a run, marked or
-not). SIGINT, SIGTERM and SIGHUP stop training at the next env step, save a
-checkpoint and the state, draw the curve and exit ``128 + signal`` (a second
-signal stops at once); ``--resume`` then continues from the
-newest checkpoint to the same total budget (and, if only the final evaluation was
-missing, runs just that).
+not). SIGINT, SIGTERM and SIGHUP are handled from the start of the command to its
+end, and the first one never interrupts a write: during the checks (before the
+folder exists) the command stops after them, writing nothing; while the model is
+built or trained the run stops at the next env step, saves a checkpoint and the
+state and draws the curve; in the final evaluation it stops at the next env step
+(the trained model is saved). The exit status is ``128 + signal`` with one line
+saying what was saved; a second signal stops at once. A signal that was ignored when
+the command started (``nohup``, a background job of a non-interactive shell) stays
+ignored. ``--resume`` then continues from the newest complete checkpoint to the same
+total budget (an incomplete newest one, its model or statistics missing, is skipped
+with a note; and if only the final evaluation was missing, it runs just that). A
+checkpoint that does not load (truncated), a ``latest.json`` of the wrong types or
+naming a file outside ``checkpoints/`` is refused with one line naming the file
+(exit 2, the run's state left as it was); nothing outside the run is loaded.
 
 ``--backend rllib`` trains the same config with RLlib's PPO instead (one shared module,
 every agent mapped to it by ``policy_mapping_fn``; :func:`run_rllib`, needs the
@@ -1178,6 +1187,22 @@ def _main_sb3(args: argparse.Namespace, argv: list[str], fail: Any, signals: _Si
             print(json.dumps(cfg, indent=2))
             return 0
         out = args.out or f"runs/{cfg['algo']}_{cfg['mode'].replace('-', '_')}"
+        try:  # before the run folder is made: a run that cannot fit is one line
+            from flexmas_env.memory import check_memory, estimate_memory
+
+            ak, fe = cfg["algo_kwargs"], cfg["final_eval"]
+            size = ak.get("n_steps" if cfg["algo"] == "ppo" else "buffer_size")
+            check_memory(
+                estimate_memory(
+                    cfg["env_kwargs"], cfg["num_envs"], learner=cfg["algo"], learner_size=size
+                ),
+                estimate_memory(
+                    {**cfg["env_kwargs"], **fe["env_kwargs"]},
+                    recorded_copies=min(fe["batch"], len(fe["seeds"])),
+                ),
+            )
+        except ValueError as exc:
+            return fail(str(exc))
         if signals.requested:  # during the checks: nothing was written
             print(f"{PROG}: interrupted before the run started; nothing written", file=sys.stderr)
             return 128 + int(signals.signum)
