@@ -46,9 +46,21 @@ SCENARIO = [
 #: (policy name, trigger, command law) of the reference combinations.
 REFERENCE = [
     (f"{trig}{'-practical' if law == 'practical' else ''}", trig, law)
-    for trig in ("paper-etc", "paper-etc-alt", "etc-39", "etc-43")
+    for trig in ("paper-etc", "paper-etc-alt", "etc-39", "etc-43", "send-on-delta")
     for law in ("faithful", "practical")
 ]
+#: The env options of SCENARIO, for the sampled evaluation through the Python API.
+SCENARIO_KWARGS = {
+    "horizon": 20.0,
+    "init_angle": 0.2,
+    "init_deflection": 0.01,
+    "param_spread": 10.0,
+    "randomize_disturbance_phase": True,
+    "terminate_on_violation": False,
+    "reward_weights": {"alpha1": 1.0, "alpha2": 1.0, "vibration": 1.0, "trigger": 1e-4},
+}
+#: The learned modes the goal is checked for (the learned triggers, and residual).
+GOAL_MODES = ("threshold", "trigger", "safe-trigger", "residual")
 OTHERS = [("zero", "-", "-"), ("time-triggered", "time", "faithful"),
           ("time-triggered-practical", "time", "practical")]  # fmt: skip
 MARK_START, MARK_END = "<!-- results:start -->", "<!-- results:end -->"
@@ -62,7 +74,7 @@ def learned_runs() -> list[Path]:
 def evaluate(runs: list[Path]) -> Path:
     """Run flexmas-eval on every policy; returns the metrics.json path."""
     cmd = [sys.executable, "-m", "baselines.evaluate"]
-    for name, _, _ in OTHERS[:1] + OTHERS[1:] + REFERENCE:
+    for name, _, _ in OTHERS + REFERENCE:
         cmd += ["--policy", name]
     for run in runs:
         cmd += ["--policy", f"sb3:{run.relative_to(ROOT)}"]
@@ -71,6 +83,44 @@ def evaluate(runs: list[Path]) -> Path:
     print("+", " ".join(cmd[2:]), flush=True)
     subprocess.run(cmd, cwd=ROOT, check=True)
     return EVAL_DIR / "metrics.json"
+
+
+def sampled_evaluation(runs: list[Path]) -> dict[str, Any]:
+    """Each learned run with sampled actions (the policy's distribution, torch seeded 0) on
+    the same seeds and env: ``{"sb3:<run>": {"episodes": [...]}}``, the episodes of
+    :func:`training.evaluation.final_evaluation` (the fields of ``metrics.json``)."""
+    import torch
+
+    from training.evaluation import final_evaluation
+    from training.policy import load_trained
+
+    torch.set_num_threads(1)
+    lo, hi = (int(x) for x in SEEDS.split("-"))
+    out = {}
+    for run in runs:
+        torch.manual_seed(0)
+        pol = load_trained(run, deterministic=False)
+        doc = final_evaluation(
+            pol, pol.config, list(range(lo, hi + 1)), dict(SCENARIO_KWARGS), batch=10
+        )
+        out[f"sb3:{run.relative_to(ROOT)}"] = {"episodes": doc["episodes"]}
+        print(f"sampled: {run.name} done", flush=True)
+    return out
+
+
+def _events_by_input(pol: dict[str, Any]) -> tuple[dict[str, list[int]], int]:
+    """Events per agent and input summed over the seeds, and the silent inputs: the
+    (agent, input, seed) triples with at most one event (the first sample's)."""
+    by: dict[str, list[int]] = {}
+    silent = 0
+    for ep in pol["episodes"]:
+        for agent, m in ep["agents"].items():
+            row = by.setdefault(agent, [0, 0])
+            for i in (0, 1):
+                ev = int(m[f"events_input{i + 1}"])
+                row[i] += ev
+                silent += ev <= 1
+    return by, silent
 
 
 def _episodes_stats(pol: dict[str, Any]) -> dict[str, float]:
@@ -92,6 +142,7 @@ def _episodes_stats(pol: dict[str, Any]) -> dict[str, float]:
         "events": float(sum(a["events_input1"] + a["events_input2"] for a in agg)),
         "violations": sum(bool(a["constraint_violated"]) for a in agg),
         "n": n,
+        "silent_inputs": _events_by_input(pol)[1],
     }
 
 
@@ -126,14 +177,29 @@ def _fmt(v: Any, spec: str = ".4g") -> str:
     return str(v)
 
 
-def table(doc: dict[str, Any]) -> tuple[str, dict[str, Any]]:
-    """The markdown table and the goal check."""
+def table(
+    doc: dict[str, Any], sampled: dict[str, Any] | None = None
+) -> tuple[str, dict[str, Any]]:
+    """The markdown tables (the results, events per agent and input) and the goal check.
+
+    Learned rows are the deterministic policy (the distribution's mean); with
+    ``sampled`` (:func:`sampled_evaluation`) the sampled policy's events and tracking
+    are beside them.
+    """
     rows = []
     stats = {}
+    ev_rows = []
     for pol in doc["policies"]:
         name = pol["label"]
         st = _episodes_stats(pol)
         stats[name] = st
+        by, silent = _events_by_input(pol)
+        ev_rows.append(
+            "| " + " | ".join([name, *(f"{by[a][0]} / {by[a][1]}" for a in by), str(silent)])
+            + " |"
+        )
+        if sampled and pol["name"] in sampled:
+            st["sampled"] = _episodes_stats(sampled[pol["name"]])
         if pol["name"].startswith("sb3:"):
             info = _run_info(pol["name"])
             kind = (
@@ -158,17 +224,39 @@ def table(doc: dict[str, Any]) -> tuple[str, dict[str, Any]]:
                 _fmt(st["settling"], "settle"),
                 _fmt(st["deflection_after_5s"]),
                 f"{st['events']:.0f}",
+                f"{st['silent_inputs']}",
                 f"{st['violations']}/{st['n']}",
+                _sampled_text(st.get("sampled")),
             )  # fmt: skip
         )
     head = ("policy", "kind", "mode / trigger", "command law", "training agent-steps",
             "training wall time", "return (mean over agents)", "int abs(alpha1) [m s]",
             "int abs(alpha2) [rad s]", "settling 5 % [s] (worst)",
-            "max deflection after 5 s [m]", "events (sum)", "seeds with a violation")  # fmt: skip
+            "max deflection after 5 s [m]", "events (sum)", "silent inputs",
+            "seeds with a violation", "sampled: events, int abs(alpha1), int abs(alpha2), "
+            "deflection after 5 s")  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
+    agents = list(doc["policies"][0]["episodes"][0]["agents"])
+    ev_head = ["policy", *(f"{a.replace('manipulator_', 'agent ')}: input 1 / 2" for a in agents),
+               "silent inputs (of agents x inputs x seeds)"]  # fmt: skip
+    ev_lines = [
+        "Events per agent and input, summed over the seeds (a silent input: an (agent, "
+        "input, seed) with at most one event, the first sample's):",
+        "",
+        "| " + " | ".join(ev_head) + " |",
+        "|" + "---|" * len(ev_head),
+        *ev_rows,
+    ]
     goal = goal_check(stats)
-    return "\n".join(lines), goal
+    return "\n".join(lines) + "\n\n" + "\n".join(ev_lines), goal
+
+
+def _sampled_text(st: dict[str, Any] | None) -> str:
+    if st is None:
+        return "-"
+    d = "-" if st["deflection_after_5s"] is None else f"{st['deflection_after_5s']:.4g}"
+    return f"{st['events']:.0f}, {st['iae_alpha1']:.4g}, {st['iae_alpha2']:.4g}, {d}"
 
 
 def goal_check(stats: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -179,7 +267,7 @@ def goal_check(stats: dict[str, dict[str, Any]]) -> dict[str, Any]:
     by_mode: dict[str, list[dict[str, Any]]] = {}
     for name, s in stats.items():
         run = s.get("run")
-        if run and run["mode"] in ("trigger", "safe-trigger") and run["algo"] == "ppo":
+        if run and run["mode"] in GOAL_MODES and run["algo"] == "ppo":
             key = run["mode"] + (
                 "" if run["weights"] is None else f" (reward weights {run['weights']})"
             )
@@ -207,8 +295,14 @@ def goal_check(stats: dict[str, dict[str, Any]]) -> dict[str, Any]:
             ),
             "violations": sum(r["violations"] for r in runs),
             "events_spread": spread("events"),
+            "events_ratios": [r["events"] / best["events"] for r in runs],
             "n_training_seeds": n,
+            "beyond_event_rate": mean("events") / (2 * 6 * 20000 * best["n"]),
         }
+        if all("sampled" in r for r in runs):
+            crit["sampled_events_ratio"] = (
+                sum(r["sampled"]["events"] for r in runs) / n / best["events"]
+            )
         crit["met"] = bool(
             crit["events_ratio"] <= 0.7
             and crit["iae_alpha1_ratio"] <= 1.1
@@ -233,7 +327,15 @@ def goal_text(goal: dict[str, Any]) -> str:
             f"{c['events_spread']:.0f} events), int |alpha1| {c['iae_alpha1_ratio']:.3f} x, "
             f"int |alpha2| {c['iae_alpha2_ratio']:.3f} x (goal <= 1.1), max deflection after "
             f"5 s {d} x (goal <= 1.1), violations {c['violations']} (goal 0): "
-            f"**{'met' if c['met'] else 'not met'}**."
+            f"**{'met' if c['met'] else 'not met'}**; per training seed "
+            f"{', '.join(f'{x:.3f}' for x in c['events_ratios'])} x; sampled actions: "
+            + (
+                f"{c['sampled_events_ratio']:.3f} x"
+                if "sampled_events_ratio" in c
+                else "not evaluated"
+            )
+            + f"; event rate {100 * c['beyond_event_rate']:.2f} % of the samples (the "
+            "paper's claim: 1 %)."
         )
     return "\n".join(lines)
 
@@ -244,8 +346,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     runs = learned_runs()
     path = EVAL_DIR / "metrics.json" if args.no_eval else evaluate(runs)
+    spath = EVAL_DIR / "sampled.json"
+    if not args.no_eval:
+        spath.write_text(json.dumps(sampled_evaluation(runs)) + "\n")
+    sampled = json.loads(spath.read_text()) if spath.is_file() else None
     doc = json.loads(path.read_text())
-    md, goal = table(doc)
+    md, goal = table(doc, sampled)
     text = (
         f"Command: `python -m training.results` (seeds {SEEDS}; "
         f"{len(runs)} trained models under `results/learning/`).\n\n{md}\n\n{goal_text(goal)}\n"

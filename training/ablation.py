@@ -1,0 +1,157 @@
+"""The ablation table of the learnable-trigger problem: what each design choice is worth.
+
+``python -m training.ablation`` trains one PPO run per row (one training seed, 100000,
+a quarter of the main budget: 750,000 agent-decisions) with ``flexmas-train`` from a
+committed config plus the row's overrides, copies its ``evaluation.json`` (the final
+evaluation on the held-out seeds 1000-1009 of the randomized scenario, 20 s from
+``t = 0``), ``config.json`` and ``run_state.json`` to ``results/learning/ablation/<row>/``
+and writes the table ``results/learning/ablation/ablation.md``: per row the events
+(summed over agents, inputs and seeds) over those of the best reference combination
+(``results/learning/goal.json``, written by ``make results``), the tracking integrals
+over the reference's, and the training wall time. ``--table`` rebuilds the table from
+the committed files; ``--rows a,b`` trains only those rows; ``--jobs 2`` runs two at a
+time (2 cores, one thread each).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "results" / "learning" / "ablation"
+RUNS = ROOT / "runs" / "ablation"
+BUDGET = 750_000
+COMMON = [
+    f"total_timesteps={BUDGET}",
+    "checkpoint.every=0",
+    "eval.every=0",
+    "output.tensorboard=false",
+]
+
+#: (row, what it changes against the main recipe, config, overrides)
+ROWS: list[tuple[str, str, str, list[str]]] = [
+    ("main", "the main recipe (threshold, staggered starts, 10 ms, gamma 0.99, bounded "
+     "costs with terminate_on_violation)", "ppo_threshold", []),
+    ("no_stagger", "no staggered starts: 20 s episodes, all copies from t = 0",
+     "ppo_threshold", ["mode_options.start_time_max=0.0", "env_kwargs.horizon=20.0"]),
+    ("flags", "flags instead of thresholds (mode trigger, 1 ms decisions, gamma 0.999, "
+     "flag bias -2)", "ppo_trigger", []),
+    ("flags_bias0", "flags with an initial flag bias of 0 instead of -2", "ppo_trigger",
+     ["policy_init.flag_bias=0.0"]),
+    ("interval_1ms", "a decision every 1 ms (gamma 0.999)", "ppo_threshold",
+     ["mode_options.decision_interval=0.001", "algo_kwargs.gamma=0.999"]),
+    ("interval_20ms", "a decision every 20 ms (gamma 0.98)", "ppo_threshold",
+     ["mode_options.decision_interval=0.02", "algo_kwargs.gamma=0.98"]),
+    ("gamma_0.999", "discount 0.999 per 10 ms decision (a 10 s horizon)", "ppo_threshold",
+     ["algo_kwargs.gamma=0.999"]),
+    ("no_terminate", "terminate_on_violation = false in training (the costs alone)",
+     "ppo_threshold", ["env_kwargs.terminate_on_violation=false"]),
+]  # fmt: skip
+KEEP = ("evaluation.json", "config.json", "run_state.json", "progress.csv")
+
+
+def train_row(row: str, config: str, overrides: list[str]) -> int:
+    """Train one row with flexmas-train; copy its outputs to results/learning/ablation/."""
+    out = RUNS / row
+    cmd = [sys.executable, "-m", "training.train", "--config", f"training/configs/{config}.toml",
+           "--out", str(out.relative_to(ROOT)), "--force"]  # fmt: skip
+    for ov in COMMON + overrides:
+        cmd += ["--set", ov]
+    print("+", " ".join(cmd[2:]), flush=True)
+    log = (RUNS / f"{row}.log").open("w") if RUNS.is_dir() else None
+    rc = subprocess.run(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
+    if rc == 0:
+        dest = OUT / row
+        dest.mkdir(parents=True, exist_ok=True)
+        for name in KEEP:
+            if (out / name).is_file():
+                shutil.copy2(out / name, dest / name)
+    return rc
+
+
+def _stats(doc: dict[str, Any]) -> dict[str, float]:
+    agg = [e["aggregate"] for e in doc["episodes"]]
+    n = len(agg)
+    return {
+        "events": float(sum(a["events_input1"] + a["events_input2"] for a in agg)),
+        "iae_alpha1": sum(a["iae_alpha1"] for a in agg) / n,
+        "iae_alpha2": sum(a["iae_alpha2"] for a in agg) / n,
+        "deflection": max(a["max_deflection_after_t0"] for a in agg),
+        "violations": sum(bool(a["constraint_violated"]) for a in agg),
+        "n": n,
+    }
+
+
+def table() -> str:
+    """The markdown table from the committed rows and results/learning/goal.json."""
+    goal = json.loads((ROOT / "results" / "learning" / "goal.json").read_text())
+    ref = goal["baseline_stats"]
+    head = ("row", "what changes", "events / best reference", "int abs(alpha1) / ref",
+            "int abs(alpha2) / ref", "max deflection after 5 s / ref", "violations",
+            "training wall time")  # fmt: skip
+    lines = [
+        f"One training seed (100000) per row, {BUDGET:,} agent-decisions each (a quarter of "
+        f"the main budget), evaluated on seeds 1000-1009 (20 s from t = 0). Reference: "
+        f"`{goal['baseline']}`, {ref['events']:.0f} events.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for row, what, _, _ in ROWS:
+        folder = OUT / row
+        if not (folder / "evaluation.json").is_file():
+            lines.append(f"| {row} | {what} | not run | | | | | |")
+            continue
+        st = _stats(json.loads((folder / "evaluation.json").read_text()))
+        state = json.loads((folder / "run_state.json").read_text())
+        wall = (
+            datetime.fromisoformat(state["updated_at"])
+            - datetime.fromisoformat(state["started_at"])
+        ).total_seconds()
+        lines.append(
+            f"| {row} | {what} | {st['events'] / ref['events']:.3f} "
+            f"| {st['iae_alpha1'] / ref['iae_alpha1']:.3f} "
+            f"| {st['iae_alpha2'] / ref['iae_alpha2']:.3f} "
+            f"| {st['deflection'] / ref['deflection_after_5s']:.3f} "
+            f"| {st['violations']}/{st['n']} | {wall / 60:.1f} min |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--table", action="store_true", help="only rebuild the table")
+    ap.add_argument("--rows", default=None, help="comma-separated rows to train")
+    ap.add_argument("--jobs", type=int, default=1)
+    args = ap.parse_args(argv)
+    if not args.table:
+        want = None if args.rows is None else set(args.rows.split(","))
+        todo = [r for r in ROWS if want is None or r[0] in want]
+        unknown = (want or set()) - {r[0] for r in ROWS}
+        if unknown:
+            print(f"ablation: unknown rows {sorted(unknown)}", file=sys.stderr)
+            return 2
+        RUNS.mkdir(parents=True, exist_ok=True)
+        with ThreadPoolExecutor(max(1, args.jobs)) as pool:
+            rcs = list(pool.map(lambda r: train_row(r[0], r[2], r[3]), todo))
+        if any(rcs):
+            print(f"ablation: {sum(1 for rc in rcs if rc)} rows failed", file=sys.stderr)
+    text = table()
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "ablation.md").write_text(
+        "Command: `python -m training.ablation` (the table alone: `--table`).\n\n" + text + "\n"
+    )
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
