@@ -680,7 +680,34 @@ def test_a_run_folder_without_the_marker_evaluates_and_resumes_but_is_not_forced
         ("\n[normalize]\nnorm_obs = 3\n", [], "normalize.norm_obs"),
         ("", ["--set", "num_envs=0"], "num_envs must be an integer >= 1"),
         ("", ["--set", "algo_kwargs.n_stepz=3"], "unknown config key algo_kwargs.n_stepz"),
-        ("", ["--set", "algo_kwargs.n_steps='abc'"], "PPO refused"),
+        ("", ["--set", "algo_kwargs.n_steps='abc'"], "algo_kwargs.n_steps must be an integer >= 1"),
+        ("", ["--set", "algo_kwargs.n_epochs=x"], "algo_kwargs.n_epochs must be an integer >= 1"),
+        ("", ["--set", "algo_kwargs.n_epochs=2.5"], "algo_kwargs.n_epochs must be an integer"),
+        ("", ["--set", "algo_kwargs.ent_coef=x"], "algo_kwargs.ent_coef must be a number >= 0"),
+        ("", ["--set", "algo_kwargs.gamma=2"], "algo_kwargs.gamma must be a number in (0, 1]"),
+        ("", ["--set", "algo_kwargs.gamma=true"], "algo_kwargs.gamma must be a number in (0, 1]"),
+        (
+            "",
+            ["--set", "algo_kwargs.gae_lambda=1.5"],
+            "algo_kwargs.gae_lambda must be a number in [0, 1]",
+        ),
+        (
+            "",
+            ["--set", "algo_kwargs.max_grad_norm=0"],
+            "algo_kwargs.max_grad_norm must be a number > 0",
+        ),
+        (
+            "",
+            ["--set", "algo_kwargs.normalize_advantage=1"],
+            "normalize_advantage must be true or false",
+        ),
+        ("", ["--set", "algo_kwargs.target_kl=-1"], "algo_kwargs.target_kl must be a number > 0"),
+        ("", ["--set", "algo_kwargs.rollout_buffer_class='x'"], "cannot be set in a config"),
+        (
+            "",
+            ["--set", "algo_kwargs.learning_rate='linear:0'"],
+            "algo_kwargs.learning_rate must be",
+        ),
         ("", ["--set", "env_kwargs.frame_skip=-1"], "frame_skip"),
         ("", ["--set", "env_kwargs.bogus=1"], "env_kwargs"),
         ("", ["--set", "mode_options.e_max=1.0"], "e_max"),
@@ -697,6 +724,64 @@ def test_bad_config_exits_2_with_one_line(tmp_path, capsys, extra, argv, match):
     assert main(args_for(tiny_config(tmp_path, extra), out) + argv) == 2
     assert match in one_line_error(capsys)
     assert not out.exists()  # nothing was created
+
+
+def test_every_sb3_option_has_a_checked_type_and_range():
+    """ALGO_OPTIONS lists exactly the options of the installed SB3's PPO and SAC (the
+    trainer's own left out), so no option reaches SB3 unchecked."""
+    import inspect
+
+    from stable_baselines3 import PPO, SAC
+
+    from training.config import _RESERVED_ALGO_KWARGS, ALGO_OPTIONS
+
+    for algo, cls in (("ppo", PPO), ("sac", SAC)):
+        params = set(inspect.signature(cls.__init__).parameters) - {"self"}
+        assert set(ALGO_OPTIONS[algo]) == params - set(_RESERVED_ALGO_KWARGS), algo
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"tau": 0}, "algo_kwargs.tau must be a number in (0, 1] for SAC, got 0"),
+        ({"gamma": 1.5}, "algo_kwargs.gamma must be a number in (0, 1] for SAC"),
+        ({"gradient_steps": 0}, "algo_kwargs.gradient_steps must be -1 or an integer >= 1"),
+        ({"train_freq": [2, "epoch"]}, "algo_kwargs.train_freq must be an integer >= 1, or"),
+        ({"train_freq": "2"}, "algo_kwargs.train_freq must be an integer >= 1"),
+        ({"ent_coef": "auto_0"}, "algo_kwargs.ent_coef must be a number >= 0, 'auto' or"),
+        ({"ent_coef": -0.1}, "algo_kwargs.ent_coef must be a number >= 0"),
+        ({"target_entropy": "x"}, "algo_kwargs.target_entropy must be 'auto' or a finite"),
+        ({"learning_starts": -1}, "algo_kwargs.learning_starts must be an integer >= 0"),
+        ({"buffer_size": "big"}, "algo_kwargs.buffer_size must be an integer >= 1"),
+        ({"action_noise": "normal"}, "algo_kwargs.action_noise: a Python object"),
+    ],
+)
+def test_sac_options_are_checked_against_the_table(kw, match):
+    with pytest.raises(ConfigError) as exc:
+        resolve({"algo": "sac", "num_envs": 1, "algo_kwargs": kw}, check_env=False)
+    assert match in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_checked_options_are_saved_with_their_types():
+    ppo = resolve({"num_envs": 1, "algo_kwargs": {"n_epochs": 4.0, "gamma": 1, "target_kl": 0.02}})
+    assert ppo["algo_kwargs"]["n_epochs"] == 4 and isinstance(ppo["algo_kwargs"]["n_epochs"], int)
+    assert ppo["algo_kwargs"]["gamma"] == 1.0 and isinstance(ppo["algo_kwargs"]["gamma"], float)
+    sac = resolve(
+        {
+            "algo": "sac",
+            "num_envs": 1,
+            "algo_kwargs": {
+                "train_freq": [4, "step"],
+                "gradient_steps": -1,
+                "ent_coef": "auto_0.1",
+            },
+        }
+    )
+    assert sac["algo_kwargs"] == {
+        "train_freq": [4, "step"],
+        "gradient_steps": -1,
+        "ent_coef": "auto_0.1",
+    }
 
 
 def test_missing_config_file_and_resolve_errors(tmp_path, capsys):

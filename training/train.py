@@ -922,6 +922,8 @@ def _configure(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]
     ak = cfg.pop("algo_kwargs", {})
     if not isinstance(ak, Mapping):
         raise ConfigError("algo_kwargs: must be a table")
+    from training.config import check_algo_option
+
     known = {*_PPO_TO_RLLIB, "n_steps", "batch_size"}
     for key, val in ak.items():
         if key not in known:
@@ -931,14 +933,8 @@ def _configure(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]
             )
         if not isinstance(val, (int, float)) or isinstance(val, bool):
             raise ConfigError(f"algo_kwargs.{key}: --backend rllib takes a number, got {val!r}")
-    import training.config as config_mod
-
-    check = config_mod._check_algo_kwargs
-    config_mod._check_algo_kwargs = lambda algo, kw: None  # empty here; SB3 not needed
-    try:
-        out = resolve(cfg)
-    finally:
-        config_mod._check_algo_kwargs = check
+    ak = {key: check_algo_option("ppo", key, val) for key, val in ak.items()}
+    out = resolve(cfg)  # its algo_kwargs are empty here: SB3 is not needed
     out["algo_kwargs"] = {**PPO_DEFAULTS, **ak}
     return out, dict(rllib)
 
