@@ -801,10 +801,15 @@ def test_committed_configs_resolve():
     for p in paths:
         cfg = resolve(load_toml(p))
         kw = cfg["env_kwargs"]
-        assert (kw["horizon"], kw["init_angle"], kw["init_deflection"]) == (20.0, 0.2, 0.01)
+        assert (kw["init_angle"], kw["init_deflection"]) == (0.2, 0.01)
         assert kw["param_spread"] == 10 and kw["randomize_disturbance_phase"] is True
         assert cfg["final_eval"]["seeds"] == list(range(1000, 1010))
-        if cfg["mode"] in ("trigger", "safe-trigger"):
+        # every run is evaluated on whole 20 s episodes (the training may use shorter
+        # pieces from staggered starts: mode_options.start_time_max)
+        assert {**kw, **cfg["final_eval"]["env_kwargs"]}["horizon"] == 20.0, p.name
+        if kw["horizon"] != 20.0:
+            assert kw["horizon"] + cfg["mode_options"]["start_time_max"] == 20.0, p.name
+        if cfg["mode"] in ("trigger", "safe-trigger", "threshold"):
             assert kw["frame_skip"] == 1
 
 
