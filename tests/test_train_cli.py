@@ -176,14 +176,20 @@ def test_mode_logic_equals_the_mode_wrapper_bit_for_bit():
         pobs, _ = plain.reset_arrays(seed=[5, 6, 7])
         logic.reset(B)
         rng = np.random.default_rng(0)
-        for _ in range(50):  # two autoresets
+        for _ in range(50):  # two autoresets (threshold, residual: 10-sample decisions)
             ext = logic.observe(pobs)
             np.testing.assert_array_equal(ext, mobs)
             a = rng.uniform(-1, 1, size=(B, 6, logic.act_dim)).astype(np.float32)
-            env_action = logic.decide(a)
-            mobs, *_ = menv.step_arrays(a)
-            pobs, *_ = plain.step_arrays(env_action)
-            np.testing.assert_array_equal(env_action, a if mode == "full" else sent[-1])
+            n_sent = len(sent)
+            mobs, _, _, _, info = menv.step_arrays(a)
+            samples = int(info["samples"][0]) if "samples" in info else 1
+            for j in range(samples):  # the logic decides every sample, holding a
+                if j:
+                    logic.observe(pobs)
+                env_action = logic.decide(a)
+                pobs, *_ = plain.step_arrays(env_action)
+                want = a if mode == "full" else sent[n_sent + j]
+                np.testing.assert_array_equal(env_action, want)
 
 
 def test_loaded_policy_acts_as_the_model_on_normalized_observations(ppo_run):
@@ -713,6 +719,10 @@ def test_a_run_folder_without_the_marker_evaluates_and_resumes_but_is_not_forced
         ("", ["--set", "mode_options.e_max=1.0"], "e_max"),
         ("", ["--set", "seed=1000"], "overlap"),
         ("", ["--set", "eval.seeds='x-y'"], "eval.seeds"),
+        ("", ["--set", "final_eval.seeds='0-99999999999'"], "in [0, 2**32), got 99999999999"),
+        ("", ["--set", "final_eval.seeds='0-4294967295'"], "4294967296 seeds, more than"),
+        ("", ["--set", "final_eval.seeds='5-3'"], "final_eval.seeds: empty range"),
+        ("", ["--set", "eval.seeds=[3, 4, 3]"], "eval.seeds: seed 3 repeats"),
         ("", ["--set", "algo_kwargs.learning_rate='cosine'"], "learning_rate"),
         ("\n[[broken\n", [], "config"),
         ("", ["--resume"], "--resume"),

@@ -44,7 +44,9 @@ key                    meaning
 ``output``             ``tensorboard``, ``progress_bar`` (bool), ``verbose`` (0, 1, 2)
 =====================  ====================================================================
 
-Seeds are lists of integers or a string range ``"1000-1009"`` (both ends included).
+Seeds are lists of integers or a string range ``"1000-1009"`` (both ends included),
+each in ``[0, 2**32)``, at most :data:`MAX_SEEDS` (10000) of them (a range's bounds and
+length are checked before it is listed).
 :func:`resolve` checks every key and value (:class:`ConfigError`: one line naming
 it); :func:`load_toml` reads a file with :mod:`tomllib` (``tomli`` on Python 3.10).
 """
@@ -200,30 +202,51 @@ def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: The most seeds a seed list or range may hold (as ``flexmas-eval --max-episodes``'s
+#: default): a range is counted and its bounds checked before it is listed.
+MAX_SEEDS = 10_000
+
+
 def parse_seeds(value: Any, where: str) -> list[int]:
-    """A list of ints, or ``"a-b"`` (inclusive), or one int -> the list of seeds."""
+    """A list of ints, or ``"a-b"`` (inclusive), or one int -> the list of seeds.
+
+    Every seed is in ``[0, 2**32)`` and at most :data:`MAX_SEEDS` are given; a range's
+    bounds and length are checked before the range is built.
+    """
+    bad_seed = f"{where}: every seed must be an integer in [0, 2**32)"
     if isinstance(value, str):
-        lo, sep, hi = value.partition("-")
+        lo, sep, hi = value.strip().partition("-")
         try:
             a, b = int(lo), int(hi if sep else lo)
         except ValueError:
             raise ConfigError(
                 f"{where} must be a list of integers or a range 'A-B', got {value!r}"
             ) from None
+        for s in (a, b):
+            if s < 0 or s >= 2**32:
+                raise ConfigError(f"{bad_seed}, got {s} in {value!r}")
         if b < a:
             raise ConfigError(f"{where}: empty range {value!r}")
+        if b - a + 1 > MAX_SEEDS:
+            raise ConfigError(
+                f"{where}: {value!r} holds {b - a + 1} seeds, more than the {MAX_SEEDS} allowed"
+            )
         value = list(range(a, b + 1))
     elif isinstance(value, int) and not isinstance(value, bool):
         value = [value]
     if not isinstance(value, (list, tuple)):
         raise ConfigError(f"{where} must be a list of integers or a range 'A-B', got {value!r}")
+    if len(value) > MAX_SEEDS:
+        raise ConfigError(f"{where}: {len(value)} seeds, more than the {MAX_SEEDS} allowed")
     out = []
     for s in value:
         if isinstance(s, bool) or not isinstance(s, int) or s < 0 or s >= 2**32:
-            raise ConfigError(f"{where}: every seed must be an integer in [0, 2**32), got {s!r}")
+            raise ConfigError(f"{bad_seed}, got {s!r}")
         out.append(int(s))
     if len(set(out)) != len(out):
-        raise ConfigError(f"{where}: seeds repeat: {out}")
+        seen: set[int] = set()
+        dup = next(s for s in out if s in seen or seen.add(s))
+        raise ConfigError(f"{where}: seed {dup} repeats (each seed is one episode)")
     return out
 
 
