@@ -968,6 +968,8 @@ def configure(argv: Sequence[str]) -> Config:
             backend=args.backend,
             address=args.address,
         )
+        if cfg.backend == "local":  # a Ray cluster's memory is not this machine's
+            _check_memory(cfg)
         # Last, once every other argument has passed: loading an SB3 model runs its pickles.
         for sp, penv in zip(specs, envs, strict=False):
             try:
@@ -978,6 +980,28 @@ def configure(argv: Sequence[str]) -> Config:
         for e in checked.values():
             e.close()
     return cfg
+
+
+def _check_memory(cfg: Config) -> None:
+    """Refuse a run whose largest chunk (times the ``--jobs`` running at once) cannot fit
+    in the available memory (:func:`flexmas_env.memory.check_memory`), before any work."""
+    from flexmas_env.memory import check_memory, estimate_memory
+
+    tasks, _ = _plan(cfg)
+    worst = None
+    for t in tasks:
+        copies = len(t.seeds) if (t.batched and len(t.seeds) > 1) else 1
+        est = estimate_memory(t.env_kwargs, copies, recorded_copies=copies)
+        if worst is None or est.total > worst[0].total:
+            worst = (est, t)
+    if worst is None:
+        return
+    est, task = worst
+    at_once = min(cfg.jobs, len(tasks))
+    try:
+        check_memory(est.times(at_once, "--jobs"))
+    except ValueError as exc:
+        raise UsageError(f"{task.title}: {exc}") from None
 
 
 # --------------------------------------------------------------------------------------

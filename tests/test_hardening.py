@@ -394,3 +394,166 @@ def test_torchrl_pettingzoo_wrapper_rolls_through_a_termination():
     # after the termination the wrapper reset the env and the rollout went on
     assert roll.shape[0] == 50 and bool(roll["manipulator", "mask"][t + 1].all())
     assert set(info.keys()) == set(INFO_KEYS)
+
+
+# ======================================================= issue 15: memory of a run
+def _peak(fn):
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def _vector_steps(B, kw):
+    def go():
+        v = flexmas_env.vector_env(B, **kw)
+        v.reset(seed=0)
+        A = np.zeros((B, v.n_agents, 4))
+        for _ in range(3):
+            v.step_arrays(A)
+
+    return go
+
+
+@pytest.mark.parametrize(
+    "B, kw",
+    [
+        (256, {}),
+        (256, {"param_spread": 10.0}),
+        (96, {"n_segments": 60, "param_spread": 10.0}),
+        (128, {"scenario": {"generator": "random", "n_agents": 24, "seed": 0}}),
+        (256, {"randomize_disturbance_phase": True}),
+        (64, {"observation_mode": "profile"}),
+    ],
+)
+def test_the_engines_memory_estimate_is_within_a_factor_2_above_what_it_allocates(B, kw):
+    from flexmas_env.memory import estimate_memory
+
+    measured = _peak(_vector_steps(B, kw))
+    ratio = estimate_memory(kw, B).total / measured
+    assert 1.0 <= ratio <= 2.0, ratio
+
+
+@pytest.mark.parametrize(
+    "seeds, kw, policy",
+    [
+        ((0,), {"horizon": 2.0}, "zero"),
+        ((0,), {"horizon": 2.0}, "paper-etc"),
+        ((0,), {"horizon": 1.0, "n_segments": 60}, "zero"),
+        ((0, 1, 2, 3, 4, 5, 6, 7), {"horizon": 1.0}, "paper-etc"),
+        ((0, 1, 2, 3), {"horizon": 1.0, "n_segments": 60}, "zero"),
+    ],
+)
+def test_the_recordings_memory_estimate_is_within_a_factor_2_above_what_it_allocates(
+    seeds, kw, policy
+):
+    from baselines import evaluate
+    from baselines.policies import parse_policy
+    from flexmas_env.memory import estimate_memory
+
+    kw = {**kw, "terminate_on_violation": False}
+    task = evaluate.Task(
+        key=("p",),
+        seeds=seeds,
+        env_kwargs=kw,
+        profile_every=max(1, round(kw["horizon"] / 1e-3) // 1000),
+        spec=parse_policy(policy),
+        batched=len(seeds) > 1,
+    )
+    measured = _peak(lambda: evaluate.run_task(task))
+    ratio = estimate_memory(kw, len(seeds), recorded_copies=len(seeds)).total / measured
+    assert 1.0 <= ratio <= 2.0, ratio
+
+
+def test_the_learners_memory_estimate_covers_the_ppo_rollout_buffer():
+    pytest.importorskip("stable_baselines3")
+    from flexmas_env.memory import estimate_memory
+    from training import train as train_mod
+    from training.config import resolve
+
+    cfg = resolve(
+        {
+            "num_envs": 16,
+            "algo_kwargs": {"n_steps": 256, "batch_size": 64, "n_epochs": 1},
+            "env_kwargs": {"horizon": 0.2},
+            "seed": 100,
+        }
+    )
+    venv = train_mod.make_training_env(cfg)
+    model = train_mod.build_model(cfg, venv)
+    measured = _peak(lambda: model.learn(total_timesteps=256 * 16 * 6))
+    est = estimate_memory(cfg["env_kwargs"], 16, learner="ppo", learner_size=256).total
+    assert 1.0 <= est / measured <= 2.0, est / measured
+
+
+def test_check_memory_refuses_in_one_line_naming_the_need():
+    from flexmas_env.memory import NotEnoughMemory, check_memory, estimate_memory
+
+    est = estimate_memory({"horizon": 20.0}, recorded_copies=1)
+    assert check_memory(est, available=2**40).total == est.total
+    with pytest.raises(NotEnoughMemory, match=r"^this run would need about .* of memory") as info:
+        check_memory(est, available=2**20)
+    text = str(info.value)
+    assert "\n" not in text and "recording: 2e+04 steps x 6 agents x 1 episode" in text
+    assert "more than the 1 MiB available" in text and "shorten the episodes" in text
+    huge = estimate_memory({"dt": 1e-300, "horizon": 0.02}, recorded_copies=1)
+    with pytest.raises(NotEnoughMemory, match=r"e\+29\d GiB"):
+        check_memory(huge, available=None)
+    with pytest.raises(ValueError, match="num_envs"):
+        check_memory(estimate_memory({}, 10**9), available=2**40)
+
+
+@pytest.mark.parametrize(
+    "args, part",
+    [
+        (["--horizon", "19999"], r"recording: 2e\+07 steps x 6 agents x 1 episode"),
+        (["--dt", "1e-300", "--horizon", "0.02"], r"recording: 2e\+298 steps"),
+        (["--horizon", "2000", "--seeds", "0-63", "--batch", "64"], r"x 64 copies"),
+        (["--horizon", "500", "--seeds", "0-7", "--batch", "1", "--jobs", "8"], r"x8 \(--jobs\)"),
+    ],
+)
+def test_flexmas_eval_refuses_a_run_that_cannot_fit_before_any_work(
+    tmp_path, capsys, monkeypatch, args, part
+):
+    import flexmas_env.memory
+    from baselines.evaluate import main
+
+    monkeypatch.setattr(flexmas_env.memory, "available_memory", lambda: 16 * 2**30)
+
+    out = tmp_path / "out"
+    code = main(["--policy", "paper-etc", *args, "--quiet", "--no-figures", "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "\n" not in err, err
+    assert re.search(
+        r"^flexmas-eval: error: paper-etc \(seeds? .*\): this run would need about ", err
+    )
+    assert re.search(part, err) and "available" in err, err
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_flexmas_train_refuses_a_run_that_cannot_fit_before_the_folder_is_made(
+    tmp_path, capsys, monkeypatch
+):
+    pytest.importorskip("stable_baselines3")
+    import flexmas_env.memory
+    from training.train import main
+
+    monkeypatch.setattr(flexmas_env.memory, "available_memory", lambda: 16 * 2**30)
+
+    out = tmp_path / "run"
+    code = main(["--set", "num_envs=1000000", "--set", "seed=10000000", "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "\n" not in err, err
+    assert err.startswith("flexmas-train: error: this run would need about ")
+    assert "engine: 1000000 copies" in err and "learner: PPO rollout buffer" in err
+    assert not out.exists()
+    code = main(
+        ["--algo", "sac", "--set", "algo_kwargs.buffer_size=10000000000", "--out", str(out)]
+    )
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "SAC replay buffer, buffer_size 1e+10" in err and "buffer_size)" in err
+    assert not out.exists()
