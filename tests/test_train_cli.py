@@ -23,6 +23,7 @@ import torch  # noqa: E402
 
 import flexmas_env  # noqa: E402
 from flexmas_env.modes import MODES, make_mode_env  # noqa: E402
+from flexmas_env.reference import PaperETCController  # noqa: E402
 from training import train as train_mod  # noqa: E402
 from training.config import ConfigError, resolve  # noqa: E402
 from training.evaluation import read_csv  # noqa: E402
@@ -848,3 +849,62 @@ def test_flexmas_eval_evaluates_a_run_with_its_mode_and_normalization(ppo_run, t
     ep = pol["episodes"][0]
     assert ep["n_steps"] == traj.n_steps
     assert ep["aggregate"]["events_input1"] == int(traj.triggered[..., 0].sum())
+
+
+# ------------------------------------------------- the learnable-trigger options
+@pytest.mark.parametrize(
+    ("mode", "value", "message"),
+    [
+        ("threshold", -2.0, "flag_bias applies to the flag modes"),
+        ("residual", 0.0, "flag_bias applies to the flag modes"),
+        ("trigger", 11.0, r"flag_bias must be a number in \[-10, 10\]"),
+        ("trigger", "low", r"flag_bias must be a number in \[-10, 10\]"),
+        ("safe-trigger", True, r"flag_bias must be a number in \[-10, 10\]"),
+        ("full", float("nan"), "flag_bias must be finite"),
+    ],
+)
+def test_bad_flag_bias_is_refused_by_name(mode, value, message):
+    cfg = {"mode": mode, "policy_init": {"flag_bias": value}}
+    with pytest.raises(ConfigError, match=message):
+        resolve(cfg, check_env=False)
+
+
+def test_flag_bias_defaults_and_is_the_initial_mean(tmp_path):
+    """Flag modes start at a flag bias of -2 (rarely transmit); threshold has none (its
+    action 0 is the tuned rule)."""
+    assert resolve({"mode": "trigger"}, check_env=False)["policy_init"]["flag_bias"] == -2.0
+    assert resolve({"mode": "threshold"}, check_env=False)["policy_init"]["flag_bias"] is None
+    for mode, bias in (("trigger", -2.0), ("full", 0.5)):
+        cfg = resolve({"mode": mode, "num_envs": 1, "policy_init": {"flag_bias": bias},
+                       "env_kwargs": {"horizon": 0.02}, "algo_kwargs": {"n_steps": 16,
+                       "batch_size": 96}})  # fmt: skip
+        venv = train_mod.make_vec_env(cfg["env_kwargs"], 1, mode, cfg["mode_options"])
+        model = train_mod.build_model(cfg, venv)
+        bias_vec = model.policy.action_net.bias.detach().numpy()
+        assert np.all(bias_vec[-2:] == np.float32(bias))
+        assert np.all(np.abs(bias_vec[:-2]) < 1e-6)  # the commands' means are untouched
+        venv.close()
+
+
+def test_a_threshold_run_loads_and_decides_every_decision_interval(tmp_path):
+    """The loaded threshold policy calls its network once per 10 ms decision and holds
+    its action in between; with the network's output 0 it is the tuned rule."""
+    out = tmp_path / "run"
+    assert main(args_for(tiny_config(tmp_path), out, "ppo", "threshold")) == 0
+    pol = load_trained(out)
+    assert pol.logic.decision_samples == 10
+    venv = pol.make_vector_env(2)
+    obs, _ = venv.reset_arrays(seed=[3, 4])
+    pol.reset_batch(2)
+    calls = []
+    pol.predict = lambda z, f=pol.predict: (calls.append(1), f(z) * 0.0)[1]
+    ref = PaperETCController(venv, trigger="send-on-delta", variant="practical")
+    ref.reset_batch(2)
+    twin = pol.make_vector_env(2)
+    tobs, _ = twin.reset_arrays(seed=[3, 4])
+    for _ in range(25):
+        a = pol.act(obs)
+        np.testing.assert_array_equal(a, ref.act(tobs))
+        obs, *_ = venv.step_arrays(a)
+        tobs, *_ = twin.step_arrays(a)
+    assert len(calls) == 3  # samples 0, 10, 20
