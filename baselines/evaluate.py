@@ -68,6 +68,7 @@ from typing import Any
 from baselines.metrics import (
     DEFLECTION_AFTER,
     episode_metrics,
+    events_markdown,
     json_safe,
     metrics_document,
     scenario_info,
@@ -1547,6 +1548,13 @@ def summary_markdown(
         f"T0 = {doc['evaluation']['deflection_after']:g} s (--deflection-after).",
         "",
         _markdown_table(head, rows, n_left=2),
+        "",
+        "## Events per agent and input",
+        "",
+        "Summed over the episodes; a silent input is an (agent, input, episode) with at "
+        "most one event (the first sample's): an input the policy switched off.",
+        "",
+        events_markdown(doc["policies"]),
         "",
     ]
     for pol in doc["policies"]:

@@ -144,6 +144,19 @@ def test_smoke_run_writes_the_documented_folder(tmp_path, algo, mode):
     np.testing.assert_array_equal(pol.predict(ext), ref.reshape(2, 6, -1))
 
 
+def test_run_folder_files_have_one_mode(ppo_run):
+    """Every file of a run has the mode of an ordinary open() under the umask (the JSON
+    files were 0600 from mkstemp, the others 0644)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    files = [p for p in ppo_run.rglob("*") if p.is_file()]
+    names = {p.name for p in files}
+    assert {"config.json", "run_state.json", "latest.json", "evaluation.json"} <= names
+    assert {"flexmas_run.json", "model.zip", "vecnormalize.npz", "progress.csv"} <= names
+    modes = {p.relative_to(ppo_run).as_posix(): oct(p.stat().st_mode & 0o777) for p in files}
+    assert set(modes.values()) == {oct(0o666 & ~mask)}, modes
+
+
 def test_command_line_overrides_the_config_and_is_saved(tmp_path):
     out = tmp_path / "run"
     argv = args_for(tiny_config(tmp_path), out, "ppo", "full", "--num-envs", "2")
@@ -793,6 +806,46 @@ def test_checked_options_are_saved_with_their_types():
         "gradient_steps": -1,
         "ent_coef": "auto_0.1",
     }
+
+
+@pytest.mark.parametrize(
+    "argv, start",
+    [
+        (["--checkpoint-every", "-1"], "argument --checkpoint-every: must be an integer >= 0, got"),
+        (["--seed", "-1"], "argument --seed: must be an integer >= 0, got '-1'"),
+        (["--num-envs", "0"], "argument --num-envs/--n-envs: must be an integer >= 1, got '0'"),
+        (["--set", "env_kwargs.frame_skip=-1"], "env_kwargs: frame_skip must be an integer"),
+        (["--set", "final_eval.env_kwargs.horizon=-1"], "final_eval.env_kwargs: horizon must be"),
+        (["--set", "mode_options.e_max=1.0"], "mode_options: e_max applies to mode"),
+        (["--set", "env_kwargs.bogus=1"], "unknown config key env_kwargs.bogus; allowed: "),
+    ],
+)
+def test_error_lines_name_the_place_once(tmp_path, capsys, argv, start):
+    """The key is named once, with no callee's name after it ("env_kwargs: flexmas_v0:
+    ..."), and a flag that takes 0 says so."""
+    out = tmp_path / "run"
+    assert main(args_for(tiny_config(tmp_path), out) + argv) == 2
+    err = one_line_error(capsys)
+    assert err.startswith(f"flexmas-train: error: {start}"), err
+    assert not any(
+        name in err for name in ("flexmas_v0:", "modes:", "make_config", "make_mode_env")
+    )
+    assert not out.exists()
+
+
+def test_resume_names_the_saved_config_of_a_bad_value(ppo_run, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(ppo_run, run)
+    cfg = json.loads((run / "config.json").read_text())
+    cfg["env_kwargs"]["frame_skip"] = 0
+    (run / "config.json").write_text(json.dumps(cfg))
+    assert main(["--resume", "--out", str(run)]) == 2
+    err = one_line_error(capsys)
+    assert err.startswith(f"flexmas-train: error: --resume: {run / 'config.json'}: env_kwargs: "), (
+        err
+    )
 
 
 def test_missing_config_file_and_resolve_errors(tmp_path, capsys):

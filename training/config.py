@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -553,6 +554,18 @@ def _check_json_value(value: Any, where: str) -> None:
     )
 
 
+#: The name a callee puts before its message ("flexmas_v0: frame_skip must be ..."): the
+#: config's own key ("env_kwargs: ...") names the place, so it is left out, not repeated.
+_CALLEE_PREFIX = re.compile(r"^(?:(?:flexmas_v0|modes|make_mode_env|make_config\(\)):\s*)+")
+
+
+def _callee_message(exc: BaseException) -> str:
+    """The first line of a callee's error, without the callee's name before it."""
+    text = str(exc).strip()
+    line = text.splitlines()[0] if text else type(exc).__name__
+    return _CALLEE_PREFIX.sub("", line)
+
+
 def _check_env(env_kwargs: dict[str, Any], where: str) -> None:
     from flexmas_env.config import make_config
 
@@ -566,9 +579,20 @@ def _check_env(env_kwargs: dict[str, Any], where: str) -> None:
     try:
         make_config(**env_kwargs)
     except TypeError as exc:
-        raise ConfigError(f"{where}: {exc}") from None
+        unknown = re.search(r"unexpected keyword argument '([^']+)'", str(exc))
+        if unknown:
+            import inspect
+
+            params = inspect.signature(make_config).parameters.values()
+            allowed = sorted(
+                p.name for p in params if p.kind is p.KEYWORD_ONLY or p.default is not p.empty
+            )
+            raise ConfigError(
+                f"unknown config key {where}.{unknown.group(1)}; allowed: {', '.join(allowed)}"
+            ) from None
+        raise ConfigError(f"{where}: {_callee_message(exc)}") from None
     except ValueError as exc:
-        raise ConfigError(f"{where}: {str(exc).splitlines()[0]}") from None
+        raise ConfigError(f"{where}: {_callee_message(exc)}") from None
 
 
 def _check_mode(mode: str, mode_options: dict[str, Any], env_kwargs: dict[str, Any]) -> None:
@@ -577,7 +601,7 @@ def _check_mode(mode: str, mode_options: dict[str, Any], env_kwargs: dict[str, A
     try:
         env = make_mode_env(mode, 1, "same_step", mode_options, **env_kwargs)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"mode_options: {str(exc).splitlines()[0]}") from None
+        raise ConfigError(f"mode_options: {_callee_message(exc)}") from None
     env.close()
 
 
@@ -687,8 +711,10 @@ def _policy_init(mode: str, table: dict[str, Any]) -> dict[str, Any]:
         return {"flag_bias": None}
     if bias is None:
         return {"flag_bias": DEFAULT_FLAG_BIAS}
-    if isinstance(bias, bool) or not isinstance(bias, (int, float)) or not (
-        math.isfinite(bias) and -10.0 <= bias <= 10.0
+    if (
+        isinstance(bias, bool)
+        or not isinstance(bias, (int, float))
+        or not (math.isfinite(bias) and -10.0 <= bias <= 10.0)
     ):
         raise ConfigError(f"policy_init.flag_bias must be a number in [-10, 10], got {bias!r}")
     return {"flag_bias": float(bias)}

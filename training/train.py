@@ -808,7 +808,10 @@ def _positive_int(text: str) -> int:
 def _nonneg_int(text: str) -> int:
     if text.strip() == "0":
         return 0
-    return _positive_int(text)
+    try:
+        return _positive_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -1174,7 +1177,11 @@ def _main_sb3(args: argparse.Namespace, argv: list[str], fail: Any, signals: _Si
                     output["progress_bar"] = args.progress_bar
                 if args.verbose is not None:
                     output["verbose"] = args.verbose
-            cfg = resolve(saved)
+            try:
+                cfg = resolve(saved)
+            except ConfigError as exc:
+                where = Path(args.out) / "config.json"
+                return fail(f"--resume: {where}: {str(exc).splitlines()[0]}")
         else:
             cfg = configure(args)
         if args.print_config:
