@@ -728,6 +728,7 @@ def test_a_run_folder_without_the_marker_evaluates_and_resumes_but_is_not_forced
             ["--set", "algo_kwargs.learning_rate='linear:0'"],
             "algo_kwargs.learning_rate must be",
         ),
+        ("", ["--set", "algo_kwargs.batch_size=1"], "PPO refused the config"),  # SB3's check
         ("", ["--set", "env_kwargs.frame_skip=-1"], "frame_skip"),
         ("", ["--set", "env_kwargs.bogus=1"], "env_kwargs"),
         ("", ["--set", "mode_options.e_max=1.0"], "e_max"),

@@ -824,7 +824,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="TOML config (training/configs/*.toml)")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<algo>_<mode>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
-    p.add_argument("--force", action="store_true", help="replace a previous run in --out")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace a previous run in --out (only a folder flexmas-train marked: only what "
+        "a run writes is removed)",
+    )
     p.add_argument(
         "--backend",
         choices=("sb3", "rllib"),
