@@ -39,6 +39,8 @@ __all__ = [
     "episode_metrics",
     "aggregate",
     "summarize",
+    "events_by_input",
+    "events_markdown",
     "scenario_info",
     "metrics_document",
     "json_safe",
@@ -258,6 +260,40 @@ def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]
                 }
             )
     return out
+
+
+def events_by_input(
+    episodes: Sequence[Mapping[str, Any]],
+) -> tuple[dict[str, list[int]], int]:
+    """Events per agent and input summed over ``episodes``, and the silent inputs.
+
+    Returns ``{agent: [events of input 1, events of input 2]}`` and the number of
+    (agent, input, episode) triples with at most one event (the first sample's, which
+    every reference trigger transmits): inputs a policy switched off.
+    """
+    by: dict[str, list[int]] = {}
+    silent = 0
+    for ep in episodes:
+        for agent, m in ep["agents"].items():
+            row = by.setdefault(agent, [0, 0])
+            for i in (0, 1):
+                ev = int(m[f"events_input{i + 1}"])
+                row[i] += ev
+                silent += ev <= 1
+    return by, silent
+
+
+def events_markdown(policies: Sequence[Mapping[str, Any]], label: str = "name") -> str:
+    """A markdown table of :func:`events_by_input` per policy (``policy[label]`` names it)."""
+    agents = list(policies[0]["episodes"][0]["agents"])
+    head = ["policy", *(f"{a}: input 1 / 2" for a in agents), "silent inputs"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for pol in policies:
+        by, silent = events_by_input(pol["episodes"])
+        n = len(pol["episodes"]) * len(agents) * 2
+        cells = [f"{by[a][0]} / {by[a][1]}" for a in agents]
+        lines.append("| " + " | ".join([f"`{pol[label]}`", *cells, f"{silent} of {n}"]) + " |")
+    return "\n".join(lines)
 
 
 def scenario_info(env: Any, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:

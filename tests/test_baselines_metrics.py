@@ -282,3 +282,18 @@ def test_table1_schema_rejects_a_missing_cell():
     doc = {"schema": "flexmas-eval/table1"}
     with pytest.raises(SchemaError, match="missing required field"):
         validate(doc, TABLE1_SCHEMA)
+
+
+def test_events_by_input_and_the_silent_inputs():
+    from baselines.metrics import events_by_input, events_markdown
+
+    def ep(a1, a2):
+        return {"agents": {"m1": {"events_input1": a1[0], "events_input2": a1[1]},
+                           "m2": {"events_input1": a2[0], "events_input2": a2[1]}}}  # fmt: skip
+
+    episodes = [ep((5, 1), (0, 7)), ep((3, 0), (1, 2))]
+    by, silent = events_by_input(episodes)
+    assert by == {"m1": [8, 1], "m2": [1, 9]}
+    assert silent == 4  # m1 input 2 twice (1 and 0 events), m2 input 1 twice (0 and 1)
+    md = events_markdown([{"name": "p", "episodes": episodes}])
+    assert md.splitlines()[2] == "| `p` | 8 / 1 | 1 / 9 | 4 of 8 |"

@@ -32,6 +32,8 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from baselines.metrics import events_by_input, events_markdown
+
 ROOT = Path(__file__).resolve().parents[1]
 LEARNED = ROOT / "results" / "learning"
 EVAL_DIR = LEARNED / "eval"
@@ -108,21 +110,6 @@ def sampled_evaluation(runs: list[Path]) -> dict[str, Any]:
     return out
 
 
-def _events_by_input(pol: dict[str, Any]) -> tuple[dict[str, list[int]], int]:
-    """Events per agent and input summed over the seeds, and the silent inputs: the
-    (agent, input, seed) triples with at most one event (the first sample's)."""
-    by: dict[str, list[int]] = {}
-    silent = 0
-    for ep in pol["episodes"]:
-        for agent, m in ep["agents"].items():
-            row = by.setdefault(agent, [0, 0])
-            for i in (0, 1):
-                ev = int(m[f"events_input{i + 1}"])
-                row[i] += ev
-                silent += ev <= 1
-    return by, silent
-
-
 def _episodes_stats(pol: dict[str, Any]) -> dict[str, float]:
     eps = pol["episodes"]
     agg = [e["aggregate"] for e in eps]
@@ -142,7 +129,7 @@ def _episodes_stats(pol: dict[str, Any]) -> dict[str, float]:
         "events": float(sum(a["events_input1"] + a["events_input2"] for a in agg)),
         "violations": sum(bool(a["constraint_violated"]) for a in agg),
         "n": n,
-        "silent_inputs": _events_by_input(pol)[1],
+        "silent_inputs": events_by_input(pol["episodes"])[1],
     }
 
 
@@ -188,16 +175,10 @@ def table(
     """
     rows = []
     stats = {}
-    ev_rows = []
     for pol in doc["policies"]:
         name = pol["label"]
         st = _episodes_stats(pol)
         stats[name] = st
-        by, silent = _events_by_input(pol)
-        ev_rows.append(
-            "| " + " | ".join([name, *(f"{by[a][0]} / {by[a][1]}" for a in by), str(silent)])
-            + " |"
-        )
         if sampled and pol["name"] in sampled:
             st["sampled"] = _episodes_stats(sampled[pol["name"]])
         if pol["name"].startswith("sb3:"):
@@ -237,16 +218,11 @@ def table(
             "deflection after 5 s")  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
-    agents = list(doc["policies"][0]["episodes"][0]["agents"])
-    ev_head = ["policy", *(f"{a.replace('manipulator_', 'agent ')}: input 1 / 2" for a in agents),
-               "silent inputs (of agents x inputs x seeds)"]  # fmt: skip
     ev_lines = [
         "Events per agent and input, summed over the seeds (a silent input: an (agent, "
         "input, seed) with at most one event, the first sample's):",
         "",
-        "| " + " | ".join(ev_head) + " |",
-        "|" + "---|" * len(ev_head),
-        *ev_rows,
+        events_markdown(doc["policies"], label="label"),
     ]
     goal = goal_check(stats)
     return "\n".join(lines) + "\n\n" + "\n".join(ev_lines), goal
