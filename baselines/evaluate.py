@@ -26,8 +26,10 @@ with ``--table1`` (or the ``table1`` command) also ``table1.md``,
 a temporary sibling folder and renamed into ``DIR`` only when the run has
 succeeded, so an interrupted or failed run leaves ``DIR`` as it was.
 
-Exit status: 0 on success, 2 on a bad argument (one line on stderr), 1 when a
-policy or the simulation fails at run time (locally the first failure stops the
+Exit status: 0 on success, 2 on a bad argument or a run that cannot fit in memory
+(one line on stderr), 1 when a policy or the simulation fails at run time, a
+``--jobs`` worker dies (named with its policy and seeds) or stdout cannot be written
+(locally the first failure stops the
 run and nothing is written; with ``--backend ray`` the other tasks complete, each
 failed task is reported by name and the policies that did not fail are written),
 128 + the signal number when
@@ -46,6 +48,7 @@ import argparse
 import contextlib
 import csv
 import datetime as _dt
+import errno
 import io
 import json
 import math
@@ -84,6 +87,7 @@ from baselines.policies import (
     check_policy,
     make_policy,
     native_frame_skip,
+    one_prefix,
     parse_policy,
     policy_names_help,
     unique_labels,
@@ -192,10 +196,26 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(" ".join(str(message).split()) + f" (see {self.prog} --help)")
 
     def print_help(self, file: Any = None) -> None:
-        """As argparse's, but a closed stdout raises (argparse would swallow the error)."""
-        out = sys.stdout if file is None else file
-        out.write(self.format_help())
-        out.flush()
+        """As argparse's, but a closed stdout raises (argparse would swallow the error)
+        and every byte's write is checked (:func:`_write_all`)."""
+        if file is not None and file is not sys.stdout:
+            file.write(self.format_help())
+            file.flush()
+            return
+        try:
+            _write_all(self.format_help())
+            sys.stdout.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise _StdoutError(exc) from None
+
+
+class _StdoutError(Exception):
+    """Writing to stdout failed (not a closed pipe): one line, exit status 1."""
+
+    def __init__(self, exc: OSError) -> None:
+        super().__init__(f"cannot write to stdout: {exc.strerror or exc}")
 
 
 # --------------------------------------------------------------------------------------
@@ -633,6 +653,19 @@ def _merge_env_kwargs(
                 notes.append(
                     f"{sp.spec}: trained with {key}={val!r}, evaluated with {explicit[key]!r}"
                 )
+        if sp.model_env_kwargs is None:  # no config.json: what it was trained with is unknown
+            continue
+        for key, val in explicit.items():  # an option the run left at the env's default
+            if key in sp.model_env_kwargs or key in ("horizon", "max_cycles"):
+                continue
+            if sampling == "native" and key == "frame_skip":
+                continue
+            default = _ENV_DEFAULTS.get(key, val)
+            if val != default:
+                notes.append(
+                    f"{sp.spec}: trained with {key}={default!r} (the env's default), "
+                    f"evaluated with {val!r}"
+                )
     if "horizon" in explicit or "max_cycles" in explicit:
         kwargs.pop("horizon", None)
         kwargs.pop("max_cycles", None)
@@ -640,6 +673,20 @@ def _merge_env_kwargs(
     if "horizon" in kwargs and "max_cycles" in kwargs:
         raise UsageError("give --horizon or --max-cycles, not both")
     return kwargs, notes
+
+
+def _env_defaults() -> dict[str, Any]:
+    import inspect
+
+    from flexmas_env.config import make_config
+
+    params = inspect.signature(make_config).parameters
+    return {k: p.default for k, p in params.items() if p.default is not inspect.Parameter.empty}
+
+
+#: The env's defaults (``flexmas_env.config.make_config``): what a run that did not set
+#: an option was trained with.
+_ENV_DEFAULTS = _env_defaults()
 
 
 def _model_kwargs(sp: PolicySpec, sampling: str) -> dict[str, Any]:
@@ -866,7 +913,16 @@ def _seed_list(args: argparse.Namespace) -> list[int]:
             f"(give --max-episodes N to raise the bound)"
         )
     if args.seeds is not None:
-        return [s for r in args.seeds for s in r]
+        seeds = [s for r in args.seeds for s in r]
+        seen: set[int] = set()
+        for s in seeds:
+            if s in seen:
+                raise UsageError(
+                    f"--seeds: seed {s} is given twice (its episode would count twice in "
+                    "the metrics); give each seed once"
+                )
+            seen.add(s)
+        return seeds
     first = 0 if args.seed is None else args.seed
     return list(range(first, first + n))
 
@@ -1151,7 +1207,12 @@ def run_task(task: Task) -> TaskResult:
                 title = task.title
                 if mode == "single" and B > 1:  # the episode that failed
                     title = replace(task, seeds=(task.seeds[len(metrics)],)).title
-                raise PolicyRuntimeError(f"{title} failed: {type(exc).__name__}: {exc}") from exc
+                text = " ".join(str(exc).split())
+                hit = re.search(r"\bcopy (\d+)\b", text) if mode == "batched" else None
+                if hit and int(hit.group(1)) < B:  # the env names the copy: name its seed
+                    k = int(hit.group(1))
+                    text = text.replace(hit.group(0), f"{hit.group(0)} (seed {task.seeds[k]})", 1)
+                raise PolicyRuntimeError(f"{title} failed: {type(exc).__name__}: {text}") from exc
             j, traj = item
             batch = {"chunk": task.chunk, "copy": j if mode == "batched" else 0, "size": size}
             metrics.append(
@@ -1199,6 +1260,49 @@ def _progress(total: int, quiet: bool, desc: str) -> Any:
     )
 
 
+def _run_marked(task: Task, marks: str) -> TaskResult:
+    """:func:`run_task` in a worker, leaving ``marks/<pid>`` (the task's title) while it
+    runs: if the worker dies, the parent names what it was running."""
+    mark = Path(marks) / str(os.getpid())
+    with contextlib.suppress(OSError):
+        mark.write_text(task.title, encoding="utf-8")
+    try:
+        return run_task(task)
+    finally:
+        with contextlib.suppress(OSError):
+            mark.unlink()
+
+
+def _dead_worker(workers: Mapping[int, Any], marks: str) -> str:
+    """One line on a worker that died (killed, out of memory, ``os._exit``): the chunk it
+    ran (policy and seeds) and how it ended."""
+    died: list[tuple[str, str]] = []
+    for pid, proc in workers.items():
+        with contextlib.suppress(Exception):
+            proc.join(timeout=5)
+        code = getattr(proc, "exitcode", None)
+        try:
+            title = (Path(marks) / str(pid)).read_text(encoding="utf-8")
+        except OSError:
+            continue  # idle, or done: not what was lost
+        if code is None or code == 0:
+            continue
+        if code < 0:
+            try:
+                how = f"killed by {signal.Signals(-code).name}"
+            except ValueError:
+                how = f"killed by signal {-code}"
+        else:
+            how = f"exit status {code}"
+        died.append((title, how))
+    # the pool terminates the other workers (SIGTERM) once one has died: name the first
+    first = [d for d in died if d[1] != "killed by SIGTERM"] or died
+    if not first:
+        return "a --jobs worker process died (it was not running a chunk)"
+    shown = "; ".join(f"{title}: its worker process died ({how})" for title, how in first)
+    return f"{shown} (a worker killed by the system may have run out of memory)"
+
+
 def run_tasks(tasks: Sequence[Task], jobs: int, quiet: bool) -> dict[tuple[Any, ...], TaskResult]:
     """Run every task (serially, or in ``jobs`` spawned worker processes) with a progress bar
     over the episodes (a chunk's episodes count when the chunk is done)."""
@@ -1218,24 +1322,34 @@ def run_tasks(tasks: Sequence[Task], jobs: int, quiet: bool) -> dict[tuple[Any, 
 
             ctx = mp.get_context("spawn")
             before = set(mp.active_children())
-            with cf.ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as ex:
-                try:
-                    futures: dict[Any, Task] = {}
-                    for t in tasks:  # inside the try: a signal may come while submitting
-                        futures[ex.submit(run_task, t)] = t
-                    for fut in cf.as_completed(futures):
-                        res = fut.result()
-                        results[res.key] = res
-                        bar.set_postfix_str(futures[fut].title, refresh=False)
-                        bar.update(len(futures[fut].seeds))
-                except BaseException as exc:
-                    if isinstance(exc, KeyboardInterrupt):
-                        # SIGTERM reaches this process only: stop the workers now rather
-                        # than wait for their episodes (they write into the tmp folder)
-                        for proc in set(mp.active_children()) - before:
-                            proc.terminate()
-                    ex.shutdown(wait=True, cancel_futures=True)
-                    raise
+            marks = tempfile.mkdtemp(prefix=f".{PROG}-workers-")
+            workers: dict[int, Any] = {}
+            try:
+                with cf.ProcessPoolExecutor(
+                    max_workers=min(jobs, len(tasks)), mp_context=ctx
+                ) as ex:
+                    try:
+                        futures: dict[Any, Task] = {}
+                        for t in tasks:  # inside the try: a signal may come while submitting
+                            futures[ex.submit(_run_marked, t, marks)] = t
+                            workers.update(getattr(ex, "_processes", None) or {})
+                        for fut in cf.as_completed(futures):
+                            res = fut.result()
+                            results[res.key] = res
+                            bar.set_postfix_str(futures[fut].title, refresh=False)
+                            bar.update(len(futures[fut].seeds))
+                    except BaseException as exc:
+                        if isinstance(exc, KeyboardInterrupt):
+                            # SIGTERM reaches this process only: stop the workers now rather
+                            # than wait for their episodes (they write into the tmp folder)
+                            for proc in set(mp.active_children()) - before:
+                                proc.terminate()
+                        ex.shutdown(wait=True, cancel_futures=True)
+                        if isinstance(exc, cf.process.BrokenProcessPool):
+                            raise PolicyRuntimeError(_dead_worker(workers, marks)) from None
+                        raise
+            finally:
+                shutil.rmtree(marks, ignore_errors=True)
     finally:
         bar.close()
     return results
@@ -1983,15 +2097,42 @@ def _silence_stdout() -> None:
         pass
 
 
+def _write_all(text: str) -> None:
+    """Write ``text`` to stdout, every byte: the count of each write is checked.
+
+    An unbuffered stdout (``PYTHONUNBUFFERED=1``, ``python -u``) writes through to the
+    raw file, whose ``write`` may be short (a pipe whose reader went away) without
+    raising: the rest is written again, so the closed pipe shows as ``EPIPE``.
+    """
+    out = sys.stdout
+    buf = getattr(out, "buffer", None)
+    if buf is None:  # a text stream without bytes below (e.g. io.StringIO)
+        out.write(text)
+        return
+    out.flush()
+    data = memoryview(text.encode(getattr(out, "encoding", None) or "utf-8"))
+    while data:
+        n = buf.write(data)
+        if not n:  # nothing taken (a raw write of 0 bytes, or None: it would block)
+            raise BrokenPipeError(errno.EPIPE, "stdout took no bytes")
+        data = data[n:]
+    buf.flush()
+
+
 def _write_stdout(text: str = "") -> int:
-    """Write and flush stdout; a closed pipe gives :data:`EXIT_BROKEN_PIPE`, quietly."""
+    """Write and flush stdout; a closed pipe gives :data:`EXIT_BROKEN_PIPE`, quietly;
+    another write error (a full disk, ``> /dev/full``) one line and exit status 1."""
     try:
         if text:
-            sys.stdout.write(text)
+            _write_all(text)
         sys.stdout.flush()
     except BrokenPipeError:
         _silence_stdout()
         return EXIT_BROKEN_PIPE
+    except OSError as exc:
+        _silence_stdout()
+        print(f"{PROG}: error: cannot write to stdout: {exc.strerror or exc}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -2014,13 +2155,17 @@ def _main(argv: list[str]) -> int:
             return _write_stdout(_list_policies())
         cfg = configure(argv)
     except UsageError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        print(f"{PROG}: error: {one_prefix(str(exc))}", file=sys.stderr)
         return 2
     except SystemExit as exc:  # --help
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     except BrokenPipeError:  # --help into a closed pipe
         _silence_stdout()
         return EXIT_BROKEN_PIPE
+    except _StdoutError as exc:  # --help into a full disk
+        _silence_stdout()
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt as exc:
         return _interrupted(exc, None)
     try:
@@ -2041,8 +2186,10 @@ def _main(argv: list[str]) -> int:
     except BaseException as exc:  # Exception, or a SystemExit that is not policy code's
         traceback.print_exc(file=sys.stderr)
         left = f"; {cfg.out} left unchanged" if cfg.out else ""
-        msg = " ".join(str(exc).split())
-        print(f"{PROG}: error: {type(exc).__name__}: {msg}{left}", file=sys.stderr)
+        msg = one_prefix(" ".join(str(exc).split()))
+        if not isinstance(exc, PolicyRuntimeError):  # ours names the policy and the cause
+            msg = f"{type(exc).__name__}: {msg}"
+        print(f"{PROG}: error: {msg}{left}", file=sys.stderr)
         return 1
     code = _write_stdout(_stdout_text(cfg, res))
     if cfg.out is not None:

@@ -116,8 +116,26 @@ __all__ = [
 ]
 
 
+_REPEATED_PREFIX = re.compile(r"^((?:policy )?'[^']*': |[^:\s][^:]*?: )\1+")
+
+
+def one_prefix(text: str) -> str:
+    """``text`` with a repeated leading prefix said once (``"policy 'X': policy 'X': m"``
+    -> ``"policy 'X': m"``): messages are wrapped where they pass, and a wrapper may
+    add what the inner message already says."""
+    while True:
+        new = _REPEATED_PREFIX.sub(r"\1", text)
+        if new == text:
+            return text
+        text = new
+
+
 class PolicyError(ValueError):
-    """A ``--policy`` value that cannot be used; the message is one line naming it."""
+    """A ``--policy`` value that cannot be used; the message is one line naming it
+    (a repeated prefix said once: :func:`one_prefix`)."""
+
+    def __init__(self, message: object = "") -> None:
+        super().__init__(one_prefix(str(message)))
 
 
 #: Largest ``data`` entry of an SB3 zip that :func:`parse_policy` reads (a JSON document;
@@ -773,8 +791,9 @@ def check_policy(spec: PolicySpec, env: Any) -> None:
     if spec.kind != "sb3":
         return
     if spec.mode is not None:
+        loaded = load_trained_policy(spec)  # a PolicyError naming the policy
         try:
-            load_trained_policy(spec).check_env(env)
+            loaded.check_env(env)
         except ValueError as exc:
             raise PolicyError(f"policy {spec.spec!r}: {exc}") from None
         return
@@ -821,13 +840,62 @@ def make_policy(spec: PolicySpec, env: Any) -> Any:
     try:
         policy = target(env)
         ok = callable(policy)
+        batch_only = not ok and _is_batch_policy(policy)
     except KeyboardInterrupt:
         raise
     except BaseException as exc:
         raise PolicyError(f"policy {spec.spec!r}: callable(env) failed: {_describe(exc)}") from exc
+    if batch_only:  # the batch protocol alone: one episode at a time is a batch of one
+        return BatchOfOne(policy, env)
     if not ok:
         raise PolicyError(
             f"policy {spec.spec!r}: callable(env) returned a {type(policy).__name__}, "
-            "which is not a policy (observations -> actions)"
+            "which is not a policy (observations -> actions, or the batch protocol: "
+            "reset_batch(B) and act(obs (B, N, D)) -> (B, N, 4))"
         )
     return policy
+
+
+def _is_batch_policy(policy: Any) -> bool:
+    return callable(getattr(policy, "act", None)) and callable(getattr(policy, "reset_batch", None))
+
+
+class BatchOfOne:
+    """A policy of the batch protocol alone (``reset_batch``, ``act``) run on one episode.
+
+    ``flexmas-eval`` runs such a policy batched (its ``act`` on ``(B, N, D)``); for a
+    chunk of one seed (``--batch 1``, a single seed) this adapter makes it the per-episode
+    callable: ``reset(seed)`` is ``reset_batch(1, seeds=[seed])`` (or ``reset_batch(1)``),
+    a step is ``act(obs[None])[0]``, and a batched ``continuous_command`` /
+    ``held_command`` ``(1, N, 2)`` reads as ``(N, 2)``.
+
+    The wrapped policy is :attr:`policy`; its other attributes read through.
+    """
+
+    def __init__(self, policy: Any, env: Any) -> None:
+        self.policy = policy
+        self.agents = tuple(env.possible_agents)
+
+    def reset(self, seed: int | None = None) -> None:
+        from flexmas_env.rollout import _reset_batch
+
+        _reset_batch(self.policy, [seed])
+
+    def __call__(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        obs = np.stack([np.asarray(observations[a]) for a in self.agents])[None]
+        act = np.asarray(self.policy.act(obs))
+        if act.shape[:2] != (1, len(self.agents)):
+            raise ValueError(
+                f"act(obs (1, {len(self.agents)}, D)) returned shape {act.shape}, expected "
+                f"(1, {len(self.agents)}, 4)"
+            )
+        return dict(zip(self.agents, act[0], strict=True))
+
+    def __getattr__(self, name: str) -> Any:
+        if name in ("continuous_command", "held_command"):
+            value = getattr(self.policy, name)
+            arr = np.asarray(value)
+            return arr[0] if arr.ndim == 3 else arr
+        if name.startswith("__") or name == "policy":
+            raise AttributeError(name)
+        return getattr(self.policy, name)

@@ -311,3 +311,87 @@ def test_a_models_frame_skip_is_its_own_sampling_under_native():
     assert native_frame_skip(PolicySpec("sb3:x", "sb3", "x", "d")) is None  # no config.json
     assert native_frame_skip(parse_policy("random")) is None
     assert native_frame_skip(parse_policy("time-triggered-practical")) == 1
+
+
+# ------------------------------------------------- issue 15: the batch protocol alone
+class BatchOnly:
+    """The batch protocol only (no ``__call__``): seeded open-loop actions per copy."""
+
+    def __init__(self, env):
+        self.n = len(env.possible_agents)
+
+    def reset_batch(self, batch_size, seeds=None):
+        self.rngs = [np.random.default_rng(s) for s in seeds]
+
+    def act(self, obs):
+        assert obs.ndim == 3 and obs.shape[1] == self.n
+        return np.stack([r.uniform(-1, 1, (self.n, 4)) for r in self.rngs]).astype(np.float32)
+
+
+class InfAfterThree:
+    """Both protocols; copy/episode of seed 4 returns inf at its third step."""
+
+    def __init__(self, env):
+        self.agents = env.possible_agents
+
+    def _row(self, seed, k):
+        out = np.zeros((len(self.agents), 4), np.float32)
+        out[:, 2:] = -1.0
+        if seed == 4 and k == 3:
+            out[1, 0] = np.inf
+        return out
+
+    def reset(self, seed):
+        self.seed, self.k = seed, 0
+
+    def __call__(self, obs):
+        self.k += 1
+        return dict(zip(self.agents, self._row(self.seed, self.k), strict=True))
+
+    def reset_batch(self, batch_size, seeds=None):
+        self.seeds, self.k = list(seeds), 0
+
+    def act(self, obs):
+        self.k += 1
+        return np.stack([self._row(s, self.k) for s in self.seeds])
+
+
+def test_a_class_with_only_the_batch_protocol_runs_batched_and_one_at_a_time(capsys):
+    base = ["-p", f"{__name__}:BatchOnly", "--seeds", "3-6", "--horizon", "0.05"]
+    batched = metrics_of(capsys, *base, "--batch", "4")
+    single = metrics_of(capsys, *base, "--batch", "1")
+    pb, ps = batched["policies"][0], single["policies"][0]
+    assert pb["execution"] == {"mode": "batched", "batch_size": 4, "chunks": [4]}
+    assert ps["execution"] == {"mode": "single", "batch_size": 1, "chunks": [1] * 4}
+    # seeded per copy: the same episodes (batched matrix products: the last bits may differ)
+    assert_same_metrics(ps, pb, CLOSED_LOOP_RTOL)
+    one = metrics_of(capsys, "-p", f"{__name__}:BatchOnly", "--seed", "5", "--horizon", "0.05")
+    assert one["policies"][0]["execution"]["mode"] == "single"
+    assert one["policies"][0]["episodes"][0]["agents"] == ps["episodes"][2]["agents"]
+
+
+def test_the_batch_of_one_adapter():
+    from baselines.policies import BatchOfOne
+
+    env = parallel_env(horizon=0.01)
+    pol = make_policy(parse_policy(f"{__name__}:BatchOnly"), env)
+    assert isinstance(pol, BatchOfOne) and isinstance(pol.policy, BatchOnly)
+    obs, _ = env.reset(seed=2)
+    pol.reset(2)
+    act = pol(obs)
+    assert set(act) == set(env.possible_agents)
+    ref = np.random.default_rng(2).uniform(-1, 1, (6, 4)).astype(np.float32)
+    np.testing.assert_array_equal(np.stack([act[a] for a in env.possible_agents]), ref)
+    assert pol.n == 6  # other attributes read through
+
+
+@pytest.mark.parametrize("batch", ["1", "3"])
+def test_an_inf_action_fails_batched_and_single_the_same_way(capsys, batch):
+    code, _, err = run(
+        capsys, "-p", f"{__name__}:InfAfterThree", "--seeds", "3-5", "--horizon", "0.05",
+        "--quiet", "--batch", batch,
+    )  # fmt: skip
+    assert code == 1, err
+    last = err.strip().splitlines()[-1]
+    assert "ValueError" in last and "manipulator_2" in last and "must be finite" in last, last
+    assert "inf" in last and "seed" in last

@@ -14,6 +14,7 @@ import base64
 import json
 import os
 import pickle
+import re
 import signal
 import subprocess
 import sys
@@ -405,3 +406,127 @@ def test_help_warns_that_sb3_models_run_code(capsys):
     assert "SECURITY" in text and "loading it runs any code" in text
     docs = " ".join((ROOT / "docs" / "evaluation.md").read_text().split())
     assert "runs any code" in docs
+
+
+# ============================================================== issue 15
+class KillsItsWorker:
+    """A policy whose episode of seed 5 kills the --jobs worker process running it."""
+
+    def __init__(self, env):
+        self.agents, self.n, self.seed = env.possible_agents, 0, None
+
+    def reset(self, seed):
+        self.seed = seed
+
+    def __call__(self, obs):
+        import multiprocessing
+
+        self.n += 1
+        if self.seed == 5 and self.n == 3 and multiprocessing.parent_process() is not None:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return {a: np.array([0, 0, -1, -1], np.float32) for a in self.agents}
+
+
+def test_a_killed_jobs_worker_is_named_with_its_policy_and_seeds(tmp_path, capsys):
+    out = tmp_path / "out"
+    code, _, err = run(
+        capsys, "--policy", f"{__name__}:KillsItsWorker", "--seeds", "3-6", "--jobs", "2",
+        *TINY, "--out", str(out),
+    )  # fmt: skip
+    assert code == 1, err
+    last = err.strip().splitlines()[-1]
+    assert last == (
+        f"flexmas-eval: error: {__name__}:KillsItsWorker (seed 5): its worker process died "
+        "(killed by SIGKILL) (a worker killed by the system may have run out of memory); "
+        f"{out} left unchanged"
+    ), last
+    assert "BrokenProcessPool" not in err and not out.exists()
+    assert not list(Path(tempfile_dir()).glob(".flexmas-eval-workers-*"))
+
+
+def tempfile_dir() -> str:
+    import tempfile
+
+    return tempfile.gettempdir()
+
+
+@pytest.mark.parametrize("seeds", ["1,1", "0-5,3-8", "4,2-6"])
+def test_a_repeated_seed_is_refused(capsys, no_episodes, seeds):
+    code, _, err = run(capsys, "--policy", "zero", "--seeds", seeds, *TINY)
+    line = one_error_line(err)
+    assert code == 2 and re.search(r"--seeds: seed \d is given twice", line), line
+
+
+def test_a_repeated_prefix_is_said_once(tmp_path, capsys):
+    from baselines.policies import PolicyError, one_prefix
+
+    assert one_prefix("policy 'a:b': policy 'a:b': x: y") == "policy 'a:b': x: y"
+    assert one_prefix("zero (seed 0): zero (seed 0): m") == "zero (seed 0): m"
+    assert one_prefix("a: b: c") == "a: b: c"
+    assert str(PolicyError("policy 'p': policy 'p': policy 'p': gone")) == "policy 'p': gone"
+    # the probe: a run folder whose statistics are refused when it is loaded
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    src = ROOT / "results" / "learning" / "ppo_trigger_s100000"
+    for name in ("config.json", "model.zip"):
+        (run_dir / name).write_bytes((src / name).read_bytes())
+    with np.load(src / "vecnormalize.npz") as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["obs_var"] = -arrays["obs_var"]
+    np.savez(run_dir / "vecnormalize.npz", **arrays)
+    code, _, err = run(capsys, "--policy", f"sb3:{run_dir}", *TINY)
+    line = one_error_line(err)
+    assert code == 2 and line.count(f"policy 'sb3:{run_dir}'") == 1, line
+
+
+def test_a_model_evaluated_on_another_grid_gets_the_note(capsys):
+    pytest.importorskip("stable_baselines3")
+    src = ROOT / "results" / "learning" / "ppo_trigger_s100000"
+    loud = ["--horizon", "0.05", "--no-figures", "--format", "csv"]  # notes: not --quiet
+    code, _, err = run(capsys, "--policy", f"sb3:{src}", "--n-segments", "10", *loud)
+    assert code == 0, err
+    assert (
+        f"note: sb3:{src}: trained with n_segments=20 (the env's default), evaluated with 10"
+    ) in err
+    assert f"note: sb3:{src}: trained with horizon=20.0, evaluated with 0.05" in err
+    code, _, err = run(capsys, "--policy", f"sb3:{src}", "--n-segments", "20", *loud)
+    assert code == 0 and "n_segments" not in err  # the default itself: no note
+
+
+BIG = ["-p", "zero", "--seeds", "0-199", "--horizon", "0.02", "--quiet", "--format", "csv"]
+
+
+@pytest.mark.parametrize("unbuffered", ["", "1"])
+def test_piped_into_head_a_large_output_exits_141_whatever_the_buffering(unbuffered):
+    # far more than a pipe holds (64 KiB): the writes after head left meet a closed pipe;
+    # an unbuffered stdout's short raw write no longer hides it
+    cmd = [sys.executable, "-m", "baselines.evaluate", *BIG]
+    env = {**ENV, "PYTHONUNBUFFERED": unbuffered} if unbuffered else ENV
+    proc = subprocess.run(
+        ["bash", "-c", '"$@" | head -c 10; echo " ${PIPESTATUS[0]}" >&2', "bash", *cmd],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.stdout == "policy,see"
+    assert proc.stderr.strip() == "141", proc.stderr  # and nothing else: no traceback
+
+
+@pytest.mark.parametrize("unbuffered", ["", "1"])
+@pytest.mark.parametrize("args", [["--policy", "zero", *TINY], ["--help"], ["--list-policies"]])
+def test_a_full_stdout_is_one_line_and_exit_1(tmp_path, args, unbuffered):
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full here")
+    out = tmp_path / "out"
+    extra = ["--out", str(out)] if "--policy" in args else []
+    env = {**ENV, "PYTHONUNBUFFERED": unbuffered} if unbuffered else ENV
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run(
+            [sys.executable, "-m", "baselines.evaluate", *args, *extra],
+            cwd=ROOT, env=env, stdout=full, stderr=subprocess.PIPE, text=True, timeout=120,
+        )  # fmt: skip
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == (
+        "flexmas-eval: error: cannot write to stdout: No space left on device"
+    ), proc.stderr
+    assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr
+    if extra:  # the results were written before stdout: they are complete
+        assert json.loads((out / "manifest.json").read_text())["files"]
