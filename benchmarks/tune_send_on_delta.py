@@ -14,7 +14,7 @@ grid of per-input factors around the stage-1 winner.
 Usage::
 
     OMP_NUM_THREADS=1 python benchmarks/tune_send_on_delta.py [--seeds 100000-100015] \\
-        [--horizon 20] [--json results/tune_send_on_delta.json]
+        [--horizon 20] [--json results/tuning/send_on_delta.json]
 
 The training seeds must be disjoint from the evaluation seeds (1000-1009, callback
 2000-2003); the table it prints is in docs/reference_controller.md and its winner is
