@@ -767,9 +767,10 @@ class NetworkSimulator:
     def _quad(self, x: np.ndarray, matrix: np.ndarray) -> np.ndarray:
         """``x' A x`` per agent and copy, ``(N, B)``, for one matrix per agent ``(N, m, m)``.
 
-        A batched product, then the row sums (13 times faster than the three-operand
-        ``einsum`` at ``B = 64``; the same value to rounding)."""
-        return np.einsum("nbi,nbi->nb", np.matmul(x, matrix), x)
+        Two two-operand ``einsum`` s (2.5 times faster than one three-operand ``einsum`` at
+        ``B = 64``; the same value to rounding). Not a BLAS product: each copy's value
+        must not depend on the batch size (batched and single runs agree bit for bit)."""
+        return np.einsum("nbj,nbj->nb", np.einsum("nbi,nij->nbj", x, matrix), x)
 
     def _per_copy(self, x: np.ndarray, terms: Sequence[tuple[str, str]]) -> np.ndarray:
         """``sum_f coef_f x' A_f x`` with per-copy coefficients (energies are linear in them)."""
