@@ -263,7 +263,7 @@ def test_deflection_after_reaches_the_metrics(capsys):
 
 # ------------------------------------------------- every reference combination
 def test_every_trigger_has_a_faithful_and_a_practical_policy(capsys):
-    triggers = ("paper", "paper-alt", "etc-39", "etc-43", "time")
+    triggers = ("paper", "paper-alt", "etc-39", "etc-43", "time", "send-on-delta")
     assert set(REFERENCE_POLICIES.values()) == {
         (t, v) for t in triggers for v in ("faithful", "practical")
     }
