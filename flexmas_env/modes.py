@@ -930,6 +930,10 @@ class ModeVectorEnv:
             opts += f", residual_fraction={self.residual_fraction:g}"
         if self.e_max is not None:
             opts += f", e_max={self.e_max[0].tolist()}"
+        if self.decision_interval is not None:
+            opts += f", decision_interval={self.decision_interval:g}"
+        if self.start_time_max > 0.0:
+            opts += f", start_time_max={self.start_time_max:g}"
         return (
             f"ModeVectorEnv(mode={self.mode!r}{opts}, num_envs={self.num_envs}, "
             f"n_agents={self.n_agents}, autoreset_mode={self.autoreset_mode!r})"
