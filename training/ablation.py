@@ -1,7 +1,7 @@
 """The ablation table of the learnable-trigger problem: what each design choice is worth.
 
 ``python -m training.ablation`` trains one PPO run per row (one training seed, 100000,
-a quarter of the main budget: 750,000 agent-decisions) with ``flexmas-train`` from a
+a quarter of the main budget: 500,000 agent-decisions) with ``flexmas-train`` from a
 committed config plus the row's overrides, copies its ``evaluation.json`` (the final
 evaluation on the held-out seeds 1000-1009 of the randomized scenario, 20 s from
 ``t = 0``), ``config.json`` and ``run_state.json`` to ``results/learning/ablation/<row>/``
@@ -28,7 +28,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "learning" / "ablation"
 RUNS = ROOT / "runs" / "ablation"
-BUDGET = 750_000
+BUDGET = 500_000
 COMMON = [
     f"total_timesteps={BUDGET}",
     "checkpoint.every=0",
@@ -38,20 +38,23 @@ COMMON = [
 
 #: (row, what it changes against the main recipe, config, overrides)
 ROWS: list[tuple[str, str, str, list[str]]] = [
-    ("main", "the main recipe (threshold, staggered starts, 10 ms, gamma 0.99, bounded "
-     "costs with terminate_on_violation)", "ppo_threshold", []),
+    ("main", "the main recipe (threshold, staggered starts, 4 s episodes, 10 ms decisions, "
+     "gamma 0.999, std 0.14, lr 1e-4, bounded costs with terminate_on_violation)",
+     "ppo_threshold", []),
     ("no_stagger", "no staggered starts: 20 s episodes, all copies from t = 0",
      "ppo_threshold", ["mode_options.start_time_max=0.0", "env_kwargs.horizon=20.0"]),
-    ("flags", "flags instead of thresholds (mode trigger, 1 ms decisions, gamma 0.999, "
+    ("flags", "flags instead of thresholds (mode trigger, 1 ms decisions, gamma 0.9999, "
      "flag bias -2)", "ppo_trigger", []),
     ("flags_bias0", "flags with an initial flag bias of 0 instead of -2", "ppo_trigger",
      ["policy_init.flag_bias=0.0"]),
-    ("interval_1ms", "a decision every 1 ms (gamma 0.999)", "ppo_threshold",
-     ["mode_options.decision_interval=0.001", "algo_kwargs.gamma=0.999"]),
-    ("interval_20ms", "a decision every 20 ms (gamma 0.98)", "ppo_threshold",
-     ["mode_options.decision_interval=0.02", "algo_kwargs.gamma=0.98"]),
-    ("gamma_0.999", "discount 0.999 per 10 ms decision (a 10 s horizon)", "ppo_threshold",
-     ["algo_kwargs.gamma=0.999"]),
+    ("interval_1ms", "a decision every 1 ms (gamma 0.9999)", "ppo_threshold",
+     ["mode_options.decision_interval=0.001", "algo_kwargs.gamma=0.9999"]),
+    ("interval_20ms", "a decision every 20 ms (gamma 0.998)", "ppo_threshold",
+     ["mode_options.decision_interval=0.02", "algo_kwargs.gamma=0.998"]),
+    ("gamma_0.99", "discount 0.99 per 10 ms decision (a 1 s horizon)", "ppo_threshold",
+     ["algo_kwargs.gamma=0.99", "algo_kwargs.gae_lambda=0.95"]),
+    ("explore", "exploration std 0.37 and learning rate 3e-4 (SB3-like defaults)",
+     "ppo_threshold", ["policy_kwargs.log_std_init=-1.0", "algo_kwargs.learning_rate=3e-4"]),
     ("no_terminate", "terminate_on_violation = false in training (the costs alone)",
      "ppo_threshold", ["env_kwargs.terminate_on_violation=false"]),
 ]  # fmt: skip
