@@ -20,12 +20,13 @@ timed runs of ``--batches-per-run`` collector batches after a warm-up batch, on 
 clock (``perf_counter``) and on the process's CPU clock (``process_time``; on a shared
 machine the wall clock also counts other processes' turns). The env: the paper scenario,
 ``--frame-skip`` 1 (one 1 ms physics step per env step) and ``--horizon`` 0.2 s episodes
-(200 steps: the batches hold endings and resets). Target (issue 18): ``batched`` at
+(200 steps: at B <= 64 the timed batches hold endings and resets). Target (issue 18): ``batched`` at
 B = 64 at least 20 times ``pettingzoo`` (agent-steps/s, same policy).
 
 **BenchMARL** (``--benchmarl``; BenchMARL's venv, ``make test-benchmarl`` builds it): a
 BenchMARL MAPPO experiment with BenchMARL's default experiment, algorithm and model
-configs (6000 frames per iteration, 45 minibatches of 400, MLPs of 2 x 256) and
+configs (6000 frames per iteration, trained in 45 passes over 15 minibatches of 400;
+MLPs of 2 x 256) and
 ``--iterations`` iterations, no evaluation and no logger, on
 
 ``batched``      the task ``flexmas/paper`` (one :class:`FlexMASTorchRLEnv` of
@@ -248,6 +249,12 @@ def bench_engine(B: int, steps: int, repeats: int, options: dict) -> dict:
     }
 
 
+def _steps(args, B: int) -> int:
+    """Env steps per copy in one collector batch: about ``--frames`` frames, within
+    ``[--min-steps, --pz-steps]``."""
+    return max(args.min_steps, min(args.pz_steps, args.frames // B))
+
+
 def run_collector(args) -> dict:
     options = {"frame_skip": args.frame_skip, "horizon": args.horizon}
     rows = []
@@ -259,7 +266,7 @@ def run_collector(args) -> dict:
             )
         )
         for B in args.batches:
-            steps = max(args.min_steps, args.frames // B)
+            steps = _steps(args, B)
             print(f"batched B={B}, {policy} ...", file=sys.stderr, flush=True)
             rows.append(
                 bench_collector(
@@ -267,7 +274,7 @@ def run_collector(args) -> dict:
                 )
             )
     for B in args.batches:
-        steps = max(args.min_steps, args.frames // B)
+        steps = _steps(args, B)
         rows.append(bench_engine(B, steps * args.batches_per_run, args.repeats, options))
     res = {"part": "collector", "options": options, "rows": rows}
     pz = {r["policy"]: r for r in rows if r["env"] == "pettingzoo"}
@@ -447,7 +454,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--min-steps", type=int, default=20, help="env steps per copy per batch, at least"
     )
-    p.add_argument("--pz-steps", type=int, default=200, help="steps per batch, PettingZooWrapper")
+    p.add_argument(
+        "--pz-steps", type=int, default=200, help="steps per batch: PettingZooWrapper, at most"
+    )
     p.add_argument("--batches-per-run", type=int, default=3)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--frame-skip", type=int, default=1)
