@@ -23,9 +23,10 @@ key                                   shape              what
 | "truncated")``
 ``"done"``, ``"terminated"``,         ``(B, 1)``         bool, per copy
 ``"truncated"``
-``"state"``                           ``(B, S)``         float32, ``vector_env().state()``,
-                                                         clipped into its bounds (NaN -> 0)
-                                                         as ``parallel_env().state()`` is
+``"state"``                           ``(B, S)``         float32, ``vector_env().state()``;
+                                                         on an abnormal ending clipped into
+                                                         its bounds (NaN -> 0), as
+                                                         ``parallel_env().state()`` is
 ``("agents", "info", key)``           ``(B, N, ...)``    every :data:`~flexmas_env.engine.INFO_KEYS`
                                                          entry: per-agent arrays keep their
                                                          trailing axis, per-agent scalars get
@@ -340,16 +341,19 @@ class FlexMASTorchRLEnv(EnvBase):
         copy_flags = torch.from_numpy(flags.reshape(3, B, 1))
         agent_flags = torch.from_numpy(np.repeat(flags.reshape(3, B, 1, 1), N, axis=2))
         info = {}
-        for key in INFO_KEYS:
-            arr = infos[key]
-            if key in PER_COPY_INFO_KEYS:
-                arr = np.repeat(arr.reshape(B, 1, 1), N, axis=1)
-            elif arr.ndim == 2:
-                arr = arr[..., None]
-            info[key] = torch.from_numpy(arr.astype(_TORCH_DTYPE[arr.dtype.kind]))
+        with np.errstate(over="ignore", invalid="ignore"):  # an abnormal ending's huge values
+            for key in INFO_KEYS:
+                arr = infos[key]
+                if key in PER_COPY_INFO_KEYS:
+                    arr = np.repeat(arr.reshape(B, 1, 1), N, axis=1)
+                elif arr.ndim == 2:
+                    arr = arr[..., None]
+                info[key] = torch.from_numpy(arr.astype(_TORCH_DTYPE[arr.dtype.kind]))
         state = self._engine.state()
-        np.nan_to_num(state, copy=False, nan=0.0)
-        np.clip(state, self._state_low, self._state_high, out=state)
+        bad = infos["observation_clipped"]  # the copies whose state failed the engine's bounds
+        if bad.any():  # clipped into the state space, NaN -> 0 (as parallel_env().state())
+            st = np.nan_to_num(state[bad], nan=0.0)
+            state[bad] = np.clip(st, self._state_low, self._state_high)
         bn = self._bn
         agents = {
             "observation": torch.from_numpy(obs.astype(np.float32)),

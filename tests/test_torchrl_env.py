@@ -369,3 +369,22 @@ def test_random_policy_collector_partial_resets_keep_copies_independent():
         assert all(1 <= n <= 15 for n in lengths)
         for end, n in zip(ends, lengths):
             assert bool(data["next", "truncated"][k, end, 0]) == (n == 15)
+
+
+def test_an_abnormal_ending_keeps_state_and_observations_in_their_specs():
+    """A 1e200 disturbance: every copy ends out of bounds or non-finite at once; the
+    observations and the state are clipped into their specs (NaN -> 0), rewards finite."""
+    sc = dataclasses.replace(paper_scenario(), disturbance=lambda t: np.full((6, 2), 1e200))
+    env = FlexMASTorchRLEnv(2, seed=0, scenario=sc)
+    td = env.rollout(10, break_when_any_done=True)
+    nxt = td["next"][:, -1]
+    assert bool(nxt["terminated"].all())
+    reasons = {
+        TERMINATION_REASONS[int(r)] for r in nxt["agents", "info", "termination_reason"].flatten()
+    }
+    assert reasons <= {"out_of_bounds", "non_finite_state"}
+    assert bool(nxt["agents", "info", "observation_clipped"].all())
+    spec = env.observation_spec
+    assert spec["state"].is_in(nxt["state"]) and bool(torch.isfinite(nxt["state"]).all())
+    assert spec["agents", "observation"].is_in(nxt["agents", "observation"])
+    assert bool(torch.isfinite(nxt["agents", "reward"]).all())
