@@ -300,7 +300,6 @@ def test_multi_agent_ppo_loop_runs_and_learns_the_value():
         warnings.simplefilter("ignore")  # deprecation notes that differ between versions
         loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=0.2)
     batch0 = None
-    losses = []
     optim = torch.optim.Adam(loss.parameters(), lr=3e-3)
     for i, data in enumerate(collector):
         if i == 0:
@@ -341,7 +340,6 @@ def test_multi_agent_ppo_loop_runs_and_learns_the_value():
                 optim.zero_grad()
                 total.backward()
                 optim.step()
-                losses.append(float(vals["loss_critic"]))
         collector.update_policy_weights_()
     collector.shutdown()
     # the critic fits the returns of the first batch better after the updates
