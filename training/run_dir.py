@@ -409,11 +409,14 @@ class RunDir:
                 raise RunDirError(f"{note} and no other complete checkpoint is left")
             return None
         n, model = max(found)
+        note = (note or f"{self.latest} is missing") + f"; resuming from {model.name}"
+        if self.replay_buffer.is_file():
+            note += " (SAC: with an empty replay buffer; the saved one is of another checkpoint)"
         return {
             "num_timesteps": n,
             "model": model,
             "normalization": stats_path(model),
-            "note": (note or f"{self.latest} is missing") + f"; resuming from {model.name}",
+            "note": note,
         }
 
     def _read_latest(self) -> dict[str, Any]:
