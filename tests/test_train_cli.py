@@ -668,11 +668,10 @@ def test_force_clears_only_what_a_run_writes(ppo_run, tmp_path):
 def test_a_run_folder_without_the_marker_evaluates_and_resumes_but_is_not_forced(
     ppo_run, tmp_path, capsys
 ):
-    """The committed runs under results/learning/ predate the marker."""
+    """A run of an older flexmas-train (before the marker, like the runs once committed
+    under results/learning/): evaluated and resumed, never cleared by --force."""
     import shutil
 
-    committed = sorted((ROOT / "results" / "learning").glob("*/config.json"))
-    assert committed and not any((c.parent / "flexmas_run.json").exists() for c in committed)
     old = tmp_path / "old"
     shutil.copytree(ppo_run, old)
     (old / "flexmas_run.json").unlink()

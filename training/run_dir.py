@@ -29,8 +29,8 @@ and statistics are on disk. Files get the modes of ``open()`` under the umask
 ``--force`` replaces only a folder that holds the marker, and removes only the
 names above (and ``--backend rllib``'s ``checkpoint/`` and ``progress.json``, and
 the temporaries of interrupted writes); anything else in the folder stays. A run
-folder without the marker (one of an older flexmas-train, such as those under
-``results/learning/``) is still evaluated and resumed, but ``--force`` refuses it.
+folder without the marker (one of an older flexmas-train) is still evaluated and
+resumed, but ``--force`` refuses it.
 """
 
 from __future__ import annotations
