@@ -467,7 +467,7 @@ def test_a_repeated_prefix_is_said_once(tmp_path, capsys):
     # the probe: a run folder whose statistics are refused when it is loaded
     run_dir = tmp_path / "run"
     run_dir.mkdir()
-    src = ROOT / "results" / "learning" / "ppo_trigger_s100000"
+    src = ROOT / "results" / "learning" / "ppo_threshold_s100000"
     for name in ("config.json", "model.zip"):
         (run_dir / name).write_bytes((src / name).read_bytes())
     with np.load(src / "vecnormalize.npz") as data:
@@ -481,14 +481,14 @@ def test_a_repeated_prefix_is_said_once(tmp_path, capsys):
 
 def test_a_model_evaluated_on_another_grid_gets_the_note(capsys):
     pytest.importorskip("stable_baselines3")
-    src = ROOT / "results" / "learning" / "ppo_trigger_s100000"
+    src = ROOT / "results" / "learning" / "ppo_threshold_s100000"
     loud = ["--horizon", "0.05", "--no-figures", "--format", "csv"]  # notes: not --quiet
     code, _, err = run(capsys, "--policy", f"sb3:{src}", "--n-segments", "10", *loud)
     assert code == 0, err
     assert (
         f"note: sb3:{src}: trained with n_segments=20 (the env's default), evaluated with 10"
     ) in err
-    assert f"note: sb3:{src}: trained with horizon=20.0, evaluated with 0.05" in err
+    assert f"note: sb3:{src}: trained with horizon=4.0, evaluated with 0.05" in err
     code, _, err = run(capsys, "--policy", f"sb3:{src}", "--n-segments", "20", *loud)
     assert code == 0 and "n_segments" not in err  # the default itself: no note
 

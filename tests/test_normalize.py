@@ -15,7 +15,7 @@ import pytest  # noqa: E402
 from training.normalize import FORMAT, load_stats  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-RUN = ROOT / "results" / "learning" / "ppo_trigger_s100000"  # a committed run (D = 30)
+RUN = ROOT / "results" / "learning" / "ppo_threshold_s100000"  # a committed run (D = 30)
 
 
 def _arrays() -> dict[str, np.ndarray]:
