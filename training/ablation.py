@@ -5,7 +5,8 @@ a quarter of the main budget: 500,000 agent-decisions) with ``flexmas-train`` fr
 committed config plus the row's overrides, copies its ``evaluation.json`` (the final
 evaluation on the held-out seeds 1000-1009 of the randomized scenario, 20 s from
 ``t = 0``), ``config.json`` and ``run_state.json`` to ``results/learning/ablation/<row>/``
-and writes the table ``results/learning/ablation/ablation.md``: per row the events
+and writes the table ``results/learning/ablation/ablation.md`` (and into the README
+between its ``ablation`` markers): per row the events
 (summed over agents, inputs and seeds) over those of the best reference combination
 (``results/learning/goal.json``, written by ``make results``), the tracking integrals
 over the reference's, and the training wall time. ``--table`` rebuilds the table from
@@ -59,6 +60,7 @@ ROWS: list[tuple[str, str, str, list[str]]] = [
      "ppo_threshold", ["env_kwargs.terminate_on_violation=false"]),
 ]  # fmt: skip
 KEEP = ("evaluation.json", "config.json", "run_state.json", "progress.csv")
+MARK_START, MARK_END = "<!-- ablation:start -->", "<!-- ablation:end -->"
 
 
 def train_row(row: str, config: str, overrides: list[str]) -> int:
@@ -147,11 +149,14 @@ def main(argv: list[str] | None = None) -> int:
             rcs = list(pool.map(lambda r: train_row(r[0], r[2], r[3]), todo))
         if any(rcs):
             print(f"ablation: {sum(1 for rc in rcs if rc)} rows failed", file=sys.stderr)
-    text = table()
+    text = "Command: `python -m training.ablation` (the table alone: `--table`).\n\n" + table()
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "ablation.md").write_text(
-        "Command: `python -m training.ablation` (the table alone: `--table`).\n\n" + text + "\n"
-    )
+    (OUT / "ablation.md").write_text(text + "\n")
+    readme = ROOT / "README.md"
+    s = readme.read_text()
+    if MARK_START in s and MARK_END in s:
+        i, j = s.index(MARK_START) + len(MARK_START), s.index(MARK_END)
+        readme.write_text(s[:i] + "\n" + text + "\n" + s[j:])
     print(text)
     return 0
 
