@@ -4,8 +4,9 @@ The ``[benchmarl]`` extra (BenchMARL 1.5.2, torchrl 0.10-0.11). Importing this p
 registers the tasks with BenchMARL (its task registry and Hydra's config store); it
 imports torch, torchrl and benchmarl (``import flexmas_env`` does not import it).
 
-Run an experiment with BenchMARL's own ``run.py`` through the entry point, which also
-puts the tasks' YAML on Hydra's search path (every BenchMARL override works)::
+Run an experiment with BenchMARL's own Hydra entry point (``benchmarl.run``) through this
+package's, which also puts the tasks' YAML on Hydra's search path (every BenchMARL
+override works)::
 
     python -m flexmas_env.benchmarl_task algorithm=mappo task=flexmas/paper \\
         experiment.loggers=[csv]

@@ -1,6 +1,6 @@
 """``python -m flexmas_env.benchmarl_task algorithm=mappo task=flexmas/paper [overrides]``.
 
-BenchMARL's own ``run.py`` (``benchmarl.run.hydra_experiment``: the same config groups,
+BenchMARL's own Hydra entry point (``benchmarl.run.hydra_experiment``: the same config groups,
 overrides and outputs) with the flexmas tasks registered and their YAML on Hydra's search
 path (``hydra.searchpath``, put first on the command line). Outputs go where BenchMARL's go:
 Hydra's run folder (``outputs/<date>/<time>/`` under the working directory, or

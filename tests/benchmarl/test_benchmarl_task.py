@@ -141,14 +141,15 @@ def test_one_iteration_of_each_continuous_algorithm(algo, tmp_path):
     assert exp.total_frames == cfg.collected_frames_per_batch(exp.on_policy)
 
 
-def test_discrete_action_algorithms_are_refused(tmp_path):
-    from benchmarl.algorithms import QmixConfig
+@pytest.mark.parametrize("algo", ["qmix", "vdn", "iql"])
+def test_discrete_action_algorithms_are_refused(algo, tmp_path):
+    from benchmarl.algorithms import algorithm_config_registry
     from benchmarl.experiment import Experiment
 
     with pytest.raises(ValueError, match="not compatible"):
         Experiment(
             task=_task(),
-            algorithm_config=QmixConfig.get_from_yaml(),
+            algorithm_config=algorithm_config_registry[algo].get_from_yaml(),
             model_config=_models(),
             critic_model_config=_models(),
             seed=0,
@@ -180,7 +181,7 @@ def _overrides(algo, frames, extra=()):
 
 @pytest.mark.parametrize("algo", ["mappo", "ippo"])
 def test_entry_point_runs_evaluates_checkpoints_and_resumes(algo, tmp_path):
-    """``python -m flexmas_env.benchmarl_task``: BenchMARL's run.py on the task, 3000 frames
+    """``python -m flexmas_env.benchmarl_task``: BenchMARL's benchmarl.run on the task, 3000 frames
     (3 iterations, an evaluation after each), a checkpoint, then a resumed fourth iteration."""
     out = _run(_overrides(algo, 3000, ["hydra.run.dir=run"]), tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
