@@ -139,6 +139,8 @@ def test_one_iteration_of_each_continuous_algorithm(algo, tmp_path):
     exp.run()
     assert exp.n_iters_performed == 1
     assert exp.total_frames == cfg.collected_frames_per_batch(exp.on_policy)
+    # BenchMARL's torchvision (PyPI's does not import beside the CPU torch) stays unused
+    assert "torchvision" not in sys.modules
 
 
 @pytest.mark.parametrize("algo", ["qmix", "vdn", "iql"])
