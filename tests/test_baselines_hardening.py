@@ -78,10 +78,18 @@ def snapshot(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
 
 
+def _default_signals() -> None:
+    """In the child: the default SIGINT/SIGTERM/SIGHUP dispositions, whatever pytest
+    inherited (under ``nohup`` SIGHUP is ignored, and an ignored signal stays ignored)."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 def cli(*args: str, **kw) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "baselines.evaluate", *args], cwd=ROOT, env=ENV, **kw
-    )
+        [sys.executable, "-m", "baselines.evaluate", *args], cwd=ROOT, env=ENV,
+        preexec_fn=_default_signals, **kw,
+    )  # fmt: skip
 
 
 def wait_for(predicate, proc: subprocess.Popen, timeout: float = 60.0) -> None:

@@ -53,6 +53,8 @@ GENERATED: tuple[str, ...] = (
     "results/reference_report.json",
     # `python -m training.train --out runs/...` writes its models there; git-ignored
     "runs/",
+    # BenchMARL's own entry point (in its package, not this repository)
+    "run.py",
     # what training.train writes into its --out folder, beside each other
     "model.zip",
     "config.json",
