@@ -31,16 +31,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
+from flexmas_env.config import RANDOMIZED  # noqa: E402
 from flexmas_env.reference import PaperETCController  # noqa: E402
 
-#: The randomized scenario of the learned-policy comparison.
-RANDOMIZED = {
-    "init_angle": 0.2,
-    "init_deflection": 0.01,
-    "param_spread": 10.0,
-    "randomize_disturbance_phase": True,
-    "terminate_on_violation": False,
-}
 #: The one-ulp perturbation is applied before this env step.
 PERTURB_STEP = 100
 METRICS = ("iae_alpha1", "iae_alpha2", "min_margin", "events", "return")

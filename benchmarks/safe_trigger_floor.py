@@ -23,16 +23,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
+from flexmas_env.config import RANDOMIZED  # noqa: E402
 from flexmas_env.modes import DEFAULT_E_MAX_FRACTION, ModeVectorEnv  # noqa: E402
 from flexmas_env.reference import PaperETCController  # noqa: E402
-
-RANDOMIZED = {
-    "init_angle": 0.2,
-    "init_deflection": 0.01,
-    "param_spread": 10.0,
-    "randomize_disturbance_phase": True,
-    "terminate_on_violation": False,
-}
 
 
 def reference_events(trigger: str, seeds: list[int], horizon: float) -> tuple[int, np.ndarray]:

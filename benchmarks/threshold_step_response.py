@@ -23,16 +23,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
+from flexmas_env.config import RANDOMIZED  # noqa: E402
 from flexmas_env.reference import PaperETCController  # noqa: E402
 from flexmas_env.reference.gains import TUNED_SEND_ON_DELTA  # noqa: E402
 
-RANDOMIZED = {
-    "init_angle": 0.2,
-    "init_deflection": 0.01,
-    "param_spread": 10.0,
-    "randomize_disturbance_phase": True,
-    "terminate_on_violation": False,
-}
 WINDOWS = ((-1.0, 0.0), (0.0, 0.1), (0.1, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, 8.0))
 
 

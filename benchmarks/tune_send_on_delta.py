@@ -38,16 +38,9 @@ import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
 from baselines.metrics import DEFLECTION_AFTER  # noqa: E402
+from flexmas_env.config import RANDOMIZED  # noqa: E402
 from flexmas_env.reference import PaperETCController  # noqa: E402
 
-#: The randomized scenario of the learned-policy comparison (README, "The result").
-RANDOMIZED = {
-    "init_angle": 0.2,
-    "init_deflection": 0.01,
-    "param_spread": 10.0,
-    "randomize_disturbance_phase": True,
-    "terminate_on_violation": False,
-}
 STAGE1_C = (0.01, 0.02, 0.03, 0.05, 0.08)
 STAGE1_R = (0.05, 0.1, 0.15, 0.2, 0.3)
 STAGE2_FACTORS = (0.5, 0.7, 1.0, 1.4, 2.0)

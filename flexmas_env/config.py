@@ -35,6 +35,7 @@ __all__ = [
     "MAX_FRAME_SKIP",
     "MAX_SEGMENTS",
     "RENDER_MODES",
+    "RANDOMIZED",
 ]
 
 #: Default episode length [s] (the paper's 20000 samples at 1 ms).
@@ -98,6 +99,18 @@ def check_seed(seed: object) -> int | None:
         raise _fail(f"seed must be None or an integer >= 0, got {seed!r}")
     return int(seed)
 
+
+#: The env options of the randomized scenario every learned-policy comparison uses (the
+#: README's results table, the tuning grid, the benchmarks): random initial angles and
+#: deflections, a 10 % parameter spread, random disturbance phases, every episode run to
+#: its horizon.
+RANDOMIZED: dict[str, object] = {
+    "init_angle": 0.2,
+    "init_deflection": 0.01,
+    "param_spread": 10.0,
+    "randomize_disturbance_phase": True,
+    "terminate_on_violation": False,
+}
 
 @dataclass(frozen=True)
 class EnvConfig:

@@ -38,17 +38,18 @@ AUTORESET = ("next_step", "same_step")
 AGENT = "manipulator_1"
 
 
-_REF_CACHE: dict[tuple[str, str], dict[str, np.ndarray]] = {}
+_REF_CACHE: dict[tuple[str, str, str], dict[str, np.ndarray]] = {}
 
 
-def _paper_etc(variant: str, autoreset_mode: str) -> dict[str, np.ndarray]:
-    """paper-etc on the plain vector env (seed 5), per step: obs, rewards, flags, infos,
-    counts and the controller's v, stacked (STEPS, ...). Cached."""
-    key = (variant, autoreset_mode)
+def _paper_etc(variant: str, autoreset_mode: str, trigger: str = "paper") -> dict[str, np.ndarray]:
+    """paper-etc (or the controller with another trigger) on the plain vector env (seed 5),
+    per step: obs, rewards, flags, infos, counts and the controller's v, stacked
+    (STEPS, ...). Cached."""
+    key = (variant, autoreset_mode, trigger)
     if key in _REF_CACHE:
         return _REF_CACHE[key]
     venv = flexmas_env.vector_env(B, autoreset_mode=autoreset_mode, **KW)
-    ctl = PaperETCController(venv, variant=variant)
+    ctl = PaperETCController(venv, trigger=trigger, variant=variant)
     ctl.reset_batch(B)
     obs, _ = venv.reset_arrays(seed=5)
     restart = pending = np.zeros(B, dtype=bool)
@@ -204,38 +205,12 @@ def test_safe_trigger_bounds_the_hold_error_of_a_policy_that_never_transmits(
 # --------------------------------------------------------------------------------------
 
 
-def _send_on_delta_closed_loop(autoreset_mode: str) -> dict[str, np.ndarray]:
-    """send-on-delta-practical (the tuned rule) on the plain vector env, as _paper_etc."""
-    key = ("send-on-delta", autoreset_mode)
-    if key in _REF_CACHE:
-        return _REF_CACHE[key]
-    venv = flexmas_env.vector_env(B, autoreset_mode=autoreset_mode, **KW)
-    ctl = PaperETCController(venv, trigger="send-on-delta", variant="practical")
-    ctl.reset_batch(B)
-    obs, _ = venv.reset_arrays(seed=5)
-    restart = pending = np.zeros(B, dtype=bool)
-    rec = {k: [] for k in _KEYS}
-    for _ in range(STEPS):
-        if restart.any():
-            ctl.reset_copies(restart)
-        act = ctl.act(obs)
-        rec["v"].append(ctl.continuous_command)
-        obs, rew, term, trunc, info = venv.step_arrays(act)
-        _record(rec, obs, rew, term, trunc, info, venv.trigger_counts, autoreset_mode)
-        if autoreset_mode == "same_step":
-            restart = term | trunc
-        else:
-            restart, pending = pending, term | trunc
-    _REF_CACHE[key] = out = {k: np.array(x) for k, x in rec.items()}
-    return out
-
-
 @pytest.mark.parametrize("mode", ["threshold", "residual"])
 @pytest.mark.parametrize("autoreset_mode", AUTORESET)
 def test_a_zero_action_is_the_tuned_rule_bit_for_bit(mode, autoreset_mode):
     """threshold (and residual) with action 0, one sample per decision: the closed loop of
     send-on-delta-practical, autoresets included, bit for bit."""
-    ref = _send_on_delta_closed_loop(autoreset_mode)
+    ref = _paper_etc("practical", autoreset_mode, "send-on-delta")
     env = make_mode_env(mode, B, autoreset_mode, {"decision_interval": 1e-3}, **KW)
     assert _restarts(ref) >= B
     env.reset_arrays(seed=5)
@@ -246,7 +221,7 @@ def test_a_zero_action_is_the_tuned_rule_bit_for_bit(mode, autoreset_mode):
 def test_a_decision_holds_for_its_interval_and_sums_the_rewards():
     """decision_interval 10 ms: one step is 10 samples of the tuned rule (action 0 here),
     the observations of every 10th sample of the reference and the summed rewards."""
-    ref = _send_on_delta_closed_loop("next_step")
+    ref = _paper_etc("practical", "next_step", "send-on-delta")
     env = make_mode_env("threshold", B, "next_step", **KW)  # the default: 10 ms
     assert env.decision_samples == 10 and env.decision_interval == pytest.approx(0.01)
     obs, _ = env.reset_arrays(seed=5)

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from baselines.metrics import events_by_input, events_markdown
+from flexmas_env.config import RANDOMIZED
 
 ROOT = Path(__file__).resolve().parents[1]
 LEARNED = ROOT / "results" / "learning"
@@ -54,11 +55,7 @@ REFERENCE = [
 #: The env options of SCENARIO, for the sampled evaluation through the Python API.
 SCENARIO_KWARGS = {
     "horizon": 20.0,
-    "init_angle": 0.2,
-    "init_deflection": 0.01,
-    "param_spread": 10.0,
-    "randomize_disturbance_phase": True,
-    "terminate_on_violation": False,
+    **RANDOMIZED,
     "reward_weights": {"alpha1": 1.0, "alpha2": 1.0, "vibration": 1.0, "trigger": 1e-4},
 }
 #: The learned modes the goal is checked for (the learned triggers, and residual).
