@@ -508,22 +508,19 @@ class ModeVectorEnv:
         N = self.n_agents
         if value is None:
             return np.array(default, dtype=np.float64)
-        rng = "(0, 10]" if strict else "[0, 10]"
+        msg = (
+            f"modes: {name} must be a number in {'(0, 10]' if strict else '[0, 10]'} or an "
+            f"array of them of shape (2,) or ({N}, 2), got {value!r}"
+        )
+        if isinstance(value, (bool, str)):
+            raise ValueError(msg)
         try:
-            if isinstance(value, (bool, str)):
-                raise TypeError
             a = np.array(value, dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(
-                f"modes: {name} must be a number in {rng} or an array of them of shape (2,) or "
-                f"({N}, 2), got {value!r}"
-            ) from None
+            raise ValueError(msg) from None
         ok = np.isfinite(a) & (a <= 10.0) & ((a > 0.0) if strict else (a >= 0.0))
         if a.shape not in ((), (2,), (N, 2)) or not np.all(ok):
-            raise ValueError(
-                f"modes: {name} must be a number in {rng} or an array of them of shape (2,) or "
-                f"({N}, 2), got {value!r}"
-            )
+            raise ValueError(msg)
         return np.broadcast_to(a, (N, 2)).copy()
 
     def _set_decision_interval(self, value: Any) -> None:
@@ -531,18 +528,16 @@ class ModeVectorEnv:
         dt = self.sample_time
         if value is None:
             value = max(DEFAULT_DECISION_INTERVAL, dt)
+        msg = (
+            f"modes: decision_interval must be a number of seconds in [{dt:g}, 1], a whole "
+            f"number of samples of {dt:g} s, got {value!r}"
+        )
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ValueError(
-                f"modes: decision_interval must be a number of seconds in [{dt:g}, 1], a whole "
-                f"number of samples of {dt:g} s, got {value!r}"
-            )
+            raise ValueError(msg)
         k = float(value) / dt
         K = round(k) if math.isfinite(k) else 0
         if not (1 <= K and K * dt <= 1.0 + 1e-12 and abs(k - K) <= 1e-9 * max(1.0, k)):
-            raise ValueError(
-                f"modes: decision_interval must be a number of seconds in [{dt:g}, 1], a whole "
-                f"number of samples of {dt:g} s, got {value!r}"
-            )
+            raise ValueError(msg)
         self.decision_samples = K
         self.decision_interval = K * dt
 
@@ -551,17 +546,12 @@ class ModeVectorEnv:
         if value is None:
             return 0.0
         top = MAX_HORIZON - self.venv.horizon
+        msg = f"modes: start_time_max must be a number of seconds in [0, {top:.10g}], got {value!r}"
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ValueError(
-                f"modes: start_time_max must be a number of seconds in [0, {top:.10g}], got "
-                f"{value!r}"
-            )
+            raise ValueError(msg)
         v = float(value)
         if not (math.isfinite(v) and 0.0 <= v <= top):
-            raise ValueError(
-                f"modes: start_time_max must be a number of seconds in [0, {top:.10g}], got "
-                f"{value!r}"
-            )
+            raise ValueError(msg)
         return v
 
     def _check_e_max(self, e_max: Any) -> np.ndarray:
