@@ -102,14 +102,15 @@ def _caches() -> dict[str, str]:
     return out
 
 
-def _git_commit() -> str:
-    """HEAD, with ``+dirty`` if flexmas_env/ has uncommitted changes (the measured code)."""
+def git_commit(*measured: str) -> str:
+    """HEAD, with ``+dirty`` if the measured code (flexmas_env/ and ``measured`` paths) has
+    uncommitted changes."""
     try:
         head = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "flexmas_env"],
+            ["git", "status", "--porcelain", "flexmas_env", *measured],
             capture_output=True,
             text=True,
             cwd=ROOT,
@@ -134,7 +135,7 @@ def machine() -> dict:
         "blas_threads": _blas_threads(),
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
         "flexmas_env": flexmas_env.__version__,
-        "git_commit": _git_commit(),
+        "git_commit": git_commit(),
         "load_average_start": [round(v, 2) for v in os.getloadavg()],
     }
 

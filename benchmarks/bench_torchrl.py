@@ -52,7 +52,6 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 import warnings
@@ -66,6 +65,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 import flexmas_env  # noqa: E402
+from benchmarks.bench import git_commit  # noqa: E402
 
 torch.set_num_threads(1)
 warnings.filterwarnings("ignore", category=DeprecationWarning)
@@ -77,22 +77,6 @@ TARGET_RATIO = 20.0
 
 
 # ----------------------------------------------------------------------------- machine
-def _git_commit() -> str:
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "flexmas_env", "benchmarks/bench_torchrl.py"],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-        ).stdout.strip()
-    except OSError:
-        return "unknown"
-    return (head or "unknown") + ("+dirty" if dirty else "")
-
-
 def machine() -> dict:
     import tensordict
     import torchrl
@@ -115,7 +99,7 @@ def machine() -> dict:
         "torchrl": torchrl.__version__,
         "tensordict": tensordict.__version__,
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
-        "git_commit": _git_commit(),
+        "git_commit": git_commit("benchmarks/bench_torchrl.py"),
         "load_average_start": [round(v, 2) for v in os.getloadavg()],
     }
     try:
