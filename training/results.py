@@ -1,25 +1,28 @@
 """The learned-policy results table: every row from ``flexmas-eval``, one command.
 
 ``python -m training.results`` (``make results``) evaluates, on the 10 held-out
-seeds 1000-1009 of the randomized scenario (``init_angle=0.2``,
-``init_deflection=0.01``, ``param_spread=10``, random disturbance phases; 20 s at
-1 ms; each policy at its own sampling on the same physics), the reference
-policies (``zero``, time-triggered, and every trigger ``paper``, ``paper-alt``,
-``etc-39``, ``etc-43`` with the ``faithful`` and ``practical`` command laws) and
-every trained model committed under ``results/learning/<run>/`` (``model.zip``,
-``vecnormalize.npz``, ``config.json``, ``run_state.json``; trained by
-``flexmas-train`` from ``training/configs/``), writes ``results/learning/eval/``
-(``metrics.json`` and the summary), ``results/learning/results.md`` and the table
-between the README's ``results`` markers. ``--no-eval`` rebuilds the table from an
-existing ``metrics.json``.
+seeds 1000-1009 of the randomized scenario (:data:`flexmas_env.config.RANDOMIZED`;
+20 s at 1 ms from ``t = 0``; each policy at its own sampling on the same physics), the
+reference policies (``zero``, time-triggered, and every trigger ``paper``,
+``paper-alt``, ``etc-39``, ``etc-43``, ``send-on-delta`` with the ``faithful`` and
+``practical`` command laws) and every trained model committed under
+``results/learning/<run>/`` (``model.zip``, ``vecnormalize.npz``, ``config.json``,
+``run_state.json``; trained by ``flexmas-train`` from ``training/configs/``). It writes
+``results/learning/eval/`` (``metrics.json``, the summary, and ``sampled.json``: every
+learned run again with sampled actions, torch seeded 0), ``results/learning/results.md``
+(the table, the events per agent and input with the silent inputs, the goal) and the
+same between the README's ``results`` markers. ``--no-eval`` rebuilds the tables from
+the existing files.
 
-The goal (the learned-policies issue): the reference combination with the fewest
-events summed over agents, inputs and the 10 seeds is the baseline; a learned
-trigger (modes ``trigger`` / ``safe-trigger``, PPO) must have at least 30 % fewer
-events, integrals of |alpha1| and |alpha2| (means over agents and seeds) at most
-10 % larger, a maximum deflection after 5 s (largest over agents and seeds) at
-most 10 % larger, and no broken output constraint. The table states each
-criterion for the mean over the training seeds of each learned mode.
+The goal (the learnable-triggers issue): the reference combination with the fewest
+events summed over agents, inputs and the 10 seeds is the baseline (the tuned
+``send-on-delta-practical``); a learned policy (modes ``threshold``, ``residual``,
+``trigger``, ``safe-trigger``; PPO) must have at least 30 % fewer events, integrals of
+|alpha1| and |alpha2| (means over agents and seeds) at most 10 % larger, a maximum
+deflection after 5 s (largest over agents and seeds) at most 10 % larger, and no broken
+output constraint. The goal lines state each criterion for the mean over the training
+seeds of each learned mode, each seed's events ratio, the sampled actions' ratio and
+the event rate beside the paper's claimed 1 %.
 """
 
 from __future__ import annotations
