@@ -275,7 +275,10 @@ def run_sweep(
         grid = tuner.fit()
         by_value: dict[float, dict[str, Any]] = {}
         for res in grid:
-            v = float(res.config["value"])
+            # a trial whose actor died before its first report has no config in its result:
+            # Tune's params.json in the trial folder has it (written when the trial starts)
+            config = res.config or json.loads((Path(res.path) / "params.json").read_text())
+            v = float(config["value"])
             row: dict[str, Any] = {"value": v}
             if res.error is not None:
                 msg = str(res.error).strip().splitlines()
