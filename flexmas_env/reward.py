@@ -158,7 +158,8 @@ def team_reward(rewards: np.ndarray) -> np.ndarray:
 
 
 #: Bound of the vibration energy rate ``E_vib`` in the cost [J], per agent. About 14 times
-#: the largest rate the ``zero`` policy reaches on the randomized scenario (0.727 J;
+#: the largest rate the ``zero`` policy reaches on the randomized scenario (0.727 J, printed
+#: by ``python benchmarks/cost_bounds.py``;
 #: init_angle 0.2, init_deflection 0.01, param_spread 10, random disturbance phases, seeds
 #: 100000-100007, 20 s at 1 ms): only a run far outside the controlled regime reaches it.
 VIBRATION_RATE_BOUND = 10.0

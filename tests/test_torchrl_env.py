@@ -24,20 +24,13 @@ import flexmas_env  # noqa: E402
 from flexmas_env import paper_scenario  # noqa: E402
 from flexmas_env.engine import INFO_KEYS, TERMINATION_REASONS  # noqa: E402
 from flexmas_env.torchrl_env import FlexMASTorchRLEnv  # noqa: E402
+from tests.test_vector import MIXED as VECTOR_MIXED  # noqa: E402  (the same mixed endings)
 
 torch.set_num_threads(1)
 
 B = 5
 #: Mixed endings within 60 steps: constraint violations (h = 4) and truncations at 15 steps.
-MIXED = dict(
-    scenario=dataclasses.replace(paper_scenario(), h_lo=(4.0, 4.0), h_hi=(4.0, 4.0)),
-    init_angle=0.3,
-    init_deflection=0.02,
-    param_spread=10.0,
-    randomize_disturbance_phase=True,
-    max_cycles=15,
-    frame_skip=5,
-)
+MIXED = VECTOR_MIXED
 SHORT = dict(frame_skip=10, horizon=0.2)  # 20 steps of 10 ms
 
 
