@@ -26,7 +26,14 @@ from typing import Any
 
 import numpy as np
 
-from baselines.schema import AGENT_FIELDS, AGGREGATION, METRICS_SCHEMA, validate
+from baselines.schema import (
+    AGENT_FIELDS,
+    AGGREGATION,
+    METRICS_SCHEMA,
+    METRICS_SCHEMA_ID,
+    METRICS_SCHEMA_VERSION,
+    validate,
+)
 from flexmas_env.rollout import inter_event_times
 from flexmas_env.rollout import settling_time as _settling_time
 
@@ -342,8 +349,6 @@ def metrics_document(
     baselines.schema.SchemaError
         If the result does not validate (a bug, never the user's input).
     """
-    from baselines.schema import METRICS_SCHEMA_ID, METRICS_SCHEMA_VERSION
-
     doc = json_safe(
         {
             "schema": METRICS_SCHEMA_ID,

@@ -89,11 +89,14 @@ import re
 import sys
 import zipfile
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from flexmas_env.reference.controller import PaperETCController
+from flexmas_env.rollout import _reset_batch
 
 __all__ = [
     "BUILTIN_POLICIES",
@@ -152,8 +155,6 @@ def _describe(exc: BaseException) -> str:
 
 def _controller(trigger: str, variant: str = "faithful") -> Callable[[Any], Any]:
     def build(env: Any) -> Any:
-        from flexmas_env.reference.controller import PaperETCController
-
         return PaperETCController(env, trigger=trigger, variant=variant)
 
     return build
@@ -357,8 +358,6 @@ def _label(text: str) -> str:
 
 def unique_labels(specs: list[PolicySpec]) -> list[PolicySpec]:
     """The specs with labels made unique (``-2``, ``-3``... appended to repeats)."""
-    from dataclasses import replace
-
     seen: dict[str, int] = {}
     out = []
     for sp in specs:
@@ -877,8 +876,6 @@ class BatchOfOne:
         self.agents = tuple(env.possible_agents)
 
     def reset(self, seed: int | None = None) -> None:
-        from flexmas_env.rollout import _reset_batch
-
         _reset_batch(self.policy, [seed])
 
     def __call__(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -1,7 +1,7 @@
 """``flexmas-eval --backend ray [--address ADDR]``: the chunks of a sweep as Ray tasks.
 
-Every :class:`baselines.evaluate.Task` (one policy on one chunk of seeds, or one
-Table 1 run) becomes one Ray task that calls :func:`baselines.evaluate.run_task`,
+Every :class:`baselines.tasks.Task` (one policy on one chunk of seeds, or one
+Table 1 run) becomes one Ray task that calls :func:`baselines.tasks.run_task`,
 the function a local run (``--jobs``) calls: same chunks (``--batch``), same code,
 so ``metrics.json`` is bit-identical to a local run of the same sweep (only
 ``generator.argv`` differs; ``manifest.json`` records the backend).
@@ -30,6 +30,10 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
+
+from tqdm import tqdm
+
+from baselines.tasks import run_task
 
 __all__ = ["available", "MISSING", "run_tasks_ray", "TaskFailure"]
 
@@ -66,8 +70,6 @@ class TaskFailure:
 def _remote_task(task: Any) -> tuple[Any, dict[str, bytes]]:
     """Run one task on a worker; the figures come back as bytes (name -> PNG)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from baselines.evaluate import run_task
-
     if task.figures_dir is None:
         return run_task(task), {}
     with tempfile.TemporaryDirectory(prefix="flexmas-eval-ray-") as tmp:
@@ -88,8 +90,6 @@ def _reason(exc: BaseException) -> str:
 
 
 def _progress(total: int, quiet: bool) -> Any:
-    from tqdm import tqdm
-
     return tqdm(
         total=total,
         desc="ray tasks",
@@ -121,7 +121,7 @@ def run_tasks_ray(
 ) -> tuple[dict[tuple[Any, ...], Any], list[TaskFailure]]:
     """Run every task as a Ray task (``max_retries=0``); the results and the failures.
 
-    The results are keyed by ``task.key`` as :func:`baselines.evaluate.run_tasks`
+    The results are keyed by ``task.key`` as :func:`baselines.runner.run_local`
     returns them (figures written into each task's ``figures_dir``); a failed task
     has no result and one :class:`TaskFailure`, in task order. Ctrl-C (or SIGTERM)
     cancels the tasks still running and re-raises.

@@ -15,7 +15,9 @@ from typing import Any
 import numpy as np
 
 from baselines.metrics import json_safe
+from baselines.policies import reference_policy_name
 from baselines.schema import TABLE1_SCHEMA, TABLE1_SCHEMA_ID, TABLE1_SCHEMA_VERSION, validate
+from flexmas_env.reference.gains import PAPER_N_SAMPLES, PAPER_TABLE1
 
 __all__ = [
     "TABLE1_TRIGGERS",
@@ -39,8 +41,6 @@ TABLE1_LABELS: Mapping[str, str] = {"etc-39": "[39]", "etc-43": "[43]", "paper":
 
 def policy_for(variant: str, trigger: str) -> str | None:
     """The built-in policy name running ``variant`` with ``trigger`` (its episode is reused)."""
-    from baselines.policies import reference_policy_name
-
     try:
         return reference_policy_name(trigger, variant)
     except ValueError:
@@ -109,8 +109,6 @@ def table1_document(
     scenario : dict
         :func:`baselines.metrics.scenario_info`.
     """
-    from flexmas_env.reference.gains import PAPER_N_SAMPLES, PAPER_TABLE1
-
     variants = [v for v in TABLE1_VARIANTS if any((v, t) in cells for t in TABLE1_TRIGGERS)]
     rows = []
     for trig in TABLE1_TRIGGERS:

@@ -14,23 +14,35 @@ randomization option at fault.
 
 from __future__ import annotations
 
+import inspect
 import math
 import numbers
-from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, fields, make_dataclass
+from typing import Any
 
 import numpy as np
 
 from flexmas_env.disturbances import SinusoidalDisturbance
-from flexmas_env.observations import MAX_HORIZON, OBSERVATION_MODES
+from flexmas_env.observations import MAX_HORIZON
+from flexmas_env.options import (
+    DEFAULT_HORIZON,
+    MAX_FRAME_SKIP,
+    OPTION,
+    OPTIONS,
+    RENDER_MODES,
+    EnvOptions,
+    Option,
+)
 from flexmas_env.reward import RewardWeights
 from flexmas_env.scenario import NetworkScenario
-from flexmas_env.simulator import DEFAULT_SEGMENTS, MAX_SEGMENTS
+from flexmas_env.scenario_data import scenario_from_data
+from flexmas_env.simulator import MAX_SEGMENTS
 
 __all__ = [
     "EnvConfig",
     "make_config",
     "check_seed",
+    "check_max_cycles",
     "DEFAULT_HORIZON",
     "MAX_FRAME_SKIP",
     "MAX_SEGMENTS",
@@ -38,12 +50,6 @@ __all__ = [
     "RANDOMIZED",
 ]
 
-#: Default episode length [s] (the paper's 20000 samples at 1 ms).
-DEFAULT_HORIZON = 20.0
-#: Largest ``frame_skip``: one env step then costs about 0.2 s of physics at N = 6.
-MAX_FRAME_SKIP = 10_000
-#: Render modes of every front.
-RENDER_MODES = ("rgb_array", "human")
 #: Parameters scaled by ``param_spread``.
 SPREAD_FIELDS = ("EI", "T", "Ih", "m", "rho", "c")
 
@@ -84,6 +90,60 @@ def _check_float(name: str, value: object, allowed: str, unit: str = "") -> floa
     return v
 
 
+def _check_number(opt: Option, value: object) -> float:
+    """A float option: finite, above its lower bound, then below its upper bound."""
+    v = _check_float(opt.name, value, ">0" if opt.low_open else ">=0", opt.unit)
+    if not opt.in_bounds(v):
+        unit_txt = f" [{opt.unit}]" if opt.unit else ""
+        raise _fail(f"{opt.name} must be {opt.bounds_text()}{unit_txt}, got {v}")
+    return v
+
+
+def _check_choice(opt: Option, value: object) -> str | None:
+    if value is None and opt.optional:
+        return None
+    if value not in opt.choices:
+        if opt.optional:
+            raise _fail(f"{opt.name} must be None or one of {list(opt.choices)}, got {value!r}")
+        raise _fail(f"{opt.name} must be one of {opt.choices}, got {value!r}")
+    return value  # type: ignore[return-value]
+
+
+def _check_scenario(opt: Option, value: object) -> NetworkScenario:
+    scenario = scenario_from_data(value, f"{_PREFIX}: {opt.name}")
+    if not isinstance(scenario, NetworkScenario):
+        raise _fail(
+            "scenario must be a flexmas_env.NetworkScenario (e.g. flexmas_env.paper_scenario()), "
+            f"got {type(scenario).__name__}"
+        )
+    return scenario
+
+
+def _check_weights(opt: Option, value: object) -> RewardWeights:
+    try:
+        return RewardWeights.coerce(value)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+
+
+def _check_option(opt: Option, value: object) -> Any:
+    """One option checked by its declaration (:mod:`flexmas_env.options`): the stored value."""
+    if value is None and opt.optional and opt.kind in ("int", "float"):
+        return None
+    if opt.kind == "int":
+        high = None if opt.high is None else int(opt.high)
+        return _check_int(opt.name, value, int(opt.low), high)  # type: ignore[arg-type]
+    if opt.kind == "float":
+        return _check_number(opt, value)
+    if opt.kind == "bool":
+        return _check_bool(opt.name, value)
+    if opt.kind == "choice":
+        return _check_choice(opt, value)
+    if opt.kind == "weights":
+        return _check_weights(opt, value)
+    return _check_scenario(opt, value)
+
+
 def check_seed(seed: object) -> int | None:
     """``None`` or an integer ``>= 0`` (not a bool, not a float); the project's own message.
 
@@ -112,161 +172,118 @@ RANDOMIZED: dict[str, object] = {
     "terminate_on_violation": False,
 }
 
-@dataclass(frozen=True)
-class EnvConfig:
-    """The validated options of one environment (the fields are the keyword arguments).
 
-    Build it with :func:`make_config` (or ``EnvConfig.from_kwargs``), which
-    checks every field; ``max_cycles`` is resolved from ``horizon`` there.
-    :meth:`kwargs` gives keyword arguments that rebuild an equal config.
-    """
+class _EnvConfigMethods:
+    """What every :class:`EnvConfig` has besides its fields."""
 
-    scenario: NetworkScenario
-    n_segments: int
-    dt: float
-    frame_skip: int
-    max_cycles: int
-    actuator_nonlinearity: bool
-    disturbances: bool
-    uncertainties: bool
-    reward_weights: RewardWeights
-    shared_reward: bool
-    terminate_on_violation: bool
-    init_angle: float
-    init_deflection: float
-    param_spread: float
-    randomize_disturbance_phase: bool
-    observation_mode: str
-    render_mode: str | None
+    __slots__ = ()
 
     @property
     def sample_time(self) -> float:
         """Env step [s], ``dt * frame_skip``."""
-        return self.dt * self.frame_skip
+        return self.dt * self.frame_skip  # type: ignore[attr-defined]
 
     @property
     def horizon(self) -> float:
         """Episode length [s], ``max_cycles * sample_time``."""
-        return self.max_cycles * self.sample_time
+        return self.max_cycles * self.sample_time  # type: ignore[attr-defined]
 
     @property
     def randomized(self) -> bool:
         """Whether a reset draws anything from the seed."""
         return (
-            self.init_angle > 0.0
-            or self.init_deflection > 0.0
-            or self.param_spread > 0.0
-            or self.randomize_disturbance_phase
+            self.init_angle > 0.0  # type: ignore[attr-defined]
+            or self.init_deflection > 0.0  # type: ignore[attr-defined]
+            or self.param_spread > 0.0  # type: ignore[attr-defined]
+            or self.randomize_disturbance_phase  # type: ignore[attr-defined]
         )
 
     def kwargs(self) -> dict:
         """Keyword arguments of ``parallel_env`` that rebuild this config."""
-        out = {f.name: getattr(self, f.name) for f in fields(self)}
-        out["reward_weights"] = asdict(self.reward_weights)
+        out = {f.name: getattr(self, f.name) for f in fields(self)}  # type: ignore[arg-type]
+        out["reward_weights"] = asdict(self.reward_weights)  # type: ignore[attr-defined]
         return out
 
-    from_kwargs = staticmethod(lambda **kwargs: make_config(**kwargs))
+    @staticmethod
+    def from_kwargs(**kwargs: Any) -> EnvConfig:
+        """:func:`make_config` of the keyword arguments."""
+        return make_config(**kwargs)
 
 
-def make_config(
-    scenario: NetworkScenario | None = None,
-    n_segments: int = DEFAULT_SEGMENTS,
-    dt: float = 1e-3,
-    frame_skip: int = 1,
-    horizon: float | None = None,
-    max_cycles: int | None = None,
-    actuator_nonlinearity: bool = True,
-    disturbances: bool = True,
-    uncertainties: bool = True,
-    reward_weights: RewardWeights | Mapping[str, float] | None = None,
-    shared_reward: bool = False,
-    terminate_on_violation: bool = True,
-    init_angle: float = 0.0,
-    init_deflection: float = 0.0,
-    param_spread: float = 0.0,
-    randomize_disturbance_phase: bool = False,
-    observation_mode: str = "boundary",
-    render_mode: str | None = None,
-) -> EnvConfig:
-    """Check every option of ``parallel_env`` and return the :class:`EnvConfig`.
+#: The validated options of one environment: a frozen dataclass whose fields are the stored
+#: options of :class:`~flexmas_env.options.EnvOptions` (every option but ``horizon``, which
+#: is resolved into ``max_cycles``), in their order, with their stored types. Build it with
+#: :func:`make_config` (or ``EnvConfig.from_kwargs``), which checks every field;
+#: :meth:`kwargs` gives keyword arguments that rebuild an equal config.
+EnvConfig = make_dataclass(
+    "EnvConfig",
+    [(o.name, o.stored_type or o.type_hint) for o in OPTIONS if o.stored],
+    bases=(_EnvConfigMethods,),
+    namespace={"__module__": __name__, "__doc__": "The validated options of one environment."},
+    frozen=True,
+)
 
-    The arguments are documented in :mod:`flexmas_env.flexmas_v0` (section Arguments).
 
-    Raises
-    ------
-    ValueError
-        Naming the option and the allowed range.
-    """
-    from flexmas_env.plain import scenario_from_data  # plain data: "paper", a dict, ...
-
-    scenario = scenario_from_data(scenario, "flexmas_v0: scenario")
-    if not isinstance(scenario, NetworkScenario):
-        raise _fail(
-            "scenario must be a flexmas_env.NetworkScenario (e.g. flexmas_env.paper_scenario()), "
-            f"got {type(scenario).__name__}"
-        )
-    from flexmas_env.beam import MIN_SEGMENTS
-
-    n_segments = _check_int("n_segments", n_segments, MIN_SEGMENTS, MAX_SEGMENTS)
-    dt = _check_float("dt", dt, ">0", "s")
-    frame_skip = _check_int("frame_skip", frame_skip, 1, MAX_FRAME_SKIP)
-    sample_time = dt * frame_skip
+def _max_cycles(horizon: object, max_cycles: object, sample_time: float) -> int:
+    """``max_cycles``, or the horizon in whole env steps (rounded up; default 20 s)."""
     if horizon is not None and max_cycles is not None:
         raise _fail(
             "give horizon (seconds) or max_cycles (env steps), not both; "
             f"got horizon={horizon!r}, max_cycles={max_cycles!r}"
         )
     if max_cycles is not None:
-        max_cycles = _check_int("max_cycles", max_cycles, 1)
+        out = int(max_cycles)  # type: ignore[call-overload]
     else:
-        h = DEFAULT_HORIZON if horizon is None else _check_float("horizon", horizon, ">0", "s")
+        h = DEFAULT_HORIZON if horizon is None else float(horizon)  # type: ignore[arg-type]
         n = h / sample_time
-        max_cycles = max(1, round(n) if abs(n - round(n)) <= 1e-9 * n else math.ceil(n))
-    if max_cycles * sample_time > MAX_HORIZON * (1 + 1e-12):
+        out = max(1, round(n) if abs(n - round(n)) <= 1e-9 * n else math.ceil(n))
+    if out * sample_time > MAX_HORIZON * (1 + 1e-12):
         raise _fail(
             f"horizon must be <= {MAX_HORIZON:g} s (the observed times are bounded), got "
-            f"{max_cycles * sample_time:g} s"
+            f"{out * sample_time:g} s"
         )
-    spread = _check_float("param_spread", param_spread, ">=0", "%")
-    if spread >= 100.0:
-        raise _fail(f"param_spread must be in [0, 100) [%], got {spread}")
-    randomize_phase = _check_bool("randomize_disturbance_phase", randomize_disturbance_phase)
-    if randomize_phase and not isinstance(scenario.disturbance, SinusoidalDisturbance):
+    return out
+
+
+def make_config(*args: Any, **kwargs: Any) -> EnvConfig:
+    """Check every option of ``parallel_env`` and return the :class:`EnvConfig`.
+
+    The signature is :class:`~flexmas_env.options.EnvOptions`'s (the options, their
+    defaults); each option is checked by its declaration there, then what options imply
+    together: ``horizon`` or ``max_cycles`` (not both) within the observed times, and
+    ``randomize_disturbance_phase`` only with a sinusoidal disturbance. The arguments are
+    documented in :mod:`flexmas_env.flexmas_v0` (section Arguments).
+
+    Raises
+    ------
+    TypeError
+        For an unknown keyword argument.
+    ValueError
+        Naming the option and the allowed range.
+    """
+    given = EnvOptions(*args, **kwargs)
+    if given.horizon is not None and given.max_cycles is not None:
+        _max_cycles(given.horizon, given.max_cycles, 1.0)  # the "not both" message
+    values = {o.name: _check_option(o, getattr(given, o.name)) for o in OPTIONS}
+    sample_time = values["dt"] * values["frame_skip"]
+    values["max_cycles"] = _max_cycles(values.pop("horizon"), values["max_cycles"], sample_time)
+    scenario = values["scenario"]
+    if values["randomize_disturbance_phase"] and not isinstance(
+        scenario.disturbance, SinusoidalDisturbance
+    ):
         raise _fail(
             "randomize_disturbance_phase needs a SinusoidalDisturbance in the scenario, "
             f"got {type(scenario.disturbance).__name__}"
         )
-    if observation_mode not in OBSERVATION_MODES:
-        raise _fail(
-            f"observation_mode must be one of {OBSERVATION_MODES}, got {observation_mode!r}"
-        )
-    if render_mode is not None and render_mode not in RENDER_MODES:
-        raise _fail(f"render_mode must be None or one of {list(RENDER_MODES)}, got {render_mode!r}")
-    try:
-        weights = RewardWeights.coerce(reward_weights)
-    except ValueError as exc:
-        raise _fail(str(exc)) from None
-    return EnvConfig(
-        scenario=scenario,
-        n_segments=n_segments,
-        dt=dt,
-        frame_skip=frame_skip,
-        max_cycles=max_cycles,
-        actuator_nonlinearity=_check_bool("actuator_nonlinearity", actuator_nonlinearity),
-        disturbances=_check_bool("disturbances", disturbances),
-        uncertainties=_check_bool("uncertainties", uncertainties),
-        reward_weights=weights,
-        shared_reward=_check_bool("shared_reward", shared_reward),
-        terminate_on_violation=_check_bool("terminate_on_violation", terminate_on_violation),
-        init_angle=_check_float("init_angle", init_angle, ">=0", "rad"),
-        init_deflection=_check_float("init_deflection", init_deflection, ">=0", "m"),
-        param_spread=spread,
-        randomize_disturbance_phase=randomize_phase,
-        observation_mode=observation_mode,
-        render_mode=render_mode,
-    )
+    return EnvConfig(**values)
+
+
+make_config.__signature__ = inspect.signature(EnvOptions).replace(  # type: ignore[attr-defined]
+    return_annotation="EnvConfig"
+)
 
 
 def check_max_cycles(value: object) -> int:
     """A ``max_cycles`` set after construction: an integer >= 1."""
-    return _check_int("max_cycles", value, 1)
+    opt = OPTION["max_cycles"]
+    return _check_int(opt.name, value, int(opt.low))

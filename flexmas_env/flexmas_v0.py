@@ -182,23 +182,23 @@ element of it, and ``observation_clipped`` is True. Then ``env.agents`` is empty
 import flexmas_env
 env = flexmas_env.parallel_env(
     scenario=None,                 # NetworkScenario or plain data (flexmas_env.plain); "paper"
-    n_segments=20,                 # finite-difference segments per beam (4 to 500)
+    horizon=None,                  # episode length [s] (default 20 s: the paper's 20000 samples)
+    max_cycles=None,               # episode length in env steps (not with horizon)
     dt=1e-3,                       # physics step [s]
-    frame_skip=1,                  # physics steps per env step (action held), 1 to 10000
-    horizon=None,                  # episode length [s]; default 20 s ...
-    max_cycles=None,               # ... or in env steps (not both)
-    actuator_nonlinearity=True,    # backlash + saturation
+    frame_skip=1,                  # physics steps per env step (action held), in [1, 10000]
+    n_segments=20,                 # finite-difference segments per beam, in [4, 500]
+    actuator_nonlinearity=True,    # backlash and saturation
     disturbances=True,             # the scenario's d(t)
     uncertainties=True,            # the scenario's f(state)
-    reward_weights=None,           # RewardWeights or dict(alpha1=, alpha2=, vibration=, trigger=)
+    reward_weights=None,           # reward weights alpha1, alpha2, vibration, trigger
     shared_reward=False,           # every agent gets the team mean
-    terminate_on_violation=True,   # end on a broken output constraint (8)
-    init_angle=0.0,                # [rad] random initial angles in +-init_angle
-    init_deflection=0.0,           # [m] random initial tip deflection in +-init_deflection
-    param_spread=0.0,              # [%] random parameter spread, 0 <= spread < 100
-    randomize_disturbance_phase=False,
-    observation_mode="boundary",   # or "profile" (also y at the grid nodes)
-    render_mode=None,              # "rgb_array" or "human"
+    terminate_on_violation=True,   # end an episode when an output constraint (8) breaks
+    init_angle=0.0,                # random initial hub angles in +-init_angle [rad]
+    init_deflection=0.0,           # random initial tip deflection in +-init_deflection [m]
+    param_spread=0.0,              # random beam-parameter spread [%], in [0, 100)
+    randomize_disturbance_phase=False, # random disturbance phases
+    observation_mode="boundary",   # observation layout: "boundary" or "profile"
+    render_mode=None,              # how render() draws: "rgb_array" or "human"
 )
 ```
 

@@ -22,8 +22,11 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from baselines import evaluate  # noqa: E402
-from baselines.evaluate import chunks, main  # noqa: E402
+from baselines import (
+    eval_config,  # noqa: E402
+    )
+from baselines.eval_config import chunks  # noqa: E402
+from baselines.evaluate import main  # noqa: E402
 from baselines.metrics import episode_metrics, max_deflection_after, summarize  # noqa: E402
 from baselines.policies import (  # noqa: E402
     BUILTIN_POLICIES,
@@ -213,14 +216,14 @@ def test_sampling_native_and_common(capsys):
 
 
 def test_sampling_defaults_to_native_and_table1_runs_at_the_reference_rate(capsys):
-    cfg = evaluate.configure(["-p", "etc-39-practical", "-p", "random", "--horizon", "0.05"])
-    assert cfg.sampling == "native" and cfg.batch == evaluate.DEFAULT_BATCH
+    cfg = eval_config.configure(["-p", "etc-39-practical", "-p", "random", "--horizon", "0.05"])
+    assert cfg.sampling == "native" and cfg.batch == eval_config.DEFAULT_BATCH
     assert [s["frame_skip"] for s in cfg.policy_sampling] == [1, 1]
-    cfg = evaluate.configure(["-p", "etc-39-practical", "--frame-skip", "2", "--table1"])
-    tasks, src = evaluate._plan(cfg)
+    cfg = eval_config.configure(["-p", "etc-39-practical", "--frame-skip", "2", "--table1"])
+    tasks, src = eval_config.plan(cfg)
     assert cfg.table1_env_kwargs["frame_skip"] == 2  # common: Table 1 at the common rate
     assert src[("practical", "etc-39")] == ("policy", 0, 0)  # the practical episode reused
-    cfg = evaluate.configure(["-p", "etc-39-practical", "--sampling", "native", "--table1"])
+    cfg = eval_config.configure(["-p", "etc-39-practical", "--sampling", "native", "--table1"])
     assert "frame_skip" not in cfg.table1_env_kwargs and cfg.table1_scenario["sample_time"] == 0.001
 
 
@@ -304,9 +307,9 @@ def test_a_models_frame_skip_is_its_own_sampling_under_native():
         "sb3:m.zip", "sb3", "sb3-m", "d", model_env_kwargs={"max_cycles": 20, "frame_skip": 10}
     )
     assert native_frame_skip(sp) == 10
-    kw, _ = evaluate._merge_env_kwargs({}, [sp], "native")
+    kw, _ = eval_config._merge_env_kwargs({}, [sp], "native")
     assert "frame_skip" not in kw and "max_cycles" not in kw and kw["horizon"] == pytest.approx(0.2)
-    kw, _ = evaluate._merge_env_kwargs({}, [sp], "common")
+    kw, _ = eval_config._merge_env_kwargs({}, [sp], "common")
     assert kw["frame_skip"] == 10 and kw["max_cycles"] == 20
     assert native_frame_skip(PolicySpec("sb3:x", "sb3", "x", "d")) is None  # no config.json
     assert native_frame_skip(parse_policy("random")) is None

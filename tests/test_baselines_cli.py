@@ -16,7 +16,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from baselines import evaluate  # noqa: E402
+from baselines import eval_config  # noqa: E402
 from baselines.evaluate import main  # noqa: E402
 from baselines.figures import FIGURE_KINDS  # noqa: E402
 from baselines.policies import BUILTIN_POLICIES  # noqa: E402
@@ -515,8 +515,8 @@ def test_table1_inside_a_run_reuses_the_policy_episode(capsys):
     )
     assert code == 0, err
     assert "## Table 1" in out and "| [43] (`etc-43`) | 143 | 271 |" in out
-    cfg = evaluate.configure(["--policy", "paper-etc", "--horizon", "0.3", "--table1"])
-    tasks, src = evaluate._plan(cfg)
+    cfg = eval_config.configure(["--policy", "paper-etc", "--horizon", "0.3", "--table1"])
+    tasks, src = eval_config.plan(cfg)
     assert src[("faithful", "paper")] == ("policy", 0, 0)  # reused, not run twice
     assert len(tasks) == 1 + 5
 

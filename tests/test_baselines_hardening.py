@@ -28,8 +28,12 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from baselines import evaluate  # noqa: E402
-from baselines.evaluate import MAX_EPISODES, AtomicOutputDir, main  # noqa: E402
+from baselines import (  # noqa: E402
+    runner,
+    tasks,
+)
+from baselines.evaluate import AtomicOutputDir, main  # noqa: E402
+from baselines.settings import MAX_EPISODES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--horizon", "0.05", "--quiet", "--no-figures"]
@@ -115,8 +119,8 @@ def no_episodes(monkeypatch):
     def refuse(*a, **k):
         raise AssertionError("an episode ran although an argument was bad")
 
-    monkeypatch.setattr(evaluate, "run_tasks", refuse)
-    monkeypatch.setattr(evaluate, "run_task", refuse)
+    monkeypatch.setattr(runner, "run_tasks", refuse)
+    monkeypatch.setattr(tasks, "run_task", refuse)
 
 
 # ------------------------------------------------- item 1: SIGTERM and SIGHUP

@@ -24,6 +24,7 @@ import torch  # noqa: E402
 import flexmas_env  # noqa: E402
 from flexmas_env.modes import MODES, make_mode_env  # noqa: E402
 from flexmas_env.reference import PaperETCController  # noqa: E402
+from training import builders as builders_mod  # noqa: E402
 from training import train as train_mod  # noqa: E402
 from training.config import ConfigError, resolve  # noqa: E402
 from training.evaluation import read_csv  # noqa: E402
@@ -312,12 +313,13 @@ def hold():
 
 import training.config as config
 import training.train as t
+import training.builders as builders
 if phase == "checks":
     resolve = config.resolve
     config.resolve = lambda *a, **k: (hold(), resolve(*a, **k))[1]
 elif phase == "build":
-    build = t.build_model
-    t.build_model = lambda *a, **k: (hold(), build(*a, **k))[1]
+    build = builders.build_model
+    builders.build_model = lambda *a, **k: (hold(), build(*a, **k))[1]
 elif phase in ("train", "ignored"):
     import training.callbacks as c
     step = c.StopOnSignal._on_step
@@ -591,7 +593,7 @@ def test_unwritable_out_exits_2_before_training(tmp_path, capsys, monkeypatch):
     def no_training(*a, **k):
         raise AssertionError("training started")
 
-    monkeypatch.setattr(train_mod, "make_training_env", no_training)
+    monkeypatch.setattr(builders_mod, "make_training_env", no_training)
     argv = args_for(tiny_config(tmp_path), blocker / "run")
     assert main(argv) == 2
     assert "not writable" in one_line_error(capsys)

@@ -7,8 +7,7 @@ A configuration is a plain dict (JSON- and TOML-ready) with these keys;
 key                    meaning
 =====================  ====================================================================
 ``algo``               ``"ppo"`` or ``"sac"``
-``mode``               ``"full"``, ``"trigger"``, ``"residual"``, ``"safe-trigger"``,
-                       ``"threshold"`` (:data:`flexmas_env.modes.MODES`)
+``mode``               one of :data:`flexmas_env.modes.MODES`
 ``seed``               training seed: torch, NumPy, the action space and the envs (copy
                        ``k`` of the batch starts from ``seed + k``); >= 0
 ``total_timesteps``    the budget in agent-steps (SB3's count: one per slot per step)
@@ -20,7 +19,7 @@ key                    meaning
                        ``decision_interval``, ``start_time_max``: staggered starts in
                        training; evaluations always start at ``t = 0``)
 ``algo_kwargs``        keyword arguments of SB3's ``PPO`` / ``SAC`` over the defaults
-                       (PPO: :data:`training.train.PPO_DEFAULTS`), each checked against
+                       (PPO: :data:`PPO_DEFAULTS`), each checked against
                        :data:`ALGO_OPTIONS` (its type and range, e.g. ``gamma`` in
                        (0, 1], ``n_epochs`` an integer >= 1); ``learning_rate`` and
                        PPO's ``clip_range`` may be a schedule (:func:`make_schedule`)
@@ -39,7 +38,7 @@ key                    meaning
                        training horizon)
 ``final_eval``         the evaluation after training (``evaluation.json``): ``seeds``
                        (empty: none), ``env_kwargs`` over the training ones (default
-                       ``terminate_on_violation = false``, as ``flexmas-eval``),
+                       ``flexmas-eval``'s :data:`baselines.settings.EVAL_DEFAULTS`),
                        ``batch`` (copies per batched rollout)
 ``output``             ``tensorboard``, ``progress_bar`` (bool), ``verbose`` (0, 1, 2)
 =====================  ====================================================================
@@ -54,6 +53,7 @@ it); :func:`load_toml` reads a file with :mod:`tomllib` (``tomli`` on Python 3.1
 from __future__ import annotations
 
 import copy
+import inspect
 import math
 import re
 import sys
@@ -61,11 +61,16 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from flexmas_env.modes import MODES
+from baselines.settings import EVAL_DEFAULTS, MAX_EPISODES
+from flexmas_env.config import make_config
+from flexmas_env.modes import MODES, make_mode_env
 
 __all__ = [
     "ALGOS",
     "MODES",
+    "DEFAULT_N_ENVS",
+    "PPO_DEFAULTS",
+    "default_algo_kwargs",
     "DEFAULTS",
     "ConfigError",
     "load_toml",
@@ -81,6 +86,10 @@ __all__ = [
 ]
 
 ALGOS: tuple[str, ...] = ("ppo", "sac")
+#: Network copies of the vector env by default (``DEFAULT_N_ENVS * N`` slots).
+DEFAULT_N_ENVS = 64
+#: PPO's training defaults (SB3's default network); ``batch_size`` is capped at the rollout.
+PPO_DEFAULTS: dict[str, Any] = {"n_steps": 64, "batch_size": 4096, "n_epochs": 4}
 #: Modes whose policy outputs transmit flags (``policy_init.flag_bias`` applies).
 FLAG_MODES: tuple[str, ...] = ("full", "trigger", "safe-trigger")
 #: The initial bias of the flag outputs' means: ``-2``, "rarely transmit".
@@ -93,7 +102,7 @@ DEFAULTS: dict[str, Any] = {
     "mode": "full",
     "seed": 0,
     "total_timesteps": 100_000,
-    "num_envs": 64,
+    "num_envs": DEFAULT_N_ENVS,
     "env_kwargs": {},
     "mode_options": {},
     "algo_kwargs": {},
@@ -104,7 +113,7 @@ DEFAULTS: dict[str, Any] = {
     "eval": {"every": 0, "seeds": [2000, 2001, 2002, 2003], "horizon": None},
     "final_eval": {
         "seeds": list(range(1000, 1010)),
-        "env_kwargs": {"terminate_on_violation": False},
+        "env_kwargs": dict(EVAL_DEFAULTS),
         "batch": 5,
     },
     "output": {"tensorboard": True, "progress_bar": False, "verbose": 1},
@@ -203,9 +212,9 @@ def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-#: The most seeds a seed list or range may hold (as ``flexmas-eval --max-episodes``'s
+#: The most seeds a seed list or range may hold (``flexmas-eval --max-episodes``'s
 #: default): a range is counted and its bounds checked before it is listed.
-MAX_SEEDS = 10_000
+MAX_SEEDS = MAX_EPISODES
 
 
 def parse_seeds(value: Any, where: str) -> list[int]:
@@ -567,8 +576,6 @@ def _callee_message(exc: BaseException) -> str:
 
 
 def _check_env(env_kwargs: dict[str, Any], where: str) -> None:
-    from flexmas_env.config import make_config
-
     if "render_mode" in env_kwargs and env_kwargs["render_mode"] is not None:
         raise ConfigError(f"{where}.render_mode: training renders nothing; leave it out")
     if "scenario" in env_kwargs:
@@ -581,8 +588,6 @@ def _check_env(env_kwargs: dict[str, Any], where: str) -> None:
     except TypeError as exc:
         unknown = re.search(r"unexpected keyword argument '([^']+)'", str(exc))
         if unknown:
-            import inspect
-
             params = inspect.signature(make_config).parameters.values()
             allowed = sorted(
                 p.name for p in params if p.kind is p.KEYWORD_ONLY or p.default is not p.empty
@@ -596,8 +601,6 @@ def _check_env(env_kwargs: dict[str, Any], where: str) -> None:
 
 
 def _check_mode(mode: str, mode_options: dict[str, Any], env_kwargs: dict[str, Any]) -> None:
-    from flexmas_env.modes import make_mode_env
-
     try:
         env = make_mode_env(mode, 1, "same_step", mode_options, **env_kwargs)
     except (TypeError, ValueError) as exc:
@@ -690,8 +693,6 @@ def resolve(cfg: Mapping[str, Any], check_env: bool = True) -> dict[str, Any]:
     else:
         n_agents = 6
     if out["algo"] == "ppo":
-        from training.train import default_algo_kwargs
-
         out["algo_kwargs"] = default_algo_kwargs(
             "ppo", out["num_envs"] * n_agents, out["algo_kwargs"]
         )
@@ -721,6 +722,19 @@ def _policy_init(mode: str, table: dict[str, Any]) -> dict[str, Any]:
 
 
 def _n_agents(env_kwargs: Mapping[str, Any]) -> int:
-    from flexmas_env.config import make_config
-
     return int(make_config(**env_kwargs).scenario.graph.n_agents)
+
+
+def default_algo_kwargs(algo: str, num_slots: int, algo_kwargs: dict[str, Any] | None = None):
+    """The keyword arguments of the SB3 algorithm: the defaults, then ``algo_kwargs``.
+
+    For PPO, :data:`PPO_DEFAULTS` with ``batch_size`` capped at the rollout size
+    ``n_steps * num_slots`` (when ``batch_size`` is not given).
+    """
+    given = dict(algo_kwargs or {})
+    if algo != "ppo":
+        return given
+    kw = {**PPO_DEFAULTS, **given}
+    if "batch_size" not in given:
+        kw["batch_size"] = min(PPO_DEFAULTS["batch_size"], int(kw["n_steps"]) * num_slots)
+    return kw

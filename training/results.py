@@ -164,9 +164,7 @@ def _fmt(v: Any, spec: str = ".4g") -> str:
     return str(v)
 
 
-def table(
-    doc: dict[str, Any], sampled: dict[str, Any] | None = None
-) -> tuple[str, dict[str, Any]]:
+def table(doc: dict[str, Any], sampled: dict[str, Any] | None = None) -> tuple[str, dict[str, Any]]:
     """The markdown tables (the results, events per agent and input) and the goal check.
 
     Learned rows are the deterministic policy (the distribution's mean); with

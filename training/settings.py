@@ -1,0 +1,4 @@
+"""What the modules of ``flexmas-train`` share."""
+
+#: The command's name (in its messages).
+PROG = "flexmas-train"
