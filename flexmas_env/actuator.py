@@ -24,6 +24,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from flexmas_env import kernels as _kernels
 from flexmas_env.parameters import ActuatorParams
 
 __all__ = ["backlash", "saturate", "Actuator"]
@@ -212,23 +213,16 @@ class Actuator:
         self.n_agents = int(target[0])
         self.shape: tuple[int, int, int] = (self.batch_size, self.n_agents, 2)
         self._tau = np.zeros(self.shape)
-        # stacked backlash bounds: buf[0] = p*(v - Br), buf[1] = p*(v - Bl)
-        self._BrBl = np.stack([self.Br, self.Bl])[:, np.newaxis]  # (2, 1, N, 2)
-        self._buf = np.empty((2, *self.shape))
-        self._lo = self._buf[0]
-        self._hi = self._buf[1]
-
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        del state["_lo"], state["_hi"]  # views of _buf do not survive pickling: rebuilt
-        return state
+        #: ``p, Br, Bl, uL, uR`` stacked, ``(5, N, 2)`` (the compiled step's operand).
+        self.stacked = np.ascontiguousarray(
+            np.stack([self.p, self.Br, self.Bl, self.uL, self.uR])
+        )
+        self.stacked.flags.writeable = False
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(
             {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in state.items()}
         )
-        self._lo = self._buf[0]
-        self._hi = self._buf[1]
 
     @classmethod
     def from_params(
@@ -326,19 +320,7 @@ class Actuator:
             v = self._coerce(v)
         if out is None:
             out = np.empty(self.shape)
-        tau = self._tau
-        if not self.nonlinear:
-            np.copyto(tau, v)
-            np.copyto(out, v)
-            return out
-        # lo = p*(v - Br), hi = p*(v - Bl) in one stacked buffer: two ufunc calls
-        buf = self._buf
-        np.subtract(v, self._BrBl, out=buf)
-        np.multiply(self.p, buf, out=buf)
-        np.maximum(tau, self._lo, out=tau)
-        np.minimum(tau, self._hi, out=tau)
-        np.maximum(tau, self.uL, out=out)
-        np.minimum(out, self.uR, out=out)
+        _kernels.actuate(v, self._tau, self.stacked, self.nonlinear, out)
         return out
 
     def _coerce(self, v: object) -> np.ndarray:

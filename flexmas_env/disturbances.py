@@ -23,6 +23,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from flexmas_env import kernels as _kernels
 from flexmas_env.beam import SIGNAL_NAMES
 
 __all__ = [
@@ -182,20 +183,20 @@ class PaperUncertainty:
     def nonlinear(self, signals: np.ndarray, t: float) -> np.ndarray:
         return self._nonlinear(signals, self._coef)
 
-    def nonlinear_nb(self, signals_nb: np.ndarray) -> np.ndarray:
-        """:meth:`nonlinear` in the internal layout: ``(N, B, n_signals) -> (N, B, 2)``."""
-        return self._nonlinear(signals_nb, self._coef[:, None, :])
+    @property
+    def kernel_coef(self) -> np.ndarray:
+        """``(N, 2)`` coefficients ``[0.2, 0.1 i]`` of :func:`flexmas_env.kernels.paper_nonlinear`
+        (the simulator evaluates the nonlinear part inside its step's pass)."""
+        return self._coef
 
     @staticmethod
     def _nonlinear(signals: np.ndarray, coef: np.ndarray) -> np.ndarray:
-        out = np.empty(signals.shape[:-1] + (2,))
-        f1, f2 = out[..., 0], out[..., 1]
-        np.sin(signals[..., _SIG["x_tip"]], out=f1)
-        f1 *= signals[..., _SIG["xd_tip"]]
-        np.multiply(signals[..., _SIG["theta"]], signals[..., _SIG["thetad"]], out=f2)
-        np.sin(f2, out=f2)
-        out *= coef
-        return out
+        sig = np.asarray(signals, dtype=np.float64)
+        flat = np.ascontiguousarray(sig.reshape(-1, sig.shape[-2], sig.shape[-1]))
+        out = np.empty(flat.shape[:-1] + (2,))
+        idx = np.array([_SIG[k] for k in ("x_tip", "xd_tip", "theta", "thetad")])
+        _kernels.paper_nonlinear_rows(flat, np.ascontiguousarray(coef, float), idx, out)
+        return out.reshape(sig.shape[:-1] + (2,))
 
 
 @dataclass(frozen=True)

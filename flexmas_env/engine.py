@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from flexmas_env import kernels as _k
 from flexmas_env import observations as _obs
 from flexmas_env.actuator import Actuator
 from flexmas_env.config import SPREAD_FIELDS, EnvConfig
@@ -47,7 +48,6 @@ from flexmas_env.reward import (
     cost_bounds,
     step_penalty,
     terminal_penalty,
-    weighted_reward,
 )
 from flexmas_env.simulator import NetworkSimulator, fresh_arrays
 
@@ -89,8 +89,6 @@ _SIG = {name: k for k, name in enumerate(_obs.SIGNAL_NAMES)}
 _THETA, _THETAD, _YTIP, _YDTIP, _XTIP = (
     _SIG[k] for k in ("theta", "thetad", "y_tip", "yd_tip", "x_tip")
 )
-#: Up to this many agents a single copy's observation is one dense affine map.
-_DENSE_MAP_MAX_AGENTS = 16
 
 
 @dataclass(frozen=True)
@@ -205,6 +203,7 @@ class NetworkEngine:
         self.layout: ObservationLayout = layout
         self.n_obs = layout.n_obs
         self._scale = layout.scale
+        self._inv_scale = 1.0 / layout.scale
         self._low, self._high = layout.low, layout.high
         self.consts = consts = ProtocolConstants.from_scenario(sc)
         self._Hbar = np.ascontiguousarray(consts.Hbar)
@@ -243,21 +242,28 @@ class NetworkEngine:
         )
         self.step_penalty = step_penalty(self.cost_bounds, c.reward_weights)
 
-        # energy levels below which no node's y or yd can leave its bound (see _copies_ok);
+        # energy levels below which no node's y or yd can leave its bound (see kernels.score);
         # with a parameter spread the smallest stiffness and density factors are 1 - spread
         shrink = 1.0 - c.param_spread / 100.0
         lam = np.array([np.linalg.eigvalsh(m.K[1:, 1:])[0] for m in sim.models])
         kv_min = sim._kv_diag[:, 0, 1:].min(axis=1)
         self._pot_limit = (0.5 * shrink * lam * zlim[1] ** 2)[:, None]  # (N, 1)
         self._kin_limit = (0.5 * shrink * kv_min * zlim[nq + 1] ** 2)[:, None]
-        self._energy_parts: tuple[np.ndarray, np.ndarray] | None = None
 
-        self._dense = B == 1 and N <= _DENSE_MAP_MAX_AGENTS
-        self._omap = _obs.ObservationMap(consts) if self._dense else None
-        self._ab = np.empty((N, B, 4))
-        self._bb = np.empty((N, B, 4))
-        self._hb = np.empty((N, B, 4))
+        # operands of the compiled passes (flexmas_env.kernels)
+        self._sig_idx = np.array([_THETA, _THETAD, _YTIP, _YDTIP, _obs.N_SIG])
+        self._length = np.ascontiguousarray(consts.l, dtype=np.float64)
+        self._ref_nb = np.ascontiguousarray(consts.references, dtype=np.float64)
+        self._ref_tip_n = np.ascontiguousarray(self._ref[:, 1])
+        self._ref_theta_n = np.ascontiguousarray(self._ref[:, 0])
+        self._weights = np.ascontiguousarray(c.reward_weights.as_array(), dtype=np.float64)
+        self._h_hi_n = np.ascontiguousarray(np.broadcast_to(self.h_hi, (N, 2)))
+        self._h_lo_n = np.ascontiguousarray(np.broadcast_to(self.h_lo, (N, 2)))
+        self._pot_limit_n = np.ascontiguousarray(self._pot_limit[:, 0])
+        self._kin_limit_n = np.ascontiguousarray(self._kin_limit[:, 0])
         self._rate = np.empty((N, B, 3))
+        self._pot = np.zeros((N, B))
+        self._kin = np.zeros((N, B))
 
         # ------------------------------------------------------------ episode state
         self.held = np.zeros((B, N, 2))
@@ -364,10 +370,8 @@ class NetworkEngine:
             self._final.pop(int(b), None)
         self.started = True
 
-        self._rates(self._prev_rate)
-        raw = self._observe()
-        obs32 = self._scaled(raw)
-        ok = self._copies_ok(obs32)
+        self._prev_rate[...] = self._rates()
+        obs32, raw, ok = self._copies_ok()
         if not ok[sel].all():
             b = int(rows[~ok[sel]][0])
             raise ValueError(
@@ -470,49 +474,44 @@ class NetworkEngine:
                 f"flexmas_v0: actions must be a real array of shape ({B}, {N}, 4), got "
                 f"{A.dtype} {A.shape}"
             )
-        # before the clip, which would hide inf; the sum is the fast check (it may overflow)
-        if A.dtype.kind == "f" and not np.isfinite(A.sum()) and not np.isfinite(A).all():
-            bad = np.argwhere(~np.isfinite(A).all(axis=2))[0]
-            raise ValueError(
-                f"flexmas_v0: copy {bad[0]}, {self.agents[bad[1]]}: action must be finite (NaN "
-                f"and inf are refused; finite values are clipped to [-1, 1]), got "
-                f"{np.asarray(actions)[bad[0], bad[1]].tolist()}"
-            )
-        A = np.minimum(A, 1.0, dtype=np.float64)  # ufuncs: np.clip's wrapper costs more
-        np.maximum(A, -1.0, out=A)
         sim = self.sim
-        trig = A[..., 2:] > 0.0
-        np.copyto(self.held, A[..., :2] * self.action_scale, where=trig)
-        np.copyto(self.last_trigger, sim.times[:, None, None], where=trig)
-        self.counts += trig
+        if A.dtype.kind == "f" and A.dtype != np.float64:
+            A = A.astype(np.float64)  # one compiled signature for float actions
+        trig = np.empty((B, N, 2), dtype=bool)
+        ntrig = np.empty((B, N))
+        bad = _k.take_actions(
+            A, self.action_scale, sim.times, self.held, self.last_trigger, self.counts, trig,
+            ntrig,
+        )
+        if bad >= 0:  # NaN or inf: refused before anything changed
+            b, i = divmod(bad, N)
+            raise ValueError(
+                f"flexmas_v0: copy {b}, {self.agents[i]}: action must be finite (NaN "
+                f"and inf are refused; finite values are clipped to [-1, 1]), got "
+                f"{np.asarray(actions)[b, i].tolist()}"
+            )
         self.last_triggered = trig
 
         with np.errstate(over="ignore", invalid="ignore"):
-            acc = self._prev_rate.copy()  # (N, B, 3)
-            rate = self._rate
+            acc = self._prev_rate.copy()  # (N, B, 3): the trapezoid sums
             fs = self.frame_skip
             for k in range(fs):
                 u = sim.step(self.held)
-                self._rates(rate)
-                acc += rate
-                if k < fs - 1:
-                    acc += rate
-            self._prev_rate[...] = rate
-            acc *= 0.5 * self.dt
+                self._rates(acc, twice=k < fs - 1)
+            self._prev_rate[...] = self._rate
             self.cycles += 1
 
-            raw = self._observe()
-            obs32 = self._scaled(raw)
-            beta = raw[..., _obs.SL_BETA]
-            margin, viol = self.margins(beta)
+            obs32, _, alpha, beta, ok = self._observe_all()
             costs = np.empty((B, N, 4))
-            costs[..., :3] = acc.transpose(1, 0, 2)
-            np.fmin(costs[..., :3], self.cost_bounds, out=costs[..., :3])  # NaN -> the bound
-            ntrig = trig.sum(axis=2)
-            costs[..., 3] = ntrig
-            rewards = weighted_reward(costs, -self._neg_w)
-
-            ok = self._copies_ok(obs32)
+            rewards = np.empty((B, N))
+            margin = np.empty((B, N, 2))
+            viol = np.empty((B, N, 2), dtype=bool)
+            _k.score(
+                acc, 0.5 * self.dt, self.cost_bounds, ntrig, self._weights, beta,
+                self._h_hi_n, self._h_lo_n, self._pot, self._kin, self._pot_limit_n,
+                self._kin_limit_n, sim._buf, sim.n_state, self._inv_zlim, costs, rewards,
+                margin, viol, ok,
+            )
             reason = np.zeros(B, dtype=np.int64)
             culprits = np.zeros((B, N), dtype=bool)
             abnormal = np.zeros(B, dtype=bool)
@@ -522,15 +521,14 @@ class NetworkEngine:
                 if self.config.shared_reward:
                     rewards[...] = rewards.mean(axis=1, keepdims=True)
             else:
-                terminated, abnormal, culprits = self._endings(
-                    ok, reason, rewards, raw, obs32, viol
-                )
+                terminated, abnormal, culprits = self._endings(ok, reason, rewards, obs32, viol)
+        ntrig = ntrig.astype(np.int64)
         truncated = self.cycles >= self._max_cycles
         infos = {
             "u": u,
             "command": self.held.copy(),
             "triggered": trig,
-            "alpha": raw[..., _obs.SL_ALPHA],  # raw is this step's own array: no copy
+            "alpha": alpha,
             "beta": beta,
             "margin": margin,
             "violation": viol,
@@ -549,7 +547,6 @@ class NetworkEngine:
         ok: np.ndarray,
         reason: np.ndarray,
         rewards: np.ndarray,
-        raw: np.ndarray,
         obs32: np.ndarray,
         viol: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -558,6 +555,7 @@ class NetworkEngine:
         Returns ``terminated``, ``abnormal`` (B,) and the culprit agents ``(B, N)``.
         """
         sim = self.sim
+        raw = self._observe()  # the rare path: the raw observations of every copy
         B, N = reason.shape[0], self.n_agents
         if not ok.all():
             reason[~ok] = np.where(sim.is_finite()[~ok], REASON_OUT_OF_BOUNDS, REASON_NON_FINITE)
@@ -588,101 +586,76 @@ class NetworkEngine:
     # ================================================================== helpers
     def margins(self, beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Constraint margins ``min(h_hi - beta, beta + h_lo)`` and violations (margin <= 0)."""
-        margin = np.minimum(self.h_hi - beta, beta + self.h_lo)
-        return margin, margin <= 0.0
+        beta = np.ascontiguousarray(beta, dtype=np.float64)
+        lead = beta.shape[:-2]
+        flat = beta.reshape(-1, *beta.shape[-2:])
+        margin = np.empty(flat.shape)
+        viol = np.empty(flat.shape, dtype=bool)
+        _k.margins(flat, self._h_hi_n, self._h_lo_n, margin, viol)
+        return margin.reshape(*lead, *margin.shape[1:]), viol.reshape(*lead, *viol.shape[1:])
 
-    def _rates(self, out: np.ndarray) -> np.ndarray:
-        """Cost rates ``[alpha1^2, alpha2^2, E_vib]``, ``(N, B, 3)``, of the current state.
+    def _rates(self, acc: np.ndarray | None = None, twice: bool = False) -> np.ndarray:
+        """Cost rates ``[alpha1^2, alpha2^2, E_vib]`` of the current state into ``_rate``
+        ``(N, B, 3)``, added to the trapezoid sums ``acc`` (once, or twice if ``twice``).
 
         ``alpha1 = x(l) - a l theta_d`` and ``alpha2 = theta - a theta_d`` (6), from the
-        boundary signals the step already computed.
+        boundary signals the step already computed; the energy's parts go to ``_pot``
+        and ``_kin`` (they bound the state cheaply, see :func:`flexmas_env.kernels.score`).
         """
         sim = self.sim
-        sig = sim._buf[..., sim.n_state + 2 :]  # signals_nb without the read-only view
-        np.subtract(sig[..., _XTIP], self._ref_tip, out=out[..., 0])
-        np.subtract(sig[..., _THETA], self._ref_theta, out=out[..., 1])
-        np.square(out[..., :2], out=out[..., :2])
-        if self.num_envs == 1:
-            sim.vibration_energy_nb(out=out[..., 2])
-        else:  # the parts also bound the state cheaply (see _copies_ok)
-            self._energy_parts = pot, kin = sim.vibration_energy_parts_nb()
-            np.add(pot, kin, out=out[..., 2])
-        return out
+        if acc is None:
+            acc = np.zeros_like(self._rate)
+        _k.cost_rates(
+            sim._buf, sim.n_state // 2, sim.n_state + 2, _XTIP, _THETA, self._ref_tip_n,
+            self._ref_theta_n, *sim.vibration_operands(), acc, twice, self._rate, self._pot,
+            self._kin,
+        )
+        return self._rate
 
-    def _since(self) -> np.ndarray:
-        return self.sim.times[:, None, None] - self.last_trigger
+    def _observe_all(
+        self, want_raw: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Observations of every copy in one pass (:func:`flexmas_env.kernels.observe`).
 
-    def _observe(self) -> np.ndarray:
-        """Raw observations of every copy, a fresh float64 ``(B, N, D)`` array (may be a view)."""
+        Returns ``obs32`` float32 ``(B, N, D)``, ``raw`` float64 ``(B, N, D)`` (``(0, N,
+        D)`` unless ``want_raw``), ``alpha`` and ``beta`` ``(B, N, 2)`` and ``inside``
+        ``(B,)`` (every entry finite and ``|obs| <= OBS_LIMIT``).
+        """
         sim = self.sim
         B, N, D = self.num_envs, self.n_agents, self.n_obs
-        nb = _obs.N_BOUNDARY
-        if self._dense:
-            omap = self._omap
-            raw = np.empty((1, N, D))
-            omap.signals[...] = sim.signals[0]
-            omap.held[...] = self.held[0]
-            t = int(sim._k[0]) * sim.dt
-            np.subtract(t, self.last_trigger[0], out=omap.since)
-            omap.set_time(t)
-            if self.layout.n_profile:
-                raw[0, :, :nb] = omap()
-                raw[0, :, nb:] = sim.z[0][:, 1 : self.config.n_segments + 1]
-            else:
-                omap(out=raw[0])
-            return raw
-        # (N, B, .) layout: the protocol terms are one (N, N) x (N, 4 B) product each
-        raw_nb = np.empty((N, B, D))
-        sig = sim.signals_nb
-        raw_nb[..., _obs.SL_SIGNALS] = sig
-        ab = self._ab
-        np.subtract(sig[..., _THETA], self._ref_theta, out=ab[..., 1])
-        np.multiply(self._l, ab[..., 1], out=ab[..., 0])
-        ab[..., 0] += sig[..., _YTIP]
-        np.multiply(self._l, sig[..., _THETAD], out=ab[..., 2])
-        ab[..., 2] += sig[..., _YDTIP]
-        ab[..., 3] = sig[..., _THETAD]
-        np.matmul(self._Hbar, ab.reshape(N, 4 * B), out=self._bb.reshape(N, 4 * B))
-        np.matmul(self._Hbar, self._bb.reshape(N, 4 * B), out=self._hb.reshape(N, 4 * B))
-        raw_nb[..., _obs.SL_ALPHA.start : _obs.SL_ALPHAD.stop] = ab
-        raw_nb[..., _obs.SL_BETA.start : _obs.SL_BETAD.stop] = self._bb
-        raw_nb[..., _obs.SL_HBETA] = self._hb[..., :2]
-        raw_nb[..., _obs.SL_REF] = self._ref[:, None, :]
-        raw_nb[..., _obs.SL_CMD] = self.held.transpose(1, 0, 2)
-        raw_nb[..., _obs.SL_SINCE] = self._since().transpose(1, 0, 2)
-        raw_nb[..., _obs.I_TIME] = sim.times
-        if self.layout.n_profile:
-            raw_nb[..., nb:] = sim.z_nb[..., 1 : self.config.n_segments + 1]
-        return raw_nb.transpose(1, 0, 2)
+        obs = np.empty((B, N, D), dtype=np.float32)
+        raw = np.empty((B if want_raw else 0, N, D))
+        alpha = np.empty((B, N, 2))
+        beta = np.empty((B, N, 2))
+        inside = np.empty(B, dtype=bool)
+        _k.observe(
+            sim._buf, sim.n_state // 2, sim.n_state + 2, self._sig_idx, self._length,
+            self._ref_nb, self._Hbar, self.held, self.last_trigger, sim.times,
+            self.layout.n_profile, self._inv_scale, OBS_LIMIT, obs, raw, alpha, beta, inside,
+        )
+        return obs, raw, alpha, beta, inside
+
+    def _copies_ok(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The observations ``obs32``, ``raw`` and, per copy, whether every observation
+        and state entry is finite and inside its bounds ``(B,)`` (after :meth:`_rates`:
+        the state check uses the energy's parts, see :func:`flexmas_env.kernels.score`).
+        """
+        sim = self.sim
+        obs32, raw, _, _, ok = self._observe_all(want_raw=True)
+        _k.states_inside(
+            sim._buf, sim.n_state, self._inv_zlim, self._pot, self._kin, self._pot_limit_n,
+            self._kin_limit_n, ok,
+        )
+        return obs32, raw, ok
+
+    def _observe(self) -> np.ndarray:
+        """Raw observations of every copy, a fresh float64 ``(B, N, D)`` array."""
+        return self._observe_all(want_raw=True)[1]
 
     def _scaled(self, raw: np.ndarray) -> np.ndarray:
         out = np.empty(raw.shape, dtype=np.float32)
         np.divide(raw, self._scale, out=out, casting="same_kind")
         return out
-
-    def _copies_ok(self, obs32: np.ndarray) -> np.ndarray:
-        """Per copy: every observation and state entry finite and inside its bounds, ``(B,)``.
-
-        The commands lie in [-1, 1] and the times are >= 0 by construction, so
-        ``|obs| <= OBS_LIMIT`` is the whole observation check (NaN fails it too).
-        """
-        if self.num_envs == 1:  # the single env's hot path: two plain reductions
-            ok = bool(np.abs(obs32).max() <= OBS_LIMIT) and bool(
-                (np.abs(self.sim._buf[..., : self.sim.n_state]) * self._inv_zlim).max() <= 1.0
-            )
-            return np.array([ok])
-        flat = obs32.reshape(obs32.shape[0], -1)
-        ok = (flat.max(axis=1) <= OBS_LIMIT) & (flat.min(axis=1) >= -OBS_LIMIT)
-        # theta and thetad are observed; the nodes' y and yd are bounded by the energies:
-        # 1/2 q'Kq >= 1/2 lambda_min(K) |y|^2 and 1/2 sum kv yd^2 >= 1/2 min(kv) |yd|^2, so
-        # only copies whose energies exceed those bounds need the exact check (NaN fails)
-        pot, kin = self._energy_parts
-        sure = ((pot <= self._pot_limit) & (kin <= self._kin_limit)).all(axis=0)
-        if not sure.all():
-            rows = np.flatnonzero(~sure)
-            z = self.sim._buf[:, rows, : self.sim.n_state]
-            ok[rows] &= (np.abs(z) * self._inv_zlim).max(axis=(0, 2)) <= 1.0
-        return ok
 
     def _culprits(
         self, reason: np.ndarray, raw: np.ndarray, obs32: np.ndarray, viol: np.ndarray

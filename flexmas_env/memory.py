@@ -136,7 +136,7 @@ def estimate_memory(
     parts: list[tuple[str, float, str]] = []
 
     # ------------------------------------------------------------------ the engine
-    per_copy = N * (3 * R * _F8 + 2 * D * (_F4 + _F8) + _INFO_ENTRIES * _F8)
+    per_copy = N * (3 * R * _F8 + D * (2 * _F4 + _F8) + _INFO_ENTRIES * _F8)
     if c.param_spread > 0.0:  # each copy its own step matrix (and its build's temporaries)
         per_copy += 2.5 * N * (S + 2) * R * _F8
     per_copy += 2 * N * 2 * K * _F8

@@ -57,6 +57,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
+from flexmas_env import kernels as _k
 from flexmas_env.actuator import Actuator
 from flexmas_env.beam import MIN_SEGMENTS, SIGNAL_NAMES, BeamModel, discretize
 from flexmas_env.parameters import ManipulatorParams, check_int, check_range
@@ -323,12 +324,12 @@ class NetworkSimulator:
         self._M = np.stack([m.M for m in self.models])
         self._K = np.stack([m.K for m in self.models])
         self._C = np.stack([m.C for m in self.models])
-        self._Kvib = np.stack([m.kinetic_vib for m in self.models])
         self._kv_diag = np.stack([np.diag(m.kinetic_vib) for m in self.models])[:, None, :]
-        self._kv_col = np.ascontiguousarray(self._kv_diag[:, 0, :, None])  # (N, n + 1, 1)
         self._grid = np.stack([m.s for m in self.models])  # (N, n + 1)
         self._basis: dict[str, np.ndarray] | None = None
-        self._Qhalf: np.ndarray | None = None  # 1/2 blockdiag(K, Kvib), for B = 1
+        # the vibration energy's operands (see vibration_operands), built on first use
+        self._vib_shared: tuple[np.ndarray, ...] | None = None
+        self._vib_basis: tuple[np.ndarray, np.ndarray] | None = None
 
         self.actuator = Actuator.from_params(
             scenario.actuators, batch_size=B, nonlinear=actuator_nonlinearity
@@ -345,9 +346,11 @@ class NetworkSimulator:
         if self._sinusoidal and np.ndim(d.phase) == 4:
             self._phase = np.array(np.broadcast_to(d.phase, (B, *d.phase.shape[-3:])))
         self._time_invariant_f = bool(getattr(self.uncertainty, "time_invariant", False))
-        self._nonlinear_nb = (
-            getattr(self.uncertainty, "nonlinear_nb", None) if self._time_invariant_f else None
-        )
+        # the paper's uncertainty is evaluated inside the step's pass; any other is called
+        coef = getattr(self.uncertainty, "kernel_coef", None)
+        self._f_coef = np.zeros((0, 2)) if coef is None else np.ascontiguousarray(coef, float)
+        self._f_sig = np.array([_SIG[k] for k in ("x_tip", "xd_tip", "theta", "thetad")])
+        self._no_force = np.zeros((N, 0, 2))
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -675,16 +678,20 @@ class NetworkSimulator:
             Actuator outputs applied over the step (after backlash and saturation).
         """
         S = self.n_state
-        u = self.actuator(v)
-        F = self._buf[..., S : S + 2]  # (N, B, 2) view
-        F[...] = u.transpose(1, 0, 2)
-        if self.disturbance is not None:
-            F += self._disturbance_now()
-        if self.uncertainty is not None:
-            if self._nonlinear_nb is not None:  # evaluated in the (N, B) layout: no transposes
-                F += self._nonlinear_nb(self._buf[..., S + 2 :])
-            else:
-                F += self._nonlinear_now().transpose(1, 0, 2)
+        act = self.actuator
+        if type(v) is not np.ndarray or v.shape != act.shape:
+            v = act._coerce(v)
+        u = np.empty(act.shape)
+        d = self._no_force if self.disturbance is None else self._disturbance_now()
+        extra = self._no_force
+        if self.uncertainty is not None and self._f_coef.shape[0] == 0:
+            extra = self._nonlinear_now().transpose(1, 0, 2)
+        # u, the backlash state and F = u + d + f in one pass (flexmas_env.kernels)
+        _k.drive(
+            v, act._tau, act.stacked, act.nonlinear, d, self._f_coef, extra, self._buf, S,
+            self._f_sig, u,
+        )
+        F = self._buf[..., S : S + 2]
         if self._Gc is None:
             np.matmul(self._buf[..., : S + 2], self._G, out=self._nxt)
         else:
@@ -800,51 +807,61 @@ class NetworkSimulator:
         return self.vibration_energy_nb().T
 
     def vibration_energy_nb(self, out: np.ndarray | None = None) -> np.ndarray:
-        """:meth:`vibration_energy` in the internal ``(N, B)`` layout (the reward's hot path).
-
-        One ``(B, n+1) x (n+1, n+1)`` product per agent for the elastic part (per copy:
-        two, one per stiffness parameter) and a weighted sum of squares for the
-        kinetic part (its matrix is diagonal).
-        """
-        if self._coef is None and self.batch_size == 1:  # two small products (the single env)
-            z = self._buf[..., : self.n_state]
-            if self._Qhalf is None:
-                nq = self.n_segments + 1
-                Q = np.zeros((self.n_agents, self.n_state, self.n_state))
-                Q[:, :nq, :nq] = 0.5 * self._K
-                Q[:, nq:, nq:] = 0.5 * self._Kvib
-                self._Qhalf = Q
-            w = np.matmul(z, self._Qhalf)
-            res = np.matmul(w, z.transpose(0, 2, 1))[..., 0]
-            if out is None:
-                return res
-            out[...] = res
-            return out
+        """:meth:`vibration_energy` in the internal ``(N, B)`` layout."""
         pot, kin = self.vibration_energy_parts_nb()
-        if out is None:
-            return np.add(pot, kin, out=pot)
-        return np.add(pot, kin, out=out)
+        return np.add(pot, kin, out=pot if out is None else out)
 
     def vibration_energy_parts_nb(self) -> tuple[np.ndarray, np.ndarray]:
         """The elastic ``1/2 q' K q`` and the vibrational kinetic ``1/2 sum kv_j yd_j^2`` parts
         of :meth:`vibration_energy`, each ``(N, B)`` [J] (new arrays).
 
-        One ``(B, n+1) x (n+1, n+1)`` product per agent for the elastic part (per copy:
-        two, one per stiffness parameter) and a weighted sum of squares for the kinetic
-        part (its matrix is diagonal).
+        One compiled pass (:func:`flexmas_env.kernels.vibration_energy`, the one the
+        engine's cost rates use): ``K`` is banded (:func:`flexmas_env.kernels.to_band`), so
+        each value costs ``O(n)``; with per-copy parameters ``K = EI K_EI + T K_T`` and
+        ``kv = rho kv_rho`` per copy.
         """
-        q, qd = self._split()
-        if self._coef is None:
-            w = np.matmul(q, self._K)
-            pot = np.einsum("nbi,nbi->nb", w, q)
-            np.square(qd, out=w)
-            kin = np.matmul(w, self._kv_col)[..., 0]
-        else:
-            pot = self._per_copy(q, (("K_EI", "EI"), ("K_T", "T")))
-            kin = self._per_copy(qd, (("Kv_rho", "rho"),))
-        pot *= 0.5
-        kin *= 0.5
+        pot = np.empty((self.n_agents, self.batch_size))
+        kin = np.empty_like(pot)
+        _k.vibration_energy(self._buf, self.n_segments + 1, *self.vibration_operands(), pot, kin)
         return pot, kin
+
+    def vibration_operands(
+        self,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The vibration energy's operands of the compiled passes.
+
+        Returns
+        -------
+        k_band : ndarray, shape (N, n_f, n + 1, w + 1)
+            Stiffness matrices in band storage: ``K`` (``n_f = 1``), or with per-copy
+            parameters the basis ``K_EI, K_T`` (``n_f = 2``).
+        k_coef : ndarray, shape (N, 1 or B, n_f)
+            Their coefficients: 1, or ``EI, T`` per copy.
+        kv : ndarray, shape (N, n + 1)
+            The diagonal of the vibrational kinetic matrix (per unit ``rho`` with
+            per-copy parameters).
+        kv_coef : ndarray, shape (N, 1 or B)
+            1, or ``rho`` per copy.
+        """
+        if self._coef is None:
+            if self._vib_shared is None:
+                N = self.n_agents
+                self._vib_shared = (
+                    _k.to_band(self._K)[:, None],
+                    np.ones((N, 1, 1)),
+                    np.ascontiguousarray(self._kv_diag[:, 0, :]),
+                    np.ones((N, 1)),
+                )
+            return self._vib_shared
+        if self._vib_basis is None:
+            basis = self._basis
+            self._vib_basis = (
+                _k.to_band(np.stack([basis["K_EI"], basis["K_T"]], axis=1)),
+                np.ascontiguousarray(np.diagonal(basis["Kv_rho"], axis1=-2, axis2=-1)),
+            )
+        band, kv = self._vib_basis
+        c = _COEF_FIELDS.index
+        return band, self._coef[..., c("EI") : c("T") + 1], kv, self._coef[..., c("rho")]
 
     def dissipation_rate(self) -> np.ndarray:
         """``c int xd^2`` per agent [W], ``(B, N)``."""

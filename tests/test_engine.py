@@ -149,7 +149,9 @@ def test_cost_bounds_follow_from_the_constraints_and_clip_states_beyond_them():
 
 
 def test_rewards_inside_the_bounds_are_unchanged():
-    """The return of a controlled run, pinned before the bounds existed (bit for bit)."""
+    """The return of a controlled run, pinned before the bounds existed (bit for bit then;
+    to rounding since the step's compiled pass sums the vibration energy over the band of
+    K, in another order than the dense product it replaced)."""
     from flexmas_env.reference import PaperETCController
 
     env = flexmas_env.vector_env(2, horizon=0.5, **{**RANDOMIZED, "param_spread": 0.0})
@@ -160,7 +162,7 @@ def test_rewards_inside_the_bounds_are_unchanged():
     for _ in range(500):
         obs, r, _, _, _ = env.step_arrays(ctl.act(obs))
         R += r
-    assert R.sum() == -4.609684667530689
+    assert R.sum() == pytest.approx(-4.609684667530689, rel=1e-13, abs=0.0)
 
 
 def test_a_broken_constraint_ends_with_the_penalty_of_the_remaining_steps():
@@ -216,6 +218,5 @@ def test_the_state_bound_check_catches_one_interior_node_in_a_batch():
     z[1, 2, n // 2] = 1.01 * eng.zlim[n // 2]  # copy 1, agent 3, an interior y node
     z[2, 4, n + 2 + n // 3] = np.nan  # copy 2, agent 5, an interior yd node
     sim._buf[..., : sim.n_state] = z.transpose(1, 0, 2)
-    eng._rates(eng._rate)
-    obs32 = eng._scaled(eng._observe())
-    np.testing.assert_array_equal(eng._copies_ok(obs32), [True, False, False])
+    eng._rates()
+    np.testing.assert_array_equal(eng._copies_ok()[2], [True, False, False])

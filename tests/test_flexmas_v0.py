@@ -13,10 +13,10 @@ import pytest
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test
 from pettingzoo.test.state_test import state_test
 
-from flexmas_env import engine, flexmas_v0
+from flexmas_env import flexmas_v0
 from flexmas_env.disturbances import FunctionUncertainty
 from flexmas_env.flexmas_v0 import ENV_ID, TERMINATION_REASONS, env, parallel_env, raw_env
-from flexmas_env.observations import BOUNDARY_NAMES, OBS_LIMIT
+from flexmas_env.observations import BOUNDARY_NAMES, OBS_LIMIT, raw_observations
 from flexmas_env.reward import REWARD_TERMS, RewardWeights
 from flexmas_env.scenario import paper_scenario
 
@@ -793,18 +793,20 @@ def test_frame_skip_holds_the_action_over_the_physics_steps():
     assert e2.unscale_observation(o2["manipulator_1"])[idx["time"]] == pytest.approx(0.02)
 
 
-def test_dense_map_and_direct_observations_agree(monkeypatch):
+def test_the_step_observes_what_raw_observations_specifies():
+    """The step's compiled observation pass against the pure formula
+    (:func:`flexmas_env.observations.raw_observations`), agent by agent, through a run."""
     rng = np.random.default_rng(0)
-    e1 = parallel_env(init_angle=0.2, init_deflection=0.03)
-    monkeypatch.setattr(engine, "_DENSE_MAP_MAX_AGENTS", 0)
-    e2 = parallel_env(init_angle=0.2, init_deflection=0.03)
-    assert e1.engine._omap is not None and e2.engine._omap is None
-    seq = [random_actions(e1, rng) for _ in range(30)]
-    t1, t2 = run(e1, seq, 3), run(e2, seq, 3)
-    for s1, s2 in zip(t1, t2, strict=True):
-        for a in AGENTS:
-            np.testing.assert_allclose(s1[0][a], s2[0][a], rtol=1e-6, atol=1e-7)
-    np.testing.assert_allclose(e1.simulator.z, e2.simulator.z, rtol=1e-9, atol=1e-12)
+    env = parallel_env(init_angle=0.2, init_deflection=0.03)
+    env.reset(seed=1)
+    eng = env.engine
+    for _ in range(30):
+        env.step(random_actions(env, rng))
+    t = float(eng.sim.times[0])
+    expected = raw_observations(
+        eng.sim.signals[0], eng.held[0], t - eng.last_trigger[0], t, eng.consts
+    )
+    np.testing.assert_allclose(eng._observe()[0], expected, rtol=1e-14, atol=1e-15)
 
 
 def test_switches_reach_the_simulator():

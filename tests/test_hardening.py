@@ -409,14 +409,17 @@ def _peak(fn):
 
 
 def _vector_steps(B, kw):
-    def go():
-        v = flexmas_env.vector_env(B, **kw)
+    def run(batch):
+        v = flexmas_env.vector_env(batch, **kw)
         v.reset(seed=0)
-        A = np.zeros((B, v.n_agents, 4))
+        A = np.zeros((batch, v.n_agents, 4))
         for _ in range(3):
             v.step_arrays(A)
 
-    return go
+    # compile (or load) the step's kernels for these options first: numba's own
+    # allocations are not the engine's
+    run(1)
+    return lambda: run(B)
 
 
 @pytest.mark.parametrize(
