@@ -48,6 +48,7 @@ solution (``tests/test_beam.py``).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,6 +60,9 @@ __all__ = [
     "SIGNAL_UNITS",
     "MIN_SEGMENTS",
     "BeamModel",
+    "BeamGeometry",
+    "beam_geometry",
+    "assemble",
     "discretize",
     "grid",
     "clamped_frequencies",
@@ -137,22 +141,6 @@ def _weights(n: int, h: float) -> np.ndarray:
     return w
 
 
-def _stiffness_yy(n: int, h: float, EI: float, T: float) -> np.ndarray:
-    """Stiffness on ``y_1..y_n`` from the discrete tension and bending energies."""
-    # slopes (y_{j+1} - y_j)/h, j = 0..n-1, as a map of y_1..y_n (y_0 = 0)
-    D1 = (np.eye(n) - np.eye(n, k=-1)) / h
-    # curvatures kappa_0..kappa_{n-1} (kappa_n = 0 by (1b)) as a map of y_1..y_n
-    D2 = np.zeros((n, n))
-    D2[0, 0] = 2.0 / h**2  # kappa_0 = (y_1 - 2 y_0 + y_{-1})/h^2 with y_{-1} = y_1
-    rows = np.arange(1, n)
-    D2[rows, rows - 1] += -2.0 / h**2  # y_j
-    D2[rows, rows] += 1.0 / h**2  # y_{j+1}
-    D2[rows[1:], rows[1:] - 2] += 1.0 / h**2  # y_{j-1}, j >= 2 (y_0 = 0 otherwise)
-    wk = np.full(n, h)
-    wk[0] = 0.5 * h
-    return T * h * (D1.T @ D1) + EI * D2.T @ (wk[:, None] * D2)
-
-
 def _signal_map(n: int, h: float, l: float) -> np.ndarray:
     """Boundary-signal map on ``z = [theta, y_1..y_n, thetad, yd_1..yd_n]``."""
     nq = n + 1
@@ -176,6 +164,140 @@ def _signal_map(n: int, h: float, l: float) -> np.ndarray:
     return S
 
 
+@dataclass(frozen=True)
+class BeamGeometry:
+    """The parts of one manipulator's semi-discrete model that depend on ``l`` and ``n`` only.
+
+    The matrices are linear in the other parameters (:func:`assemble`). The arrays are
+    read-only: one instance is shared through :func:`beam_geometry`'s cache.
+
+    Attributes
+    ----------
+    l : float
+        Link length [m].
+    n : int
+        Number of segments.
+    h : float
+        Segment length ``l / n`` [m].
+    s : ndarray, shape (n + 1,)
+        Grid [m], clamp node included.
+    w : ndarray, shape (n,)
+        Trapezoid weights of nodes 1..n [m].
+    P : ndarray, shape (n, n + 1)
+        ``x_j = s_j theta + y_j`` on nodes 1..n as a map of ``q``.
+    tip_outer, hub_outer : ndarray, shape (n + 1, n + 1)
+        ``tip tip'`` and ``hub hub'`` (``x(l) = tip' q``, ``theta = hub' q``).
+    tension : ndarray, shape (n, n)
+        ``D1' D1`` of the midpoint slopes ``D1`` [1/m^2] (``K_yy`` has ``T h D1' D1``).
+    bending_left, bending_right : ndarray, shape (n, n)
+        ``D2'`` and ``diag(wk) D2`` of the curvatures ``D2`` [1/m^2] (``K_yy`` has
+        ``(EI D2') (diag(wk) D2)``).
+    B : ndarray, shape (n + 1, 2)
+        Input map of ``F = [F1, F2]``.
+    signals : ndarray, shape (len(SIGNAL_NAMES), 2 n + 2)
+        Boundary-signal map.
+    """
+
+    l: float
+    n: int
+    h: float
+    s: np.ndarray
+    w: np.ndarray
+    P: np.ndarray
+    tip_outer: np.ndarray
+    hub_outer: np.ndarray
+    tension: np.ndarray
+    bending_left: np.ndarray
+    bending_right: np.ndarray
+    B: np.ndarray
+    signals: np.ndarray
+
+
+@functools.lru_cache(maxsize=64)
+def beam_geometry(l: float, n: int) -> BeamGeometry:
+    """The :class:`BeamGeometry` of a link of length ``l`` [m] on ``n`` segments (cached)."""
+    l, n = float(l), int(n)
+    h = l / n
+    s = grid(l, n)
+    nq = n + 1
+    P = np.hstack([s[1:, None], np.eye(n)])
+    tip = np.zeros(nq)
+    tip[0], tip[n] = l, 1.0  # x(l) = l theta + y_n
+    hub = np.zeros(nq)
+    hub[0] = 1.0
+    # slopes (y_{j+1} - y_j)/h, j = 0..n-1, as a map of y_1..y_n (y_0 = 0)
+    D1 = (np.eye(n) - np.eye(n, k=-1)) / h
+    # curvatures kappa_0..kappa_{n-1} (kappa_n = 0 by (1b)) as a map of y_1..y_n
+    D2 = np.zeros((n, n))
+    D2[0, 0] = 2.0 / h**2  # kappa_0 = (y_1 - 2 y_0 + y_{-1})/h^2 with y_{-1} = y_1
+    rows = np.arange(1, n)
+    D2[rows, rows - 1] += -2.0 / h**2  # y_j
+    D2[rows, rows] += 1.0 / h**2  # y_{j+1}
+    D2[rows[1:], rows[1:] - 2] += 1.0 / h**2  # y_{j-1}, j >= 2 (y_0 = 0 otherwise)
+    wk = np.full(n, h)
+    wk[0] = 0.5 * h
+    geo = BeamGeometry(
+        l=l,
+        n=n,
+        h=h,
+        s=s,
+        w=_weights(n, h),
+        P=P,
+        tip_outer=np.outer(tip, tip),
+        hub_outer=np.outer(hub, hub),
+        tension=D1.T @ D1,
+        bending_left=D2.T,
+        bending_right=wk[:, None] * D2,
+        B=np.stack([tip, hub], axis=1),
+        signals=_signal_map(n, h, l),
+    )
+    for value in vars(geo).values():
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+    return geo
+
+
+def assemble(
+    geo: BeamGeometry,
+    rho: np.ndarray,
+    m: np.ndarray,
+    Ih: np.ndarray,
+    EI: np.ndarray,
+    T: np.ndarray,
+    c: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mass, damping and stiffness matrices of ``K`` parameter sets on one geometry.
+
+    The one implementation of the discrete energies' matrices (:func:`discretize`
+    calls it with ``K = 1``): stacked products, no Python loop over the sets.
+
+    Parameters
+    ----------
+    geo : BeamGeometry
+    rho, m, Ih, EI, T, c : array_like, shape (K,)
+        Linear density [kg/m], tip mass [kg], hub inertia [kg m^2], bending stiffness
+        [N m^2], tension [N] and damping [N s/m^2] of each set.
+
+    Returns
+    -------
+    M, C, K : ndarray, shape (K, n + 1, n + 1)
+        Mass [kg, kg m, kg m^2], damping and stiffness matrices on ``q``.
+    """
+    rho, m, Ih, EI, T, c = (np.asarray(v, float) for v in (rho, m, Ih, EI, T, c))
+    n, w, P = geo.n, geo.w, geo.P
+    M = (
+        P.T @ ((rho[:, None] * w)[:, :, None] * P)
+        + m[:, None, None] * geo.tip_outer
+        + Ih[:, None, None] * geo.hub_outer
+    )
+    C = P.T @ ((c[:, None] * w)[:, :, None] * P)
+    K = np.zeros((rho.size, n + 1, n + 1))
+    K[:, 1:, 1:] = (T * geo.h)[:, None, None] * geo.tension + (
+        EI[:, None, None] * geo.bending_left
+    ) @ geo.bending_right
+    return M, C, K
+
+
 def discretize(p: ManipulatorParams, n: int) -> BeamModel:
     """Build the semi-discrete matrices of one manipulator on ``n`` segments.
 
@@ -191,25 +313,20 @@ def discretize(p: ManipulatorParams, n: int) -> BeamModel:
     BeamModel
     """
     n = check_int(p.name, "n_segments", n, MIN_SEGMENTS)
-    h = p.l / n
-    s = grid(p.l, n)
-    w = _weights(n, h)
+    geo = beam_geometry(p.l, n)
+    M, C, K = (a[0] for a in assemble(geo, *([v] for v in (p.rho, p.m, p.Ih, p.EI, p.T, p.c))))
     nq = n + 1
-    # x_j = s_j theta + y_j on nodes 1..n: P maps q to x
-    P = np.hstack([s[1:, None], np.eye(n)])
-    tip = np.zeros(nq)
-    tip[0], tip[n] = p.l, 1.0  # x(l) = l theta + y_n
-    hub = np.zeros(nq)
-    hub[0] = 1.0
-    M = P.T @ ((p.rho * w)[:, None] * P) + p.m * np.outer(tip, tip) + p.Ih * np.outer(hub, hub)
-    C = P.T @ ((p.c * w)[:, None] * P)
-    K = np.zeros((nq, nq))
-    K[1:, 1:] = _stiffness_yy(n, h, p.EI, p.T)
-    B = np.stack([tip, hub], axis=1)
     kin_vib = np.zeros((nq, nq))
-    kin_vib[1:, 1:] = np.diag(p.rho * w)
+    kin_vib[1:, 1:] = np.diag(p.rho * geo.w)
     return BeamModel(
-        n=n, s=s, M=M, C=C, K=K, B=B, signals=_signal_map(n, h, p.l), kinetic_vib=kin_vib
+        n=n,
+        s=geo.s.copy(),
+        M=M,
+        C=C,
+        K=K,
+        B=geo.B.copy(),
+        signals=geo.signals.copy(),
+        kinetic_vib=kin_vib,
     )
 
 

@@ -49,7 +49,7 @@ from flexmas_env.reward import (
     step_penalty,
     terminal_penalty,
 )
-from flexmas_env.simulator import NetworkSimulator, fresh_arrays
+from flexmas_env.simulator import PARAMETER_FIELDS, NetworkSimulator, fresh_arrays
 
 __all__ = [
     "NetworkEngine",
@@ -97,20 +97,44 @@ class EpisodeDraw:
 
     Attributes
     ----------
-    manipulators : tuple of ManipulatorParams or None
-        Spread parameters per agent.
+    parameters : ndarray (N, 6) or None
+        Spread parameters per agent, the values of
+        :data:`flexmas_env.simulator.PARAMETER_FIELDS` (what
+        :meth:`~flexmas_env.simulator.NetworkSimulator.set_parameters` takes).
     phase : ndarray (N, 2, K) or None
         Disturbance phases [rad].
     theta : ndarray (N,) or None
         Initial hub angles [rad].
     amplitude : ndarray (N,) or None
         Initial tip deflections [m] (times the static tip-load shape).
+    base : tuple of ManipulatorParams or None
+        The scenario's parameters the spread multiplies (names and link lengths).
     """
 
-    manipulators: tuple[ManipulatorParams, ...] | None
+    parameters: np.ndarray | None
     phase: np.ndarray | None
     theta: np.ndarray | None
     amplitude: np.ndarray | None
+    base: tuple[ManipulatorParams, ...] | None = None
+
+    @property
+    def manipulators(self) -> tuple[ManipulatorParams, ...] | None:
+        """The spread parameters as ManipulatorParams per agent (None without a spread)."""
+        if self.parameters is None:
+            return None
+        return tuple(
+            replace(p, **{f: float(v) for f, v in zip(PARAMETER_FIELDS, row, strict=True)})
+            for p, row in zip(self.base, self.parameters, strict=True)
+        )
+
+
+#: Column of each of PARAMETER_FIELDS among the drawn factors (drawn in SPREAD_FIELDS order).
+_SPREAD_ORDER = [SPREAD_FIELDS.index(f) for f in PARAMETER_FIELDS]
+
+
+def _spread_base(manipulators: Sequence[ManipulatorParams]) -> np.ndarray:
+    """The scenario's PARAMETER_FIELDS values ``(N, 6)`` that the spread factors multiply."""
+    return np.array([[getattr(p, f) for f in PARAMETER_FIELDS] for p in manipulators])
 
 
 def draw_episode(rng: np.random.Generator, config: EnvConfig) -> EpisodeDraw:
@@ -121,20 +145,17 @@ def draw_episode(rng: np.random.Generator, config: EnvConfig) -> EpisodeDraw:
     """
     sc = config.scenario
     N = sc.n_agents
-    manipulators = phase = theta = amp = None
+    params = phase = theta = amp = None
     if config.param_spread > 0.0:
         s = config.param_spread / 100.0
         f = rng.uniform(1.0 - s, 1.0 + s, size=(N, len(SPREAD_FIELDS)))
-        manipulators = tuple(
-            replace(p, **{fld: getattr(p, fld) * f[i, k] for k, fld in enumerate(SPREAD_FIELDS)})
-            for i, p in enumerate(sc.manipulators)
-        )
+        params = _spread_base(sc.manipulators) * f[:, _SPREAD_ORDER]
     if config.randomize_disturbance_phase:
         phase = rng.uniform(0.0, 2.0 * np.pi, size=sc.disturbance.amplitude.shape)
     if config.init_angle > 0.0 or config.init_deflection > 0.0:
         theta = rng.uniform(-config.init_angle, config.init_angle, size=N)
         amp = rng.uniform(-config.init_deflection, config.init_deflection, size=N)
-    return EpisodeDraw(manipulators, phase, theta, amp)
+    return EpisodeDraw(params, phase, theta, amp, tuple(sc.manipulators))
 
 
 def _initial_states(
@@ -206,11 +227,7 @@ class NetworkEngine:
         self._inv_scale = 1.0 / layout.scale
         self._low, self._high = layout.low, layout.high
         self.consts = consts = ProtocolConstants.from_scenario(sc)
-        self._Hbar = np.ascontiguousarray(consts.Hbar)
-        self._l = consts.l[:, None]  # (N, 1)
         self._ref = consts.references  # (N, 2)
-        self._ref_theta = consts.references[:, 0:1]  # (N, 1)
-        self._ref_tip = consts.references[:, 1:2]  # (N, 1)
         self.h_lo = np.array(sc.h_lo, dtype=np.float64)
         self.h_hi = np.array(sc.h_hi, dtype=np.float64)
         self._neg_w = -c.reward_weights.as_array()
@@ -250,18 +267,26 @@ class NetworkEngine:
         self._pot_limit = (0.5 * shrink * lam * zlim[1] ** 2)[:, None]  # (N, 1)
         self._kin_limit = (0.5 * shrink * kv_min * zlim[nq + 1] ** 2)[:, None]
 
-        # operands of the compiled passes (flexmas_env.kernels)
+        # operands of the compiled passes (flexmas_env.kernels): private, writeable, C-order
+        # copies (numba types a read-only array apart, and checks it more slowly per call)
+        def own(x: np.ndarray) -> np.ndarray:
+            return np.array(x, dtype=np.float64, order="C", copy=True)
+
         self._sig_idx = np.array([_THETA, _THETAD, _YTIP, _YDTIP, _obs.N_SIG])
-        self._length = np.ascontiguousarray(consts.l, dtype=np.float64)
-        self._ref_nb = np.ascontiguousarray(consts.references, dtype=np.float64)
-        self._ref_tip_n = np.ascontiguousarray(self._ref[:, 1])
-        self._ref_theta_n = np.ascontiguousarray(self._ref[:, 0])
-        self._weights = np.ascontiguousarray(c.reward_weights.as_array(), dtype=np.float64)
-        self._h_hi_n = np.ascontiguousarray(np.broadcast_to(self.h_hi, (N, 2)))
-        self._h_lo_n = np.ascontiguousarray(np.broadcast_to(self.h_lo, (N, 2)))
-        self._pot_limit_n = np.ascontiguousarray(self._pot_limit[:, 0])
-        self._kin_limit_n = np.ascontiguousarray(self._kin_limit[:, 0])
+        self._length = own(consts.l)
+        self._ref_nb = own(consts.references)
+        self._ref_tip_n = own(self._ref[:, 1])
+        self._ref_theta_n = own(self._ref[:, 0])
+        self._weights = own(c.reward_weights.as_array())
+        self._h_hi_n = own(np.broadcast_to(self.h_hi, (N, 2)))
+        self._h_lo_n = own(np.broadcast_to(self.h_lo, (N, 2)))
+        self._pot_limit_n = own(self._pot_limit[:, 0])
+        self._kin_limit_n = own(self._kin_limit[:, 0])
+        self._Hbar_k = own(consts.Hbar)
+        self._bounds_k = own(self.cost_bounds)
+        self._action_scale_k = own(action_scale)
         self._rate = np.empty((N, B, 3))
+        self._acc = np.empty((N, B, 3))
         self._pot = np.zeros((N, B))
         self._kin = np.zeros((N, B))
 
@@ -352,7 +377,7 @@ class NetworkEngine:
         if c.randomized and rows.size:
             draws = [draw_episode(self._rngs[b], c) for b in rows]  # per reset copy: its own rng
             if c.param_spread > 0.0:
-                sim.set_parameters(mask, [d.manipulators for d in draws])
+                sim.set_parameters(mask, np.stack([d.parameters for d in draws]))
             if c.randomize_disturbance_phase:
                 sim.set_disturbance_phase(mask, np.stack([d.phase for d in draws]))
             if draws[0].theta is not None:
@@ -478,9 +503,9 @@ class NetworkEngine:
         if A.dtype.kind == "f" and A.dtype != np.float64:
             A = A.astype(np.float64)  # one compiled signature for float actions
         trig = np.empty((B, N, 2), dtype=bool)
-        ntrig = np.empty((B, N))
+        ntrig = np.empty((B, N), dtype=np.int64)
         bad = _k.take_actions(
-            A, self.action_scale, sim.times, self.held, self.last_trigger, self.counts, trig,
+            A, self._action_scale_k, sim.times, self.held, self.last_trigger, self.counts, trig,
             ntrig,
         )
         if bad >= 0:  # NaN or inf: refused before anything changed
@@ -493,24 +518,32 @@ class NetworkEngine:
         self.last_triggered = trig
 
         with np.errstate(over="ignore", invalid="ignore"):
-            acc = self._prev_rate.copy()  # (N, B, 3): the trapezoid sums
-            fs = self.frame_skip
-            for k in range(fs):
+            acc = self._acc
+            acc[...] = self._prev_rate  # (N, B, 3): the trapezoid sums
+            for _ in range(self.frame_skip - 1):  # the inner physics steps: rates twice
                 u = sim.step(self.held)
-                self._rates(acc, twice=k < fs - 1)
-            self._prev_rate[...] = self._rate
+                self._rates(acc, twice=True)
+            u = sim.step(self.held)
             self.cycles += 1
-
-            obs32, _, alpha, beta, ok = self._observe_all()
+            # the last step's rates, the observations and the scores in one pass
+            obs32 = np.empty((B, N, self.n_obs), dtype=np.float32)
+            alpha = np.empty((B, N, 2))
+            beta = np.empty((B, N, 2))
             costs = np.empty((B, N, 4))
             rewards = np.empty((B, N))
             margin = np.empty((B, N, 2))
             viol = np.empty((B, N, 2), dtype=bool)
-            _k.score(
-                acc, 0.5 * self.dt, self.cost_bounds, ntrig, self._weights, beta,
-                self._h_hi_n, self._h_lo_n, self._pot, self._kin, self._pot_limit_n,
-                self._kin_limit_n, sim._buf, sim.n_state, self._inv_zlim, costs, rewards,
-                margin, viol, ok,
+            ok = np.empty(B, dtype=bool)
+            k_band, k_coef, kv, kv_coef = sim.vibration_operands()
+            _k.finish(
+                sim._buf, sim.n_state // 2, sim.n_state + 2, _XTIP, _THETA, self._ref_tip_n,
+                self._ref_theta_n, k_band, k_coef, kv, kv_coef, acc, self._prev_rate,
+                self._pot, self._kin, self._sig_idx, self._length, self._ref_nb, self._Hbar_k,
+                self.held, self.last_trigger, sim.times, self.layout.n_profile,
+                self._inv_scale, OBS_LIMIT, obs32, alpha, beta, 0.5 * self.dt,
+                self._bounds_k, ntrig, self._weights, self._h_hi_n, self._h_lo_n,
+                self._pot_limit_n, self._kin_limit_n, self._inv_zlim, costs, rewards, margin,
+                viol, ok,
             )
             reason = np.zeros(B, dtype=np.int64)
             culprits = np.zeros((B, N), dtype=bool)
@@ -522,7 +555,6 @@ class NetworkEngine:
                     rewards[...] = rewards.mean(axis=1, keepdims=True)
             else:
                 terminated, abnormal, culprits = self._endings(ok, reason, rewards, obs32, viol)
-        ntrig = ntrig.astype(np.int64)
         truncated = self.cycles >= self._max_cycles
         infos = {
             "u": u,
@@ -630,7 +662,7 @@ class NetworkEngine:
         inside = np.empty(B, dtype=bool)
         _k.observe(
             sim._buf, sim.n_state // 2, sim.n_state + 2, self._sig_idx, self._length,
-            self._ref_nb, self._Hbar, self.held, self.last_trigger, sim.times,
+            self._ref_nb, self._Hbar_k, self.held, self.last_trigger, sim.times,
             self.layout.n_profile, self._inv_scale, OBS_LIMIT, obs, raw, alpha, beta, inside,
         )
         return obs, raw, alpha, beta, inside

@@ -119,7 +119,7 @@ def estimate_memory(
     """
     from flexmas_env.observations import N_BOUNDARY
     from flexmas_env.reward import REWARD_TERMS
-    from flexmas_env.simulator import N_SIGNALS
+    from flexmas_env.simulator import BLOCK_CHUNK, N_SIGNALS
 
     c = _config(env_kwargs)
     N = c.scenario.n_agents
@@ -137,10 +137,14 @@ def estimate_memory(
 
     # ------------------------------------------------------------------ the engine
     per_copy = N * (3 * R * _F8 + D * (2 * _F4 + _F8) + _INFO_ENTRIES * _F8)
-    if c.param_spread > 0.0:  # each copy its own step matrix (and its build's temporaries)
-        per_copy += 2.5 * N * (S + 2) * R * _F8
     per_copy += 2 * N * 2 * K * _F8
     shared = 8 * N * (S + 2) * R * _F8 + 2**20  # step matrices, models, caches
+    if c.param_spread > 0.0:
+        # each copy-agent its own step block, held once (the per-copy store); the blocks
+        # are built in batches of BLOCK_CHUNK whose temporaries (about 16 augmented
+        # matrices and blocks each) do not grow with B
+        per_copy += N * (S + 2) * R * _F8
+        shared += 16 * BLOCK_CHUNK * (S + 2) * R * _F8
     copies = f"{B} {'copy' if B == 1 else 'copies'}"
     parts.append(("engine", B * per_copy + shared, f"{copies} x {N} agents x {S} states"))
 

@@ -17,9 +17,9 @@ apart from the nonlinear part of the modelling uncertainties:
   linear part at any ``n`` and ``dt``: explicit schemes would need
   ``omega_max dt < 2``, which fails beyond 10 segments at 1 ms (docs/model.md section 1).
 
-The matrices are computed once per distinct (parameters, n, dt, linear gain)
-and cached. One step of ``B`` copies of ``N`` agents is a single batched
-matrix product that also returns the boundary signals of the new state;
+The matrices shared by the copies are computed once per distinct (parameters, n,
+dt, linear gain) and cached (:data:`STEP_CACHE`). One step of ``B`` copies of ``N``
+agents is a single batched matrix product that also returns the boundary signals of the new state;
 there is no Python loop over copies, agents or grid points.
 
 Copies are independent
@@ -28,9 +28,11 @@ Copies are independent
   :attr:`NetworkSimulator.times`); :meth:`NetworkSimulator.reset` with a
   ``mask`` restarts some copies while the others go on (autoreset).
 * **Parameters**: :meth:`NetworkSimulator.set_parameters` gives copies their own
-  manipulator parameters (e.g. a randomized spread). The step blocks are computed
-  once per distinct parameter set (an LRU cache that grows to hold a batch's worth,
-  :data:`STEP_CACHE`) and kept per copy; the step is then one batched
+  manipulator parameters (e.g. a randomized spread). Their step blocks are built in
+  batches by :func:`step_blocks` (the one construction of every block: the matrices
+  of all sets assembled at once, one ``scipy.linalg.expm`` per set) and held once, in
+  the simulator's per-copy store (no cache keeps a second copy; a copy whose
+  parameters do not change keeps its blocks). The step is then one batched
   matrix-vector product per agent-copy instead of one matrix product per agent
   (slower: see the benchmark). The simulator is never rebuilt.
 * **Disturbance phases**: :meth:`NetworkSimulator.set_disturbance_phase` gives each
@@ -50,6 +52,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import mmap
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -59,13 +62,24 @@ from scipy.linalg import expm
 
 from flexmas_env import kernels as _k
 from flexmas_env.actuator import Actuator
-from flexmas_env.beam import MIN_SEGMENTS, SIGNAL_NAMES, BeamModel, discretize
+from flexmas_env.beam import (
+    MIN_SEGMENTS,
+    SIGNAL_NAMES,
+    BeamGeometry,
+    BeamModel,
+    assemble,
+    beam_geometry,
+    discretize,
+)
 from flexmas_env.parameters import ManipulatorParams, check_int, check_range
 from flexmas_env.scenario import NetworkScenario
 
 __all__ = [
     "NetworkSimulator",
     "zoh_step_matrices",
+    "step_blocks",
+    "augmented_matrices",
+    "PARAMETER_FIELDS",
     "DEFAULT_SEGMENTS",
     "MAX_SEGMENTS",
     "STEP_CACHE",
@@ -79,9 +93,49 @@ DEFAULT_SEGMENTS = 20
 MAX_SEGMENTS = 500
 
 N_SIGNALS = len(SIGNAL_NAMES)
-#: Per-copy parameters the energies are linear in, in the order of ``_coef``.
-_COEF_FIELDS = ("rho", "m", "Ih", "EI", "T", "c")
+#: Per-copy parameters (the energies and the matrices ``M, K, C`` are linear in them), in
+#: the order of a parameter array of :meth:`NetworkSimulator.set_parameters`.
+PARAMETER_FIELDS = ("rho", "m", "Ih", "EI", "T", "c")
+_COEF_FIELDS = PARAMETER_FIELDS
 _SIG = {name: k for k, name in enumerate(SIGNAL_NAMES)}
+
+
+def _first_order(
+    M: np.ndarray,
+    C: np.ndarray,
+    K: np.ndarray,
+    Bmap: np.ndarray,
+    signals: np.ndarray,
+    linear_gain: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The lower rows of ``(A, Bz)`` of a stack of second-order models, without a loop.
+
+    ``A = [[0, I], lower]`` and ``Bz = [[0], lower_B]`` (the upper rows are the same for
+    every model): ``lower = -M^-1 [K, C] + M^-1 B linear_gain signals``, ``lower_B = M^-1 B``.
+
+    Parameters
+    ----------
+    M, C, K : ndarray, shape (k, n + 1, n + 1)
+    Bmap : ndarray, shape (n + 1, 2) or (k, n + 1, 2)
+    signals : ndarray, shape (n_signals, 2 n + 2)
+    linear_gain : ndarray, shape (2, n_signals) or (k, 2, n_signals), or None
+
+    Returns
+    -------
+    lower : ndarray, shape (k, n + 1, 2 n + 2)
+    lower_B : ndarray, shape (k, n + 1, 2)
+    """
+    k, nq = M.shape[0], M.shape[-1]
+    rhs = np.empty((k, nq, 2 * nq + 2))
+    rhs[:, :, :nq] = K
+    rhs[:, :, nq : 2 * nq] = C
+    rhs[:, :, 2 * nq :] = Bmap
+    X = np.linalg.solve(M, rhs)  # [M^-1 K, M^-1 C, M^-1 B]: one factorization per model
+    lower_B = X[:, :, 2 * nq :]
+    lower = np.negative(X[:, :, : 2 * nq])
+    if linear_gain is not None:
+        lower += lower_B @ (np.asarray(linear_gain) @ signals)
+    return lower, lower_B
 
 
 def continuous_system(
@@ -101,19 +155,62 @@ def continuous_system(
     A : ndarray, shape (2 n + 2, 2 n + 2)
     Bz : ndarray, shape (2 n + 2, 2)
     """
+    lower, lower_B = _first_order(
+        model.M[None], model.C[None], model.K[None], model.B, model.signals, linear_gain
+    )
     nq = model.n_dof
-    Minv_K = np.linalg.solve(model.M, model.K)
-    Minv_C = np.linalg.solve(model.M, model.C)
-    Minv_B = np.linalg.solve(model.M, model.B)
     A = np.zeros((2 * nq, 2 * nq))
     A[:nq, nq:] = np.eye(nq)
-    A[nq:, :nq] = -Minv_K
-    A[nq:, nq:] = -Minv_C
+    A[nq:] = lower[0]
     Bz = np.zeros((2 * nq, 2))
-    Bz[nq:] = Minv_B
-    if linear_gain is not None:
-        A = A + Bz @ (np.asarray(linear_gain) @ model.signals)
+    Bz[nq:] = lower_B[0]
     return A, Bz
+
+
+def _coef_array(manipulators: Sequence[ManipulatorParams]) -> np.ndarray:
+    """The :data:`PARAMETER_FIELDS` of parameter sets, shape ``(k, 6)``."""
+    return np.array([[getattr(p, f) for f in _COEF_FIELDS] for p in manipulators], dtype=float)
+
+
+def _augmented(geo: BeamGeometry, coef: np.ndarray, dt: float, gain: np.ndarray) -> np.ndarray:
+    """``[[A, Bz], [0, 0]] dt`` of ``k`` parameter sets on one grid, ``(k, S + 2, S + 2)``.
+
+    ``coef`` ``(k, 6)``: :data:`PARAMETER_FIELDS`; ``gain`` ``(2, n_signals)``. The
+    matrices of all sets are assembled at once (:func:`flexmas_env.beam.assemble`,
+    :func:`_first_order`): the same numbers, bit for bit, as
+    ``continuous_system(discretize(p, n), gain)`` one set at a time.
+    """
+    rho, m, Ih, EI, T, c = np.asarray(coef, float).T
+    gain = np.asarray(gain, float)
+    lower, lower_B = _first_order(
+        *assemble(geo, rho, m, Ih, EI, T, c),
+        geo.B,
+        geo.signals,
+        gain if np.any(gain) else None,
+    )
+    k, nq = lower.shape[:2]
+    S = 2 * nq
+    aug = np.zeros((k, S + 2, S + 2))
+    aug[:, :nq, nq:S] = np.eye(nq) * dt
+    np.multiply(lower, dt, out=aug[:, nq:S, :S])
+    np.multiply(lower_B, dt, out=aug[:, nq:S, S:])
+    return aug
+
+
+def _one_length(manipulators: Sequence[ManipulatorParams]) -> float:
+    lengths = {p.l for p in manipulators}
+    if len(lengths) != 1:
+        raise ValueError(f"simulator: the parameter sets must share one link length, got {lengths}")
+    return lengths.pop()
+
+
+def augmented_matrices(
+    manipulators: Sequence[ManipulatorParams], n: int, dt: float, linear_gain: np.ndarray
+) -> np.ndarray:
+    """The augmented matrices ``[[A, Bz], [0, 0]] dt`` whose exponentials :func:`step_blocks`
+    takes, shape ``(k, S + 2, S + 2)`` (one agent's parameter sets: one link length)."""
+    geo = beam_geometry(_one_length(manipulators), n)
+    return _augmented(geo, _coef_array(manipulators), dt, linear_gain)
 
 
 @functools.lru_cache(maxsize=128)
@@ -121,14 +218,9 @@ def _cached_step(
     phys: tuple[float, ...], n: int, dt: float, gain: tuple[float, ...]
 ) -> tuple[np.ndarray, np.ndarray]:
     p = ManipulatorParams(*phys)
-    model = discretize(p, n)
-    gain_arr = np.array(gain).reshape(2, N_SIGNALS)
-    A, Bz = continuous_system(model, gain_arr if np.any(gain_arr) else None)
-    ns = A.shape[0]
-    aug = np.zeros((ns + 2, ns + 2))
-    aug[:ns, :ns] = A * dt
-    aug[:ns, ns:] = Bz * dt
-    E = expm(aug)
+    aug = augmented_matrices([p], n, dt, np.array(gain).reshape(2, N_SIGNALS))
+    ns = aug.shape[-1] - 2
+    E = expm(aug)[0]
     Phi, Gamma = E[:ns, :ns].copy(), E[:ns, ns:].copy()
     Phi.flags.writeable = False
     Gamma.flags.writeable = False
@@ -150,12 +242,108 @@ def zoh_step_matrices(
     return _cached_step(_phys(p), int(n), float(dt), tuple(gain.ravel().tolist()))
 
 
+#: Parameter sets per batch of :func:`step_blocks`: its temporaries are about
+#: ``14 x BLOCK_CHUNK`` augmented matrices (0.2 MB each at n = 20), so that building
+#: the blocks of many copies adds little to the memory of the blocks themselves.
+BLOCK_CHUNK = 32
+
+
+def step_blocks(
+    manipulators: Sequence[ManipulatorParams],
+    n: int,
+    dt: float,
+    linear_gain: np.ndarray,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """Step blocks ``G`` of one agent's parameter sets: the one construction of the blocks.
+
+    The row ``[z, F] @ G`` is ``[z+, 0, 0, signals(z+)]``: the exact ZOH step and
+    the boundary signals of the new state in one product (``S = 2 n + 2``). The
+    simulator's shared blocks (:func:`step_block`) and every copy's own blocks
+    (:meth:`NetworkSimulator.set_parameters`) come from here.
+
+    Parameters
+    ----------
+    manipulators : sequence of k ManipulatorParams
+        Parameter sets of one agent (one link length).
+    n : int
+        Segments.
+    dt : float
+        Step [s].
+    linear_gain : ndarray, shape (2, n_signals)
+        The agent's linear uncertainty gain (folded into ``A``).
+    out : ndarray, shape (k, S + 2, S + 2 + n_signals), optional
+        Where to write the blocks (C order); a new array if None.
+
+    Returns
+    -------
+    ndarray, shape (k, S + 2, S + 2 + n_signals)
+        ``out``.
+
+    Notes
+    -----
+    The matrices ``M, K, C`` of all sets are assembled at once (they are linear in the
+    parameters) and ``A`` with stacked solves, in batches of :data:`BLOCK_CHUNK`; the
+    exponential of each augmented matrix is ``scipy.linalg.expm``'s (called on the
+    stack: the same computation per matrix as one call each). The blocks are the same
+    numbers, bit for bit, as those of one set at a time, and as the matrix
+    exponentials of ``continuous_system(discretize(p, n), linear_gain)``.
+    """
+    geo = beam_geometry(_one_length(manipulators), n)
+    return _step_blocks(geo, _coef_array(manipulators), dt, linear_gain, out)
+
+
+def _step_blocks(
+    geo: BeamGeometry,
+    coef: np.ndarray,
+    dt: float,
+    gain: np.ndarray,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """:func:`step_blocks` of the sets ``coef`` ``(k, 6)`` (:data:`PARAMETER_FIELDS`) on ``geo``."""
+    k = coef.shape[0]
+    S = 2 * (geo.n + 1)
+    shape = (k, S + 2, S + 2 + N_SIGNALS)
+    if out is None:
+        out = np.empty(shape)
+    elif out.shape != shape or not out.flags.c_contiguous:
+        raise ValueError(f"simulator: out must be a C-ordered array of shape {shape}")
+    for c0 in range(0, k, BLOCK_CHUNK):
+        c1 = min(c0 + BLOCK_CHUNK, k)
+        step = expm(_augmented(geo, coef[c0:c1], dt, gain))[:, :S, :]  # [Phi, Gamma]
+        G = out[c0:c1]
+        G[:, :, :S] = step.transpose(0, 2, 1)
+        G[:, :, S : S + 2] = 0.0
+        G[:, :, S + 2 :] = (geo.signals @ step).transpose(0, 2, 1)
+    return out
+
+
+_PARAMETER_RANGES = {"rho": ">0", "m": ">=0", "Ih": ">0", "EI": ">0", "T": ">=0", "c": ">=0"}
+
+
+def _check_parameter_array(coef: np.ndarray, manipulators: Sequence[ManipulatorParams]) -> None:
+    """Raise ``ValueError`` unless ``coef`` ``(M, N, 6)`` holds valid :data:`PARAMETER_FIELDS`
+    (the ranges of :class:`~flexmas_env.parameters.ManipulatorParams`)."""
+    for k, field in enumerate(PARAMETER_FIELDS):
+        v = coef[..., k]
+        bad = ~np.isfinite(v) | ((v <= 0) if _PARAMETER_RANGES[field] == ">0" else (v < 0))
+        if bad.any():
+            j, i = (int(x[0]) for x in np.nonzero(bad))
+            words = "> 0" if _PARAMETER_RANGES[field] == ">0" else ">= 0"
+            raise ValueError(
+                f"{manipulators[i].name}: field {field!r} must be finite and {words}, "
+                f"got {v[j, i]} (copy {j} of the call)"
+            )
+
+
 class StepBlockCache:
     """LRU cache of one agent's step block (see :func:`step_block`), keyed by value.
 
-    ``capacity`` grows (never shrinks) with :meth:`reserve`: a simulator whose copies
-    have their own parameters reserves ``B * N`` entries, so that re-running the same
-    seeds never recomputes a matrix exponential. An entry of ``n = 20`` is 19 kB.
+    It holds the blocks a simulator shares among its copies (one per agent and
+    distinct scenario); the blocks of copies with their own parameters live only in
+    the simulator's per-copy store (:meth:`NetworkSimulator.set_parameters`), never
+    here. ``capacity`` grows (never shrinks) with :meth:`reserve`. An entry of
+    ``n = 20`` is 19 kB.
     """
 
     def __init__(self, capacity: int = 256) -> None:
@@ -191,29 +379,22 @@ class StepBlockCache:
         self._data.clear()
 
 
-#: The process-wide cache of per-agent step blocks.
+#: The process-wide cache of the shared per-agent step blocks.
 STEP_CACHE = StepBlockCache()
 
 
 def step_block(
     p: ManipulatorParams, n: int, dt: float, linear_gain: np.ndarray
 ) -> np.ndarray:
-    """One agent's step block ``G`` (read-only, cached), shape ``(S + 2, S + 2 + n_signals)``.
+    """One agent's shared step block ``G`` (read-only, cached in :data:`STEP_CACHE`).
 
-    The row ``[z, F] @ G`` is ``[z+, 0, 0, signals(z+)]``: the exact ZOH step and
-    the boundary signals of the new state in one product (``S = 2 n + 2``).
+    Shape ``(S + 2, S + 2 + n_signals)``; :func:`step_blocks` of the one set.
     """
     gain = np.asarray(linear_gain, float)
     key = (_phys(p), int(n), float(dt), tuple(gain.ravel().tolist()))
 
     def build() -> np.ndarray:
-        model = discretize(p, n)
-        Phi, Gamma = zoh_step_matrices(p, n, dt, gain)
-        S = Phi.shape[0]
-        step = np.hstack([Phi, Gamma])  # (S, S + 2)
-        G = np.zeros((S + 2, S + 2 + N_SIGNALS))
-        G[:, :S] = step.T
-        G[:, S + 2 :] = (model.signals @ step).T
+        G = step_blocks([p], n, dt, gain)[0]
         G.flags.writeable = False
         return G
 
@@ -318,8 +499,8 @@ class NetworkSimulator:
             )
         )
         self._Gc: np.ndarray | None = None  # per-copy blocks (N, B, S + 2, X) once needed
-        self._params: list[list[ManipulatorParams]] | None = None  # per copy, per agent
-        self._coef: np.ndarray | None = None  # per-copy (N, B, 6): _COEF_FIELDS
+        self._coef: np.ndarray | None = None  # per-copy (N, B, 6): PARAMETER_FIELDS
+        self._names: dict[tuple[int, int], str] = {}  # (agent, copy): a name not the scenario's
         self._signal_maps = np.stack([m.signals for m in self.models])  # (N, nsig, S)
         self._M = np.stack([m.M for m in self.models])
         self._K = np.stack([m.K for m in self.models])
@@ -503,7 +684,7 @@ class NetworkSimulator:
             "k": self._k[rows].copy(),
             "tau": self.actuator._tau[rows].copy(),
             "params": None
-            if self._params is None
+            if self._coef is None
             else [self.copy_parameters(b) for b in rows.tolist()],
             "phase": None if self._phase is None else self._phase[rows].copy(),
         }
@@ -522,7 +703,7 @@ class NetworkSimulator:
         mask[rows] = True
         if state["params"] is not None:
             self.set_parameters(mask, state["params"])
-        elif self._params is not None:
+        elif self._coef is not None:
             self.set_parameters(mask, None)
         if state["phase"] is not None:
             self.set_disturbance_phase(mask, state["phase"])
@@ -534,33 +715,50 @@ class NetworkSimulator:
     def set_parameters(
         self,
         mask: np.ndarray | None,
-        manipulators: Sequence[Sequence[ManipulatorParams]] | None,
+        manipulators: Sequence[Sequence[ManipulatorParams]] | np.ndarray | None,
     ) -> None:
         """Give the selected copies their own manipulator parameters.
 
         Parameters
         ----------
         mask : ndarray of bool, shape (B,), or None (all copies)
-        manipulators : sequence of M sequences of N ManipulatorParams, or None
+        manipulators : sequence of M sequences of N ManipulatorParams, ndarray, or None
             ``manipulators[j][i]`` for agent ``i`` of the ``j``-th selected copy
-            (in copy order); None restores the scenario's parameters. The link
-            lengths must be the scenario's (the grid and the signal stencils
-            depend on them).
+            (in copy order); or an array ``(M, N, 6)`` of the :data:`PARAMETER_FIELDS`
+            values (rho [kg/m], m [kg], Ih [kg m^2], EI [N m^2], T [N], c [N s/m^2]);
+            None restores the scenario's parameters. The link lengths must be the
+            scenario's (the grid and the signal stencils depend on them).
 
         Notes
         -----
-        The step blocks come from :data:`STEP_CACHE` (computed once per distinct
-        parameter set; the cache is grown to hold ``B N`` entries). Call it before
-        :meth:`reset` of the same copies. The state is not touched.
+        The blocks of the selected copies are computed by :func:`step_blocks` in batches
+        and written straight into the simulator's per-copy store (one array ``(N, B, S +
+        2, S + 2 + n_signals)``), the only place they are held: no cache keeps a second
+        copy, and the parameters are kept as an array ``(N, B, 6)``, not as objects. A
+        copy-agent whose parameters do not change keeps its block (re-running the same
+        seeds computes no matrix exponential), equal parameter sets within one call share
+        one computation, and the scenario's own parameters take the shared block. Call it
+        before :meth:`reset` of the same copies. The state is not touched.
         """
         idx = self._copies(mask)
         rows = np.arange(self.batch_size)[idx]
-        N, B = self.n_agents, self.batch_size
+        N = self.n_agents
         if manipulators is None:
             if self._Gc is None:
                 return
             self._Gc[:, rows] = self._G[:, None]
-            base = [list(self.scenario.manipulators)] * rows.size
+            self._coef[:, rows] = self._coef_rows(self.scenario.manipulators)[:, None, :]
+            self._rename(rows, None)
+            return
+        names = None
+        if isinstance(manipulators, np.ndarray):
+            coef = np.asarray(manipulators, dtype=float)
+            if coef.shape != (rows.size, N, len(PARAMETER_FIELDS)):
+                raise ValueError(
+                    f"simulator: a parameter array must have shape "
+                    f"{(rows.size, N, len(PARAMETER_FIELDS))}, got {coef.shape}"
+                )
+            _check_parameter_array(coef, self.scenario.manipulators)
         else:
             base = [list(ps) for ps in manipulators]
             if len(base) != rows.size or any(len(ps) != N for ps in base):
@@ -581,25 +779,88 @@ class NetworkSimulator:
                             f"{self.scenario.manipulators[i].l} (the grid depends on it), "
                             f"got {p.l}"
                         )
-            if self._Gc is None:
-                STEP_CACHE.reserve(2 * B * N)
-                self._Gc = aligned(np.broadcast_to(self._G[:, None], (N, B, *self._G.shape[1:])))
-                self._params = [list(self.scenario.manipulators) for _ in range(B)]
-                self._coef = np.empty((N, B, len(_COEF_FIELDS)))
-                self._coef[...] = self._coef_rows(self.scenario.manipulators)[:, None, :]
-                self._basis = self._build_basis()
-            n, dt, G = self.n_segments, self.dt, self._Gc
-            for j, b in enumerate(rows):
-                for i, p in enumerate(base[j]):
-                    G[i, b] = step_block(p, n, dt, self._gains[i])
-        if self._params is not None:
-            for j, b in enumerate(rows):
-                self._params[b] = list(base[j])
-                self._coef[:, b] = self._coef_rows(base[j])
+            coef = np.array([self._coef_rows(ps) for ps in base]).reshape(
+                rows.size, N, len(PARAMETER_FIELDS)
+            )
+            names = [[p.name for p in ps] for ps in base]
+        fresh = self._Gc is None
+        if fresh:
+            self._new_store(rows)
+        self._write_blocks(rows, coef.transpose(1, 0, 2), keep_unchanged=not fresh)
+        self._coef[:, rows] = coef.transpose(1, 0, 2)
+        self._rename(rows, names)
+
+    def _rename(self, rows: np.ndarray, names: list[list[str]] | None) -> None:
+        """Record the agent names of the copies ``rows`` where they differ from the scenario's."""
+        own = [p.name for p in self.scenario.manipulators]
+        for j, b in enumerate(rows.tolist()):
+            for i, name in enumerate(own):
+                given = name if names is None else names[j][i]
+                if given == name:
+                    self._names.pop((i, b), None)
+                else:
+                    self._names[(i, b)] = given
+
+    def _new_store(self, rows: np.ndarray) -> None:
+        """Allocate the per-copy block store; the copies outside ``rows`` get the shared
+        blocks (those of ``rows`` are written next), so no full-size temporary is made."""
+        N, B = self.n_agents, self.batch_size
+        self._Gc = _store_empty((N, B, *self._G.shape[1:]))
+        others = np.setdiff1d(np.arange(B), rows)
+        for i in range(N):  # one agent at a time: no (N, B, ...) broadcast temporary
+            self._Gc[i, others] = self._G[i]
+        self._coef = np.empty((N, B, len(PARAMETER_FIELDS)))
+        self._coef[...] = self._coef_rows(self.scenario.manipulators)[:, None, :]
+        self._names = {}
+        self._basis = self._build_basis()
+
+    def _write_blocks(self, rows: np.ndarray, coef: np.ndarray, keep_unchanged: bool) -> None:
+        """Write the blocks of ``coef[i, j]`` ``(N, M, 6)`` at (agent ``i``, copy ``rows[j]``).
+
+        Blocks whose parameters equal the copy's current ones are kept (unless
+        ``keep_unchanged`` is False: a new store's slots hold nothing yet); the others
+        come from :func:`step_blocks`, once per distinct parameter set of the call, in
+        batches of :data:`BLOCK_CHUNK`, written straight into the store where the
+        copies of a batch are consecutive (through one batch-sized buffer otherwise).
+        """
+        G = self._Gc
+        shared = self._coef_rows(self.scenario.manipulators)
+        for i, p in enumerate(self.scenario.manipulators):
+            geo = beam_geometry(p.l, self.n_segments)
+            todo = np.ones(rows.size, dtype=bool)
+            if keep_unchanged:
+                todo &= np.any(coef[i] != self._coef[i, rows], axis=1)
+            is_shared = np.all(coef[i] == shared[i], axis=1) & todo
+            if is_shared.any():
+                G[i, rows[is_shared]] = self._G[i]
+                todo &= ~is_shared
+            if not todo.any():
+                continue
+            sets, first, inverse = np.unique(
+                coef[i, todo], axis=0, return_index=True, return_inverse=True
+            )
+            order = np.argsort(first)  # in copy order: consecutive copies stay consecutive
+            sets, first = sets[order], first[order]
+            targets = rows[todo]
+            slots = targets[first]
+            for c0 in range(0, len(sets), BLOCK_CHUNK):
+                c1 = min(c0 + BLOCK_CHUNK, len(sets))
+                b = slots[c0:c1]
+                if b[-1] - b[0] == c1 - c0 - 1:  # consecutive copies: a slice of the store
+                    _step_blocks(geo, sets[c0:c1], self.dt, self._gains[i], G[i, b[0] : b[-1] + 1])
+                else:
+                    G[i, b] = _step_blocks(geo, sets[c0:c1], self.dt, self._gains[i])
+            if len(sets) < targets.size:  # copies given a set another copy of the call has
+                rank = np.empty(len(order), dtype=np.int64)
+                rank[order] = np.arange(len(order))
+                src = slots[rank[np.ravel(inverse)]]
+                dup = src != targets
+                for b, s in zip(targets[dup].tolist(), src[dup].tolist(), strict=True):
+                    G[i, b] = G[i, s]
 
     @staticmethod
     def _coef_rows(manipulators: Sequence[ManipulatorParams]) -> np.ndarray:
-        return np.array([[getattr(p, f) for f in _COEF_FIELDS] for p in manipulators])
+        return _coef_array(manipulators)
 
     def _build_basis(self) -> dict[str, np.ndarray]:
         per_agent = [_energy_basis(p, self.n_segments) for p in self.scenario.manipulators]
@@ -607,9 +868,17 @@ class NetworkSimulator:
 
     def copy_parameters(self, copy: int) -> tuple[ManipulatorParams, ...]:
         """The manipulator parameters of one copy (the scenario's unless set)."""
-        if self._params is None:
+        if self._coef is None:
             return tuple(self.scenario.manipulators)
-        return tuple(self._params[int(copy)])
+        b = int(copy)
+        return tuple(
+            dataclasses.replace(
+                p,
+                name=self._names.get((i, b), p.name),
+                **{f: float(v) for f, v in zip(PARAMETER_FIELDS, self._coef[i, b], strict=True)},
+            )
+            for i, p in enumerate(self.scenario.manipulators)
+        )
 
     def set_disturbance_phase(self, mask: np.ndarray | None, phase: np.ndarray) -> None:
         """Give the selected copies their own phases of the sinusoidal disturbance.
@@ -910,6 +1179,30 @@ def aligned(a: np.ndarray) -> np.ndarray:
     start = -raw.ctypes.data % ALIGNMENT
     out = raw[start : start + a.nbytes].view(a.dtype).reshape(a.shape)
     out[...] = a
+    return out
+
+
+def aligned_empty(shape: tuple[int, ...]) -> np.ndarray:
+    """An uninitialized float64 array of ``shape`` (C order) on an :data:`ALIGNMENT`-byte
+    boundary (see :func:`aligned`), without the copy :func:`aligned` makes."""
+    nbytes = int(np.prod(shape)) * 8
+    raw = np.empty(nbytes + ALIGNMENT, dtype=np.uint8)
+    start = -raw.ctypes.data % ALIGNMENT
+    return raw[start : start + nbytes].view(np.float64).reshape(shape)
+
+
+def _store_empty(shape: tuple[int, ...]) -> np.ndarray:
+    """An uninitialized, :data:`ALIGNMENT`-aligned float64 array of ``shape`` for the
+    per-copy block store, its pages touched once in one sequential pass.
+
+    Faulting the store in while its blocks are written, one block at a time, cost more
+    than building them (about 1 s for the 450 MB of B = 4096, N = 6, n = 20 on a machine
+    with transparent huge pages on ``madvise``, which NumPy requests for large arrays;
+    about 0.1 s touched in one pass). The huge pages stay: the per-copy step reads the
+    whole store and runs about 12 % slower on 4 kB pages.
+    """
+    out = aligned_empty(shape)
+    out.reshape(-1)[:: max(mmap.PAGESIZE // 8, 1)] = 0.0
     return out
 
 

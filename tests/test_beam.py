@@ -129,3 +129,22 @@ def test_zero_tip_mass_works():
 def test_too_few_segments_is_refused():
     with pytest.raises(ValueError, match="manipulator_1.*n_segments"):
         discretize(beam(), 3)
+
+
+def test_assemble_is_discretize_for_many_parameter_sets_at_once():
+    """One implementation: the stacked assembly gives discretize's matrices, bit for bit."""
+    from flexmas_env.beam import assemble, beam_geometry
+
+    rng = np.random.default_rng(2)
+    f = rng.uniform(0.5, 1.5, (9, 6))
+    sets = [
+        beam(rho=0.11 * a, m=0.2 * b, Ih=0.11 * c, EI=2.01 * d, T=1.5 * e, c=0.03 * g)
+        for a, b, c, d, e, g in f
+    ]
+    cols = np.array([[p.rho, p.m, p.Ih, p.EI, p.T, p.c] for p in sets]).T
+    M, C, K = assemble(beam_geometry(1.0, 20), *cols)
+    for k, p in enumerate(sets):
+        model = discretize(p, 20)
+        np.testing.assert_array_equal(M[k], model.M)
+        np.testing.assert_array_equal(C[k], model.C)
+        np.testing.assert_array_equal(K[k], model.K)

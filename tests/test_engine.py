@@ -220,3 +220,100 @@ def test_the_state_bound_check_catches_one_interior_node_in_a_batch():
     sim._buf[..., : sim.n_state] = z.transpose(1, 0, 2)
     eng._rates()
     np.testing.assert_array_equal(eng._copies_ok()[2], [True, False, False])
+
+
+def _expm_counter(monkeypatch):
+    """Count the matrices whose exponential the simulator computes."""
+    from flexmas_env import simulator
+
+    count = [0]
+    real = simulator.expm
+
+    def counting(a):
+        count[0] += 1 if np.ndim(a) == 2 else len(a)
+        return real(a)
+
+    monkeypatch.setattr(simulator, "expm", counting)
+    return count
+
+
+def test_the_block_store_holds_each_block_once(monkeypatch):
+    """Per-copy blocks live in one (N, B, S + 2, X) array, nowhere else: no cache entry per
+    copy, no other array of the store's size; each slot is its copy's block."""
+    from flexmas_env.simulator import STEP_CACHE, step_blocks
+
+    env = flexmas_env.vector_env(5, **RANDOMIZED)
+    cached = len(STEP_CACHE)
+    count = _expm_counter(monkeypatch)
+    env.reset(seed=3)
+    sim = env.simulator
+    N, B = sim.n_agents, sim.batch_size
+    store = sim._Gc
+    assert store.shape == (N, B, *sim._G.shape[1:])
+    assert len(STEP_CACHE) == cached  # no per-copy entry
+    assert count[0] == N * B  # one exponential per (distinct) copy-agent
+    arrays = {k: v for k, v in vars(sim).items() if isinstance(v, np.ndarray)}
+    big = [k for k, v in arrays.items() if v.nbytes >= store.nbytes]
+    assert big == ["_Gc"]
+    for b in range(B):
+        for i, p in enumerate(sim.copy_parameters(b)):
+            own = step_blocks([p], sim.n_segments, sim.dt, sim._gains[i])[0]
+            np.testing.assert_array_equal(store[i, b], own)
+
+
+def test_building_the_store_makes_no_full_size_temporary():
+    import tracemalloc
+
+    sc = paper_scenario()
+    sim = NetworkSimulator(sc, batch_size=96)
+    rng = np.random.default_rng(1)
+    params = [[dataclasses.replace(p, EI=p.EI * rng.uniform(0.9, 1.1)) for p in sc.manipulators]
+              for _ in range(96)]  # fmt: skip
+    tracemalloc.start()
+    try:
+        sim.set_parameters(None, params)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    store = sim._Gc.nbytes
+    assert peak < store + 0.15 * store + 2**20  # the store, one batch of temporaries
+
+
+def test_unchanged_and_repeated_parameters_compute_no_new_exponential(monkeypatch):
+    env = flexmas_env.vector_env(4, **RANDOMIZED)
+    env.reset(seed=0)
+    sim = env.simulator
+    before = sim._Gc.copy()
+    count = _expm_counter(monkeypatch)
+    env.reset(seed=0)  # the same seeds: the same parameters
+    assert count[0] == 0
+    np.testing.assert_array_equal(sim._Gc, before)
+    mask = np.array([False, True, False, True])
+    env.engine.reset([11, 12], mask=mask)  # two copies redraw theirs
+    assert count[0] == 2 * sim.n_agents
+    np.testing.assert_array_equal(sim._Gc[:, [0, 2]], before[:, [0, 2]])
+    same = [sim.copy_parameters(1)] * 4  # one set for every copy: computed once per agent
+    sim.set_parameters(None, [list(ps) for ps in same])
+    assert count[0] == 3 * sim.n_agents  # one computation per agent for the three copies
+    for b in range(4):
+        np.testing.assert_array_equal(sim._Gc[:, b], sim._Gc[:, 1])
+    sim.set_parameters(None, None)  # the scenario's again: the shared blocks
+    np.testing.assert_array_equal(sim._Gc, np.broadcast_to(sim._G[:, None], sim._Gc.shape))
+    assert sim.copy_parameters(2) == tuple(sim.scenario.manipulators)
+
+
+def test_parameter_arrays_equal_parameter_objects():
+    from flexmas_env.simulator import PARAMETER_FIELDS
+
+    sc = paper_scenario()
+    varied = spread_params(sc, 1.05)
+    a, b = NetworkSimulator(sc, batch_size=2), NetworkSimulator(sc, batch_size=2)
+    a.set_parameters(np.array([False, True]), [varied])
+    values = np.array([[getattr(p, f) for f in PARAMETER_FIELDS] for p in varied])
+    b.set_parameters(np.array([False, True]), values[None])
+    np.testing.assert_array_equal(a._Gc, b._Gc)
+    assert b.copy_parameters(1) == varied
+    bad = values.copy()
+    bad[2, PARAMETER_FIELDS.index("EI")] = -1.0
+    with pytest.raises(ValueError, match="manipulator_3: field 'EI'"):
+        b.set_parameters(np.array([True, False]), bad[None])

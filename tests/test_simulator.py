@@ -244,3 +244,53 @@ def test_a_user_disturbance_function_replaces_the_paper_one():
         ref.step(np.tile([0.0, 0.5], (1, 6, 1)))
     np.testing.assert_allclose(times, (np.arange(5) + 0.5) * 1e-3)
     np.testing.assert_allclose(sim.z, ref.z, atol=1e-14)
+
+
+def _spread(p, rng, s=0.1):
+    f = rng.uniform(1 - s, 1 + s, 6)
+    return dataclasses.replace(
+        p, EI=p.EI * f[0], T=p.T * f[1], Ih=p.Ih * f[2], m=p.m * f[3], rho=p.rho * f[4],
+        c=p.c * f[5],
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("n", [4, 20])
+def test_step_blocks_equal_one_at_a_time_expm(n):
+    """The batched construction (matrices assembled for all sets, stacked solves, expm of the
+    stack) against one scipy expm per set of continuous_system(discretize(p)): 1e-12."""
+    from scipy.linalg import expm
+
+    from flexmas_env.beam import discretize
+    from flexmas_env.simulator import BLOCK_CHUNK, continuous_system, step_block, step_blocks
+
+    sc = paper_scenario()
+    rng = np.random.default_rng(7)
+    dt = 1e-3
+    for i, p0 in enumerate(sc.manipulators):
+        gain = sc.uncertainty.linear_gain[i]
+        params = [_spread(p0, rng) for _ in range(BLOCK_CHUNK + 3)] + [p0]  # two batches
+        G = step_blocks(params, n, dt, gain)
+        S = 2 * (n + 1)
+        assert G.shape == (len(params), S + 2, S + 2 + len(SIGNAL_NAMES))
+        for k, p in enumerate(params):
+            model = discretize(p, n)
+            A, Bz = continuous_system(model, gain)
+            aug = np.zeros((S + 2, S + 2))
+            aug[:S, :S], aug[:S, S:] = A * dt, Bz * dt
+            step = expm(aug)[:S]
+            ref = np.zeros_like(G[k])
+            ref[:, :S] = step.T
+            ref[:, S + 2 :] = (model.signals @ step).T
+            scale = np.abs(ref).max(axis=0)  # per column: the signals' scales differ
+            assert np.all(np.abs(G[k] - ref) <= 1e-12 * np.maximum(scale, 1e-300))
+        np.testing.assert_array_equal(step_block(p0, n, dt, gain), G[-1])  # the shared block
+
+
+def test_zoh_step_matrices_are_the_step_blocks():
+    from flexmas_env.simulator import step_blocks
+
+    sc = paper_scenario()
+    p, gain = sc.manipulators[2], sc.uncertainty.linear_gain[2]
+    Phi, Gamma = zoh_step_matrices(p, 20, 1e-3, gain)
+    G = step_blocks([p], 20, 1e-3, gain)[0]
+    np.testing.assert_array_equal(G[:, :42], np.hstack([Phi, Gamma]).T)
