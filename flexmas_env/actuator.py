@@ -213,11 +213,11 @@ class Actuator:
         self.n_agents = int(target[0])
         self.shape: tuple[int, int, int] = (self.batch_size, self.n_agents, 2)
         self._tau = np.zeros(self.shape)
-        #: ``p, Br, Bl, uL, uR`` stacked, ``(5, N, 2)`` (the compiled step's operand).
+        #: ``p, Br, Bl, uL, uR`` stacked, ``(5, N, 2)`` (the compiled step's operand; writeable:
+        #: numba checks a read-only array more slowly at each call).
         self.stacked = np.ascontiguousarray(
             np.stack([self.p, self.Br, self.Bl, self.uL, self.uR])
         )
-        self.stacked.flags.writeable = False
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(

@@ -14,6 +14,7 @@ phase of the step is one compiled loop over copies and agents:
                          trapezoid sums (engine, after each product)
 :func:`observe`          the observations ``(B, N, D)`` float32, ``alpha``, ``beta``
 :func:`score`            the bounded costs, rewards, margins (8) and the bound checks
+:func:`finish`           the last three fused, one copy at a time (the env step's end)
 =======================  ============================================================
 
 The scalar pieces (:func:`backlash`, :func:`paper_nonlinear`, :func:`band_quad`) are
@@ -44,6 +45,7 @@ __all__ = [
     "cost_rates",
     "observe",
     "score",
+    "finish",
     "margins",
     "states_inside",
     "to_band",
@@ -248,7 +250,7 @@ def take_actions(
         Trigger counts, incremented.
     trig : ndarray bool, shape (B, N, 2)
         Out: the triggers.
-    ntrig : ndarray float64, shape (B, N)
+    ntrig : ndarray int64, shape (B, N)
         Out: triggers per agent (the trigger cost).
 
     Returns
@@ -266,7 +268,7 @@ def take_actions(
                     return b * N + i
     for b in range(B):
         for i in range(N):
-            n = 0.0
+            n = 0
             for m in range(2):
                 fire = actions[b, i, 2 + m] > 0.0
                 trig[b, i, m] = fire
@@ -275,7 +277,7 @@ def take_actions(
                     held[b, i, m] = a * action_scale[i, m]
                     last_trigger[b, i, m] = times[b]
                     counts[b, i, m] += 1
-                    n += 1.0
+                    n += 1
             ntrig[b, i] = n
     return -1
 
@@ -403,21 +405,47 @@ def cost_rates(
     pot, kin : ndarray, shape (N, B)
         Out [J].
     """
-    N, B = buf.shape[0], buf.shape[1]
-    for i in range(N):
-        for b in range(B):
-            r0 = buf[i, b, s_sig + i_xtip] - ref_tip[i]
-            r1 = buf[i, b, s_sig + i_theta] - ref_theta[i]
-            p, k = _vibration_parts(buf, i, b, n_q, k_band, k_coef, kv, kv_coef)
-            pot[i, b] = p
-            kin[i, b] = k
-            rate[i, b, 0] = r0 * r0
-            rate[i, b, 1] = r1 * r1
-            rate[i, b, 2] = p + k
-            for c in range(3):
+    for b in range(buf.shape[1]):
+        _rates_of_copy(
+            b, buf, n_q, s_sig, i_xtip, i_theta, ref_tip, ref_theta, k_band, k_coef, kv,
+            kv_coef, acc, twice, rate, pot, kin,
+        )
+
+
+@njit(cache=True, inline="always")
+def _rates_of_copy(
+    b: int,
+    buf: np.ndarray,
+    n_q: int,
+    s_sig: int,
+    i_xtip: int,
+    i_theta: int,
+    ref_tip: np.ndarray,
+    ref_theta: np.ndarray,
+    k_band: np.ndarray,
+    k_coef: np.ndarray,
+    kv: np.ndarray,
+    kv_coef: np.ndarray,
+    acc: np.ndarray,
+    twice: bool,
+    rate: np.ndarray,
+    pot: np.ndarray,
+    kin: np.ndarray,
+) -> None:
+    """:func:`cost_rates` of copy ``b``."""
+    for i in range(buf.shape[0]):
+        r0 = buf[i, b, s_sig + i_xtip] - ref_tip[i]
+        r1 = buf[i, b, s_sig + i_theta] - ref_theta[i]
+        p, k = _vibration_parts(buf, i, b, n_q, k_band, k_coef, kv, kv_coef)
+        pot[i, b] = p
+        kin[i, b] = k
+        rate[i, b, 0] = r0 * r0
+        rate[i, b, 1] = r1 * r1
+        rate[i, b, 2] = p + k
+        for c in range(3):
+            acc[i, b, c] += rate[i, b, c]
+            if twice:
                 acc[i, b, c] += rate[i, b, c]
-                if twice:
-                    acc[i, b, c] += rate[i, b, c]
 
 
 @njit(cache=True)
@@ -481,67 +509,90 @@ def observe(
     inside : ndarray bool, shape (B,)
         Out: every observation of the copy finite and ``|obs| <= limit``.
     """
-    N, B = buf.shape[0], buf.shape[1]
+    ab = np.empty((buf.shape[0], 8))
+    row = np.empty(obs.shape[2])
+    for b in range(buf.shape[1]):
+        _observe_copy(
+            b, buf, s_sig, sig, length, ref, Hbar, held, last_trigger, times, n_profile,
+            inv_scale, limit, obs, raw, alpha, beta, inside, ab, row,
+        )
+
+
+@njit(cache=True, inline="always")
+def _observe_copy(
+    b: int,
+    buf: np.ndarray,
+    s_sig: int,
+    sig: np.ndarray,
+    length: np.ndarray,
+    ref: np.ndarray,
+    Hbar: np.ndarray,
+    held: np.ndarray,
+    last_trigger: np.ndarray,
+    times: np.ndarray,
+    n_profile: int,
+    inv_scale: np.ndarray,
+    limit: float,
+    obs: np.ndarray,
+    raw: np.ndarray,
+    alpha: np.ndarray,
+    beta: np.ndarray,
+    inside: np.ndarray,
+    ab: np.ndarray,
+    row: np.ndarray,
+) -> None:
+    """:func:`observe` of copy ``b`` (``ab`` ``(N, 8)`` and ``row`` ``(D,)``: scratch)."""
+    N = buf.shape[0]
     n_sig = sig[4]
     want_raw = raw.shape[0] > 0
-    ab = np.empty((N, 4))
-    bb = np.empty((N, 4))
-    row = np.empty(obs.shape[2])
-    for b in range(B):
-        t = times[b]
-        for i in range(N):
-            s = s_sig
-            a1 = buf[i, b, s + sig[0]] - ref[i, 0]
-            ab[i, 1] = a1
-            ab[i, 0] = length[i] * a1 + buf[i, b, s + sig[2]]
-            ab[i, 2] = length[i] * buf[i, b, s + sig[1]] + buf[i, b, s + sig[3]]
-            ab[i, 3] = buf[i, b, s + sig[1]]
-        for i in range(N):
-            for c in range(4):
-                acc = 0.0
-                for j in range(N):
-                    acc += Hbar[i, j] * ab[j, c]
-                bb[i, c] = acc
-        ok = True
-        for i in range(N):
-            k = 0
-            for j in range(n_sig):
-                row[k] = buf[i, b, s_sig + j]
-                k += 1
-            for c in range(4):
-                row[k] = ab[i, c]
-                k += 1
-            for c in range(4):
-                row[k] = bb[i, c]
-                k += 1
-            for c in range(2):
-                acc = 0.0
-                for j in range(N):
-                    acc += Hbar[i, j] * bb[j, c]
-                row[k] = acc
-                k += 1
-            row[k] = ref[i, 0]
-            row[k + 1] = ref[i, 1]
-            row[k + 2] = held[b, i, 0]
-            row[k + 3] = held[b, i, 1]
-            row[k + 4] = t - last_trigger[b, i, 0]
-            row[k + 5] = t - last_trigger[b, i, 1]
-            row[k + 6] = t
-            k += 7
-            for j in range(n_profile):
-                row[k] = buf[i, b, 1 + j]
-                k += 1
-            for k in range(row.shape[0]):
-                x = np.float32(row[k] * inv_scale[k])
-                obs[b, i, k] = x
-                if not abs(x) <= limit:
-                    ok = False
-                if want_raw:
-                    raw[b, i, k] = row[k]
-            for c in range(2):
-                alpha[b, i, c] = ab[i, c]
-                beta[b, i, c] = bb[i, c]
-        inside[b] = ok
+    t = times[b]
+    for i in range(N):
+        a1 = buf[i, b, s_sig + sig[0]] - ref[i, 0]
+        ab[i, 1] = a1
+        ab[i, 0] = length[i] * a1 + buf[i, b, s_sig + sig[2]]
+        ab[i, 2] = length[i] * buf[i, b, s_sig + sig[1]] + buf[i, b, s_sig + sig[3]]
+        ab[i, 3] = buf[i, b, s_sig + sig[1]]
+    for i in range(N):  # beta, betad = Hbar alpha, Hbar alphad (7)
+        for c in range(4):
+            acc = 0.0
+            for j in range(N):
+                acc += Hbar[i, j] * ab[j, c]
+            ab[i, 4 + c] = acc
+    ok = True
+    for i in range(N):
+        for j in range(n_sig):
+            row[j] = buf[i, b, s_sig + j]
+        k = n_sig
+        for c in range(8):
+            row[k + c] = ab[i, c]
+        k += 8
+        for c in range(2):  # Hbar beta
+            acc = 0.0
+            for j in range(N):
+                acc += Hbar[i, j] * ab[j, 4 + c]
+            row[k + c] = acc
+        k += 2
+        row[k] = ref[i, 0]
+        row[k + 1] = ref[i, 1]
+        row[k + 2] = held[b, i, 0]
+        row[k + 3] = held[b, i, 1]
+        row[k + 4] = t - last_trigger[b, i, 0]
+        row[k + 5] = t - last_trigger[b, i, 1]
+        row[k + 6] = t
+        k += 7
+        for j in range(n_profile):
+            row[k + j] = buf[i, b, 1 + j]
+        for k in range(row.shape[0]):
+            x = np.float32(row[k] * inv_scale[k])
+            obs[b, i, k] = x
+            if not abs(x) <= limit:
+                ok = False
+            if want_raw:
+                raw[b, i, k] = row[k]
+        for c in range(2):
+            alpha[b, i, c] = ab[i, c]
+            beta[b, i, c] = ab[i, 4 + c]
+    inside[b] = ok
 
 
 @njit(cache=True)
@@ -577,7 +628,7 @@ def score(
         ``dt / 2`` [s].
     bounds : ndarray, shape (N, 3)
         Per-step bounds of the physical costs (``min(cost, bound)``; NaN is the bound).
-    ntrig : ndarray, shape (B, N)
+    ntrig : ndarray int64, shape (B, N)
         Triggers per agent (the fourth cost).
     weights : ndarray, shape (4,)
         Reward weights: ``reward = -(costs . weights)``.
@@ -603,23 +654,53 @@ def score(
     ok : ndarray bool, shape (B,)
         In: the observations inside their bounds; out: and the state too.
     """
-    N, B = acc.shape[0], acc.shape[1]
-    for b in range(B):
-        for i in range(N):
-            for c in range(3):
-                x = acc[i, b, c] * half_dt
-                costs[b, i, c] = x if x <= bounds[i, c] else bounds[i, c]  # np.fmin
-            costs[b, i, 3] = ntrig[b, i]
-            r = 0.0
-            for c in range(4):
-                r += costs[b, i, c] * weights[c]
-            rewards[b, i] = -r
-            for m in range(2):
-                g = _margin(beta[b, i, m], h_hi[i, m], h_lo[i, m])
-                margin[b, i, m] = g
-                violation[b, i, m] = g <= 0.0
-        if ok[b]:
-            ok[b] = _state_inside(buf, b, n_state, inv_zlim, pot, kin, pot_limit, kin_limit)
+    for b in range(acc.shape[1]):
+        _score_copy(
+            b, acc, half_dt, bounds, ntrig, weights, beta, h_hi, h_lo, pot, kin, pot_limit,
+            kin_limit, buf, n_state, inv_zlim, costs, rewards, margin, violation, ok,
+        )
+
+
+@njit(cache=True, inline="always")
+def _score_copy(
+    b: int,
+    acc: np.ndarray,
+    half_dt: float,
+    bounds: np.ndarray,
+    ntrig: np.ndarray,
+    weights: np.ndarray,
+    beta: np.ndarray,
+    h_hi: np.ndarray,
+    h_lo: np.ndarray,
+    pot: np.ndarray,
+    kin: np.ndarray,
+    pot_limit: np.ndarray,
+    kin_limit: np.ndarray,
+    buf: np.ndarray,
+    n_state: int,
+    inv_zlim: np.ndarray,
+    costs: np.ndarray,
+    rewards: np.ndarray,
+    margin: np.ndarray,
+    violation: np.ndarray,
+    ok: np.ndarray,
+) -> None:
+    """:func:`score` of copy ``b``."""
+    for i in range(acc.shape[0]):
+        for c in range(3):
+            x = acc[i, b, c] * half_dt
+            costs[b, i, c] = x if x <= bounds[i, c] else bounds[i, c]  # np.fmin
+        costs[b, i, 3] = np.float64(ntrig[b, i])
+        r = 0.0
+        for c in range(4):
+            r += costs[b, i, c] * weights[c]
+        rewards[b, i] = -r
+        for m in range(2):
+            g = _margin(beta[b, i, m], h_hi[i, m], h_lo[i, m])
+            margin[b, i, m] = g
+            violation[b, i, m] = g <= 0.0
+    if ok[b]:
+        ok[b] = _state_inside(buf, b, n_state, inv_zlim, pot, kin, pot_limit, kin_limit)
 
 
 @njit(cache=True, inline="always")
@@ -684,3 +765,70 @@ def states_inside(
     for b in range(buf.shape[1]):
         if ok[b]:
             ok[b] = _state_inside(buf, b, n_state, inv_zlim, pot, kin, pot_limit, kin_limit)
+
+
+@njit(cache=True)
+def finish(
+    buf: np.ndarray,
+    n_q: int,
+    s_sig: int,
+    i_xtip: int,
+    i_theta: int,
+    ref_tip: np.ndarray,
+    ref_theta: np.ndarray,
+    k_band: np.ndarray,
+    k_coef: np.ndarray,
+    kv: np.ndarray,
+    kv_coef: np.ndarray,
+    acc: np.ndarray,
+    rate: np.ndarray,
+    pot: np.ndarray,
+    kin: np.ndarray,
+    sig: np.ndarray,
+    length: np.ndarray,
+    ref: np.ndarray,
+    Hbar: np.ndarray,
+    held: np.ndarray,
+    last_trigger: np.ndarray,
+    times: np.ndarray,
+    n_profile: int,
+    inv_scale: np.ndarray,
+    limit: float,
+    obs: np.ndarray,
+    alpha: np.ndarray,
+    beta: np.ndarray,
+    half_dt: float,
+    bounds: np.ndarray,
+    ntrig: np.ndarray,
+    weights: np.ndarray,
+    h_hi: np.ndarray,
+    h_lo: np.ndarray,
+    pot_limit: np.ndarray,
+    kin_limit: np.ndarray,
+    inv_zlim: np.ndarray,
+    costs: np.ndarray,
+    rewards: np.ndarray,
+    margin: np.ndarray,
+    violation: np.ndarray,
+    ok: np.ndarray,
+) -> None:
+    """The end of an env step, one copy at a time while its row is in cache:
+    :func:`cost_rates` of the last physics step (added once), :func:`observe` (no raw
+    observations) and :func:`score`; the arguments are theirs."""
+    ab = np.empty((buf.shape[0], 8))
+    row = np.empty(obs.shape[2])
+    raw = np.empty((0, obs.shape[1], obs.shape[2]))
+    n_state = 2 * n_q
+    for b in range(buf.shape[1]):
+        _rates_of_copy(
+            b, buf, n_q, s_sig, i_xtip, i_theta, ref_tip, ref_theta, k_band, k_coef, kv,
+            kv_coef, acc, False, rate, pot, kin,
+        )
+        _observe_copy(
+            b, buf, s_sig, sig, length, ref, Hbar, held, last_trigger, times, n_profile,
+            inv_scale, limit, obs, raw, alpha, beta, ok, ab, row,
+        )
+        _score_copy(
+            b, acc, half_dt, bounds, ntrig, weights, beta, h_hi, h_lo, pot, kin, pot_limit,
+            kin_limit, buf, n_state, inv_zlim, costs, rewards, margin, violation, ok,
+        )
