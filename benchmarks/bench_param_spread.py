@@ -157,6 +157,7 @@ def measure(B: int) -> dict:
         "ratio": wall / bare_wall,
         "ratio_target": TARGET_RATIO,
         "ratio_met": bool(wall / bare_wall <= TARGET_RATIO),
+        "ratio_cpu": cpu / bare_cpu,
         "same_seeds_s": same_wall,
         "same_seeds_cpu_s": same_cpu,
         "autoreset_copies": k,
@@ -204,7 +205,7 @@ def table(r: dict) -> str:
         f"  bare expm of its blocks     {r['bare_expm_s']:8.2f} s "
         f"(CPU {r['bare_expm_cpu_s']:.2f} s)",
         f"  ratio                       {r['ratio']:8.2f}   (target <= {r['ratio_target']:g}: "
-        f"{met(r['ratio_met'])})",
+        f"{met(r['ratio_met'])}; CPU time ratio {r['ratio_cpu']:.2f})",
         f"  peak RSS over the warm-up   {r['peak_over_warmup_mb']:8.0f} MB "
         f"(peak {r['maxrss_peak_mb']:.0f} MB; after the imports {r['maxrss_after_imports_mb']:.0f} "
         f"MB, after a B = 1 warm-up {r['maxrss_after_warmup_mb']:.0f} MB: "
