@@ -229,10 +229,9 @@ def test_the_module_docstring_documents_the_limits():
         k: next(ln for ln in doc.splitlines() if f" {k}=" in ln)
         for k in ("frame_skip", "n_segments")
     }
-    assert re.search(rf"\b1 to {MAX_FRAME_SKIP}\b", lines["frame_skip"]), lines["frame_skip"]
-    assert re.search(rf"\b{MIN_SEGMENTS} to {MAX_SEGMENTS}\b", lines["n_segments"]), lines[
-        "n_segments"
-    ]
+    # the block is generated from the option declarations (flexmas_env.options)
+    assert f"in [1, {MAX_FRAME_SKIP}]" in lines["frame_skip"], lines["frame_skip"]
+    assert f"in [{MIN_SEGMENTS}, {MAX_SEGMENTS}]" in lines["n_segments"], lines["n_segments"]
 
 
 # ================================================================ 5. no lenience
