@@ -44,6 +44,7 @@ for a 20000-step episode of 6 agents, plus the trajectories (about 23 MB each).
 from __future__ import annotations
 
 import inspect
+import operator
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -452,6 +453,14 @@ def _trajectory(
     )
 
 
+def _terms_getter(keys: Sequence[str]) -> Callable[[Mapping[str, Any]], tuple[Any, ...]]:
+    """``info -> (info[key] for key in keys)`` as a tuple, in one C call."""
+    get = operator.itemgetter(*keys)
+    if len(keys) == 1:
+        return lambda info: (get(info),)
+    return get
+
+
 def _reason_name(code: Any) -> str | None:
     """The name of a termination code; ``"none"`` is None."""
     name = TERMINATION_REASONS[int(code)]
@@ -502,6 +511,8 @@ def rollout(
     n_terms = len(REWARD_TERMS)
     # per step: u (2), command (2), triggered (2), the reward terms, the reward
     step_rec = np.empty((T, N, 6 + n_terms + 1))
+    step_flat = step_rec.reshape(T, -1)
+    terms_of = _terms_getter(REWARD_TERMS)
     cont = np.empty((T, N, 2)) if has_cont else None
     held = np.empty((T, N, 2)) if has_held else None
 
@@ -515,7 +526,7 @@ def rollout(
     # (a view, cheap), else from env.beam_profiles()
     sim = getattr(env, "simulator", None)
     if sim is not None and not (
-        hasattr(sim, "z") and np.shape(sim.z)[-1] == 2 * n_nodes and np.shape(sim.z)[0] == 1
+        hasattr(sim, "z_nb") and np.shape(sim.z_nb)[1:] == (1, 2 * n_nodes)
     ):
         sim = None
     y_rec = np.zeros((T + 1, N, n_nodes))
@@ -523,7 +534,7 @@ def rollout(
     def record(k: int, observations: Mapping[str, np.ndarray]) -> None:
         obs_rec[k] = [observations[a] for a in agents]
         if sim is not None:
-            y_rec[k, :, 1:] = sim.z[0][:, 1:n_nodes]
+            y_rec[k, :, 1:] = sim.z_nb[:, 0, 1:n_nodes]  # (N, n): a view of the state
         else:
             bp = env.beam_profiles()
             y_rec[k] = [bp[a]["y"] for a in agents]
@@ -542,13 +553,17 @@ def rollout(
         if has_held:
             held[k] = policy.held_command  # type: ignore[index, attr-defined]
         obs, rewards, terms, truncs, infos = env.step(actions)
-        row = step_rec[k]
-        inf_rows = [infos[a] for a in agents]
-        row[:, 0:2] = [inf["u"] for inf in inf_rows]
-        row[:, 2:4] = [inf["command"] for inf in inf_rows]
-        row[:, 4:6] = [inf["triggered"] for inf in inf_rows]
-        row[:, 6 : 6 + n_terms] = [[inf[key] for key in REWARD_TERMS] for inf in inf_rows]
-        row[:, -1] = [rewards[a] for a in agents]
+        # one flat row of Python numbers per step, converted by NumPy in one assignment
+        vals: list[Any] = []
+        put = vals.extend
+        for a in agents:
+            inf = infos[a]
+            put(inf["u"])
+            put(inf["command"])
+            put(inf["triggered"])
+            put(terms_of(inf))
+            vals.append(rewards[a])
+        step_flat[k] = vals
         k += 1
         record(k, obs)
         if terms[a0] or truncs[a0]:

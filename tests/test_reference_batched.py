@@ -7,9 +7,9 @@ its own single controller; the stacked recordings are then fed to one batched
 controller, which restarts a copy (``reset_copies``) where its next episode
 begins. (All episodes come from one env configuration: the observation scale
 of ``time`` is the horizon, so the copies share one interface, as in a vector env.) Every
-comparison is exact (``assert_array_equal``): NumPy evaluates the per-agent
-matrix product, the einsum and the reductions copy by copy, and the
-time-dependent terms run the scalar code per copy.
+comparison is exact (``assert_array_equal``): the controller's kernels
+(:mod:`flexmas_env.reference.kernels`) and NumPy's transcendental functions work
+row by row, and the time-dependent terms run the scalar code per copy.
 """
 
 from __future__ import annotations

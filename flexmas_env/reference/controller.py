@@ -28,10 +28,13 @@ The control law is also written as
 pure functions on raw arrays (:func:`sliding_variable`, :func:`barrier_gain`,
 :func:`robust_term`, :func:`control_law`, :func:`leaky_step`,
 :func:`network_inputs`): the readable reference that the unit tests check by
-hand and against which they check the controller's fused, buffered
-implementation sample by sample (the controller computes every linear
-quantity in one per-agent matrix product and keeps ``[What, Dhat]`` in one
-array, for speed).
+hand and against which they check the controller sample by sample. The
+controller itself runs compiled kernels (:mod:`.kernels`: one loop over the
+``B * N`` agent-copies per step, with NumPy's ``cos``, ``exp`` and ``expm1``
+between them, and every sum in the order NumPy's matrix product, ``einsum`` and
+``add.reduce`` used before, so that the published runs are unchanged bit for bit);
+with the paper's trigger the steps after the transcendental functions are one
+kernel call (:func:`.kernels.paper_controller_tail`).
 
 The control law (docs/model.md section 5), per agent ``i`` and input ``m``
 --------------------------------------------------------------------------
@@ -118,16 +121,9 @@ from typing import Any
 
 import numpy as np
 
+from . import kernels as _k
 from .gains import ControllerGains, paper_gains
-from .triggers import TRIGGER_NAMES, Trigger, make_trigger
-
-try:  # np.einsum without its Python wrapper (np.einsum(optimize=False) calls exactly this)
-    from numpy._core.multiarray import c_einsum as _einsum
-except ImportError:  # pragma: no cover - another NumPy layout
-    _einsum = np.einsum
-
-#: np.copyto without its ``__array_function__`` dispatcher (the same C function, ~0.5 us less)
-_copyto = getattr(np.copyto, "_implementation", np.copyto)
+from .triggers import TRIGGER_NAMES, PaperDynamicETC, Trigger, make_trigger
 
 __all__ = [
     "PaperETCController",
@@ -175,9 +171,6 @@ _NETWORK_OBS: tuple[tuple[str | None, ...], tuple[str | None, ...]] = (
 #: undefined; we cap it at pi/2 (1 - 1e-6), sec^2 ~ 4e11, an effectively infinite push back.
 _BLF_ARG_MAX = 0.5 * math.pi * (1.0 - 1e-6)
 
-
-#: Transmit flag values of the action, indexed by the boolean decision (False -> -1, True -> +1).
-_FLAGS = np.array([-1.0, 1.0], dtype=np.float32)
 
 # --------------------------------------------------------------------------------------
 # pure functions of the control law (raw arrays, SI units; shapes (N, 2) unless stated)
@@ -677,6 +670,7 @@ class CommandLaw:
         self._Cs = Cs
         self._neg_inv_b2 = -inv_b2
         self._node_mask = None if np.all(node_mask == 1.0) else node_mask
+        self._node_mask_arr = node_mask
 
         # ------------------------------------------------------------- constants
         # One per-agent linear map of the raw observation (N, K) gives, in one matmul:
@@ -699,54 +693,59 @@ class CommandLaw:
                     Mlin[:, 4 + 5 * m + j, p[nm]] = 1.0 / S[m, j]
             Mlin[:, 14 + m, p[("hbeta1", "hbeta2")[m]]] = -1.0 / g.nu
         self._Mlin = Mlin
-        # The estimates live in one array E = [What (P nodes), Dhat] of shape (B, N, 2, P + 1),
+        self._plan = _k.linear_plan(Mlin)
+        self._i_beta = p["beta1"]
+        # The estimates live in one array E = [What (P nodes), Dhat] of shape (M, 2, P + 1),
         # multiplied by the "features" F = [Phi(Xbar), s / (|s| + phi)]: E . F is the
         # network term plus the robust term of (26). (27)-(28) are then one leaky update
         # E+ = exp(-rate T) E + T rate E(rate T) s F with rate = [sigma]*P + [varpi]
-        # (times varrho(t)).
-        rate = np.concatenate(
-            [np.repeat(g.sigma[:, :, None], P, axis=2), g.varpi[:, :, None]], axis=2
-        )
-        self._rate_dt = rate * self.sample_time
-        self._neg_rate_dt = -self._rate_dt
+        # (times varrho(t)); the two distinct rates per agent and input, times -T:
+        self._neg_rate_dt = -(np.stack([g.sigma, g.varpi], axis=2) * self.sample_time)
         c_hi = (0.5 * math.pi) / self.h_hi**2
         c_lo = (0.5 * math.pi) / self.h_lo**2
         self._c_hi = np.broadcast_to(c_hi, (N, 2)).copy()
         self._c_lo = np.broadcast_to(c_lo, (N, 2)).copy()
-        self._symmetric_bounds = bool(np.array_equal(c_hi, c_lo))
         self._B = 0
         self.reset(1)
 
     # ---------------------------------------------------------------- state
     # Internally the B copies of the N agents are M = B * N rows: every array is (M, 2, ...),
-    # the shapes of one env's arrays when B = 1 (no broadcasting over a batch axis in the
-    # hot path), and (B, N, ...) views of them for the outside.
+    # and (B, N, ...) views of them for the outside.
+    #: The buffers (the rest of the state is Python scalars and constants).
+    _BUFFERS = (
+        *("_E", "_v_prev", "_F", "_v", "_s"),  # state and the last call's results
+        *("_lin", "_arg", "_d2", "_z", "_em1", "_t_copy", "_phi_row"),  # the last call's work
+    )
+
     def _alloc(self, batch_size: int) -> None:
-        """Scratch buffers and row-tiled constants for ``B`` copies (and the views into them)."""
+        """The buffers of ``B`` copies, at their initial values (zeros), and their views."""
         B, N, P = batch_size, self.n_agents, self._P
         M = B * N
         self._B = B
         self._M = M
-        self._diff = np.empty((M, 2, P, 5))
-        self._d2 = np.empty((M, 2, P))
-        self._EF = np.empty((M, 2, P + 1))
-        self._c = np.empty((M, 2))
-        self._z = np.empty((M, 2, P + 1))
-        self._decay = np.empty((M, 2, P + 1))
-        self._gain = np.empty((M, 2, P + 1))
+        self._E = np.zeros((M, 2, P + 1))  # [What_m,i (27), Dhat_m,i (28)]; both 0 at t = 0
+        self._v_prev = np.zeros((M, 2))  # v_{k-1}, the network's command input
         self._F = np.zeros((M, 2, P + 1))  # [Phi, s / (|s| + phi)] of the last call
-        self._rate_dt_m = np.tile(self._rate_dt, (B, 1, 1))
-        self._neg_rate_dt_m = -self._rate_dt_m
-        self._c_hi_m = np.tile(self._c_hi, (B, 1))
-        self._c_lo_m = np.tile(self._c_lo, (B, 1))
+        self._v = np.zeros((M, 2))
+        self._s = np.zeros((M, 2))
+        self._lin = np.zeros((M, 16))  # the linear map: rows 4-13 are Xbar / S
+        self._arg = np.zeros((M, 2))  # the barrier's argument, then its cosine
+        self._d2 = np.zeros((M, 2, P))  # the RBF exponents
+        self._z = np.zeros((M, 2, 2))  # -[sigma, varpi] T varrho(t)
+        self._em1 = np.zeros((M, 2, 2))  # expm1 of it
+        self._t_copy = np.zeros(B)  # each copy's time
+        self._phi_row = np.zeros(M)
         self._views()
 
     def _views(self) -> None:
-        P = self._P
+        P, M = self._P, self._M
         self._phi_feat = self._F[:, :, :P]
-        self._sat = self._F[:, :, P]
         self._W = self._E[:, :, :P]
         self._D = self._E[:, :, P]
+        self._Xs_rows = self._lin[:, 4:14].reshape(M, 2, 5)  # a view
+        shape3 = (self._B, self.n_agents, 2)
+        self._v3 = self._v.reshape(shape3)
+        self._s3 = self._s.reshape(shape3)
 
     def _rows(self, mask: Any) -> np.ndarray:
         """A copy mask (B,) as a row mask (M,)."""
@@ -770,24 +769,14 @@ class CommandLaw:
             rows = self._rows(mask)
             self._pending = False
             self._E[rows] = 0.0
-            v_prev = self._v_prev.copy()  # the old one may be a caller's v
-            v_prev[rows] = 0.0
-            self._v_prev = v_prev
+            self._v_prev[rows] = 0.0
             return
         B = int(batch_size)
         if B != batch_size or B < 1:
             raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
         self._pending = False
-        M, P = B * self.n_agents, self._P
-        self._E = np.zeros((M, 2, P + 1))  # [What_m,i (27), Dhat_m,i (28)]; both 0 at t = 0
-        if B != self._B:
-            self._alloc(B)
-        self._views()
-        self._v_prev = np.zeros((M, 2))  # v_{k-1}, the network's command input
-        self._v = self._v_prev
-        self._s = np.zeros((M, 2))
-        self._t: float | np.ndarray = 0.0
-        self._Xs: np.ndarray | None = None  # scaled network input of the last call (M, 2, 5)
+        self._called = False
+        self._alloc(B)
 
     def get_rows(self, mask: np.ndarray) -> dict[str, np.ndarray]:
         """The adaptive estimates and ``v_{k-1}`` of the copies ``mask`` (B,), per copy."""
@@ -808,9 +797,7 @@ class CommandLaw:
             raise ValueError("CommandLaw.set_rows: the state holds another number of copies")
         self._pending = False
         self._E[rows] = E
-        v_prev = self._v_prev.copy()
-        v_prev[rows] = np.asarray(state["v_prev"]).reshape(-1, 2)
-        self._v_prev = v_prev
+        self._v_prev[rows] = np.asarray(state["v_prev"]).reshape(-1, 2)
 
     @property
     def batch_size(self) -> int:
@@ -837,9 +824,14 @@ class CommandLaw:
         return self._bn(self._v_prev).copy()
 
     @property
+    def _Xs(self) -> np.ndarray | None:
+        """The last call's scaled network inputs, rows (M, 2, 5) (a view), or None."""
+        return self._Xs_rows if self._called else None
+
+    @property
     def network_input(self) -> np.ndarray | None:
         """The last call's scaled network inputs ``Xbar / S``, shape (B, N, 2, 5), or None."""
-        return None if self._Xs is None else self._bn(self._Xs).copy()
+        return None if not self._called else self._bn(self._Xs_rows).copy()
 
     # ------------------------------------------------------------------ call
     def raw_inputs(self, observations: Any) -> np.ndarray:
@@ -851,24 +843,23 @@ class CommandLaw:
         if isinstance(observations, Mapping):
             self._one_env()
             obs = self._stack(observations)
-            return np.multiply(obs, self._obs_scale, out=obs)[None]
+            return np.multiply(obs, self._obs_scale, dtype=np.float64)[None]
         return np.multiply(self._check_obs(observations), self._obs_scale, dtype=np.float64)
 
-    def _raw(self, observations: Any, scaled: bool) -> np.ndarray:
-        """Raw observations as rows (M, D), float64."""
+    def _rows_of(self, observations: Any) -> np.ndarray:
+        """Observation rows (M, D), C-contiguous float32 or float64, as the kernels take them."""
         if isinstance(observations, Mapping):
             self._one_env()
-            raw = self._stack(observations)
-            return np.multiply(raw, self._obs_scale, out=raw) if scaled else raw
+            return self._stack(observations)
         obs = self._check_obs(observations).reshape(self._M, self._n_obs)
-        if scaled:
-            return np.multiply(obs, self._obs_scale, dtype=np.float64)
-        return np.asarray(obs, dtype=np.float64)
+        if obs.dtype != np.float32 and obs.dtype != np.float64:
+            obs = obs.astype(np.float64)
+        return np.ascontiguousarray(obs)
 
     def _stack(self, observations: Mapping[str, Any]) -> np.ndarray:
-        """The agents' observation vectors as a new float64 array (N, D) (``B`` must be 1)."""
+        """The agents' observation vectors as a new array (N, D), float32 or float64."""
         try:
-            obs = np.array([observations[a] for a in self.agents], dtype=np.float64)
+            obs = np.array([observations[a] for a in self.agents])
         except KeyError as exc:
             raise ValueError(
                 f"observations lack agent {exc.args[0]!r}; the controller needs every agent"
@@ -877,6 +868,8 @@ class CommandLaw:
             raise ValueError(
                 f"observations must have shape ({self._n_obs},) per agent, got {obs.shape[1:]}"
             )
+        if obs.dtype != np.float32 and obs.dtype != np.float64:
+            obs = obs.astype(np.float64)
         return obs
 
     def _one_env(self) -> None:
@@ -893,14 +886,15 @@ class CommandLaw:
     def sample_times(self, raw: np.ndarray) -> float | np.ndarray:
         """The copies' times ``t_k`` from raw observations (B, N, D) or rows (M, D).
 
-        A float when every copy is at the same time (then the scalar code runs,
-        bit-identical), else a float64 array (B,). Agent 1's entry is each copy's clock.
+        A float when every copy is at the same time, else a float64 array (B,).
+        Agent 1's entry is each copy's clock.
         """
         t = raw[:, 0, self._i_time] if raw.ndim == 3 else raw[:: self.n_agents, self._i_time]
-        t0 = t[0]
-        if t.shape[0] == 1 or np.all(t == t0):
-            return float(t0)
-        return t.copy()
+        return _one_clock(t)
+
+    def clock(self) -> float | np.ndarray:
+        """The last call's time: a float when every copy is at the same time, else (B,)."""
+        return _one_clock(self._t_copy)
 
     def __call__(self, observations: Any, *, scaled: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Steps 1-2 at sample ``k``: the raw command ``v_k`` and the sliding variable ``s_k``.
@@ -918,9 +912,8 @@ class CommandLaw:
             Raw (unclipped) commands [N, N m] and sliding variables (fresh arrays).
             The state does not change until :meth:`advance`.
         """
-        raw = self._raw(observations, scaled)
-        v, s = self._compute(raw, self.sample_times(raw))
-        return self._bn(v), self._bn(s)
+        self._compute(self._rows_of(observations), scaled)
+        return self._v3.copy(), self._s3.copy()
 
     def step(self, observations: Any, *, scaled: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`__call__` then :meth:`advance` (no decision in between)."""
@@ -928,64 +921,64 @@ class CommandLaw:
         self.advance()
         return out
 
-    def _per_row(self, f: Any, t: np.ndarray) -> np.ndarray:
-        """``f`` (a scalar function of time) at each copy's time, repeated over its rows (M,)."""
-        return np.repeat(np.array([f(x) for x in t.tolist()]), self.n_agents)
+    def _compute(self, obs: np.ndarray, scaled: bool) -> None:
+        """Steps 1-2 on observation rows (M, D) into the buffers ``_v``, ``_s`` (and ``_F``).
 
-    def _compute(self, raw: np.ndarray, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``v``, ``s`` (rows (M, 2)) from raw observation rows (M, D) at times ``t``."""
-        M = raw.shape[0]
-
-        # 1. linear maps of the observation: s, -(k betad + kappa s + kappabar beta), Xbar / S
-        if M == self.n_agents:
-            lin = np.matmul(self._Mlin, raw[:, :, None])[:, :, 0]  # a new (N, 16) array
-        else:  # the per-agent maps broadcast over the copies
-            lin = np.matmul(self._Mlin, raw.reshape(self._B, self.n_agents, -1, 1)).reshape(M, 16)
-        s = lin[:, 0:2]
-        v = lin[:, 2:4]
-        Xs = lin[:, 4:14].reshape(M, 2, 5)  # a view
-        np.multiply(self._v_prev, self._vfac, out=Xs[:, :, 4])  # v_{k-1} (0 if option b)
-        self._Xs = Xs
-
-        # 2. barrier term blf / nu * (Hbar beta): sec^2(c beta^2), c = pi / (2 h^2) by branch
-        beta = raw[:, self._sl_beta]
-        c = self._c
-        if self._symmetric_bounds:
-            np.multiply(self._c_hi_m, beta, out=c)
-        else:
-            np.multiply(np.where(beta > 0.0, self._c_hi_m, self._c_lo_m), beta, out=c)
-        c *= beta
-        np.minimum(c, _BLF_ARG_MAX, out=c)
-        np.cos(c, out=c)
-        c *= c
-        np.divide(lin[:, 14:16], c, out=c)  # -(Hbar beta) / (nu cos^2)
-        v += c
-
-        # 3.-4. network and robust terms: E . F, F = [Phi(Xbar), s / (|s| + phi)]
-        self._features(Xs)  # into F[..., :P]
-        sat = self._sat
-        np.abs(s, out=sat)
-        phi = self.gains.phi
-        sat += phi(t) if isinstance(t, float) else self._per_row(phi, t)[:, None]
-        np.divide(s, sat, out=sat)
-        EF = np.multiply(self._E, self._F, out=self._EF)
-        v -= np.add.reduce(EF, axis=-1)
-
-        self._v = v
-        self._s = s
-        self._t = t
+        Two kernels (:mod:`.kernels`) with NumPy's ``cos``, ``exp`` and ``expm1``
+        between them (why: the kernels' module docstring).
+        """
+        self._front(obs, scaled)
+        _k.law_finish(*self._finish_args())
         self._pending = True
-        return v, s
+        self._called = True
 
-    def _features(self, Xs: np.ndarray) -> np.ndarray:
-        diff, d2, out = self._diff, self._d2, self._phi_feat
-        np.subtract(Xs[:, :, None, :], self._Cs, out=diff)
-        _einsum("nmpk,nmpk->nmp", diff, diff, out=d2)
-        d2 *= self._neg_inv_b2
-        np.exp(d2, out=out)
-        if self._node_mask is not None:
-            out *= self._node_mask
-        return out
+    def _front(self, obs: np.ndarray, scaled: bool) -> None:
+        """:func:`.kernels.law_front` and the transcendental functions after it."""
+        g = self.gains
+        _k.law_front(
+            obs,
+            self._obs_scale,
+            scaled,
+            self.n_agents,
+            self._Mlin,
+            self._plan,
+            self._i_beta,
+            self._i_time,
+            self._c_hi,
+            self._c_lo,
+            _BLF_ARG_MAX,
+            self._vfac,
+            self._v_prev,
+            self._Cs,
+            self._neg_inv_b2,
+            self._neg_rate_dt,
+            g.decay_rate,
+            g.phi_floor,
+            g.varrho_floor,
+            self._lin,
+            self._arg,
+            self._d2,
+            self._z,
+            self._t_copy,
+            self._phi_row,
+        )
+        np.cos(self._arg, out=self._arg)
+        np.exp(self._d2, out=self._phi_feat)
+        np.expm1(self._z, out=self._em1)  # for advance(): it depends on the time only
+
+    def _finish_args(self) -> tuple[Any, ...]:
+        """The arguments of :func:`.kernels.law_finish`."""
+        return (
+            self._lin,
+            self._arg,
+            self._phi_row,
+            self._node_mask_arr,
+            self._node_mask is not None,
+            self._E,
+            self._F,
+            self._v,
+            self._s,
+        )
 
     def features(self, Xs: np.ndarray) -> np.ndarray:
         """RBF features of scaled network inputs ``Xs`` (..., 2, 5) -> (..., 2, P) (a new array)."""
@@ -1002,37 +995,17 @@ class CommandLaw:
         """
         if not self._pending:
             raise RuntimeError("advance() needs a sample: call the law on an observation first")
-        t = self._t
-        gain = self._gain
-        if isinstance(t, float):
-            z = np.multiply(self._neg_rate_dt_m, self.gains.varrho(t), out=self._z)  # -rate T
-            decay = np.expm1(z, out=self._decay)  # e^{-rate T} - 1
-            if z[0, 0, 0] != 0.0:  # T rate E(rate T) = T rate (1 - e^{-rate T}) / (rate T)
-                np.divide(decay, z, out=gain)
-                gain *= self._rate_dt_m
-            else:  # vanishing leakage: forward Euler is exact
-                gain[...] = self._rate_dt_m
-        else:  # per-copy times: the same code and decisions, copy by copy
-            rho = self._per_row(self.gains.varrho, t)[:, None, None]
-            z = np.multiply(self._neg_rate_dt_m, rho, out=self._z)
-            decay = np.expm1(z, out=self._decay)
-            still = np.repeat(z[:: self.n_agents, 0, 0] == 0.0, self.n_agents)
-            if still.any():
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    np.divide(decay, z, out=gain)
-                gain *= self._rate_dt_m
-                gain[still] = self._rate_dt_m[still]
-            else:
-                np.divide(decay, z, out=gain)
-                gain *= self._rate_dt_m
-        decay += 1.0  # e^{-rate T}
-        E = self._E
-        E *= decay
-        F = self._F
-        F *= self._s[:, :, None]  # forcing / rate: [s Phi, s^2 / (|s| + phi)]
-        F *= gain
-        E += F
-        self._v_prev = self._v
+        _k.law_advance(
+            self._E,
+            self._F,
+            self._s,
+            self._z,
+            self._em1,
+            self._neg_rate_dt,
+            self.n_agents,
+            self._v,
+            self._v_prev,
+        )
         self._pending = False
 
     def network_command_gain(self) -> np.ndarray:
@@ -1044,9 +1017,9 @@ class CommandLaw:
         the command is not a network input (option ``network_command_input=False``)
         or before the first call.
         """
-        if not self.options.network_command_input or self._Xs is None:
+        if not self.options.network_command_input or not self._called:
             return np.zeros((self._B, self.n_agents, 2))
-        Xs = self._Xs
+        Xs = self._Xs_rows
         dx_all = Xs[:, :, None, :] - self._Cs
         Phi = np.exp(np.einsum("nmpk,nmpk->nmp", dx_all, dx_all) * self._neg_inv_b2)
         if self._node_mask is not None:
@@ -1057,29 +1030,31 @@ class CommandLaw:
         return self._bn(np.abs(np.add.reduce(self._W * dphi, axis=-1)))
 
     # --------------------------------------------------------------- pickling
-    _SCRATCH = (
-        *("_diff", "_d2", "_EF", "_c", "_z", "_decay", "_gain"),
-        *("_rate_dt_m", "_neg_rate_dt_m", "_c_hi_m", "_c_lo_m"),  # tiled constants
-        *("_phi_feat", "_sat", "_W", "_D"),  # views
-    )
+    _VIEWS = ("_phi_feat", "_W", "_D", "_Xs_rows", "_v3", "_s3")
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for key in self._SCRATCH:
+        for key in self._VIEWS:
             state.pop(key, None)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        F = self._F
-        self._alloc(self._B)
-        self._F[...] = F  # the last call's features (a pending sample)
+        self._views()
 
     def __repr__(self) -> str:
         return (
             f"CommandLaw(n_agents={self.n_agents}, batch_size={self._B}, "
             f"changes={self.options.changes()})"
         )
+
+
+def _one_clock(t: np.ndarray) -> float | np.ndarray:
+    """Copy times (B,): a float when they are all equal, else a copy of the array."""
+    t0 = t[0]
+    if t.shape[0] == 1 or np.all(t == t0):
+        return float(t0)
+    return t.copy()
 
 
 # --------------------------------------------------------------------------------------
@@ -1185,23 +1160,40 @@ class PaperETCController:
                 kw["g_max"] = opt.g_max
             self.trigger = make_trigger(trigger, N, **kw)
             self.trigger_name = trigger
+        # the paper's trigger runs inside the controller's fused kernel (exactly this class:
+        # a subclass may change its rule)
+        self._fused = type(self.trigger) is PaperDynamicETC
         self.reset()
 
     # ---------------------------------------------------------------- state
     def _reset(self, batch_size: int, batched: bool) -> None:
-        self.law.reset(batch_size)
-        B, N = self.law.batch_size, self.n_agents
+        law = self.law
+        law.reset(batch_size)
+        B, N = law.batch_size, self.n_agents
         self.trigger.reset(B, N)
         self._batched = batched
-        self._shape3 = (B, N, 2)
         self._held = np.zeros((B, N, 2))  # raw vartheta
-        self._v = np.zeros((B, N, 2))  # raw v_k of the last call
-        self._s = np.zeros((B, N, 2))
+        self._e = np.zeros((B, N, 2))  # vartheta_{k-1} - v_k
         self._trig = np.zeros((B, N, 2), dtype=bool)
         self._counts = np.zeros((B, N, 2), dtype=np.int64)
-        self._inv_scale_b = np.tile(self._inv_action_scale, (B, 1, 1))
         self._shape_act = (B, N, 4)
+        self._views()
         self.n_calls = 0
+
+    def _views(self) -> None:
+        """Row views (M, 2) of the held commands and the counts (the kernels' layout)."""
+        self._held_rows = self._held.reshape(-1, 2)
+        self._counts_rows = self._counts.reshape(-1, 2)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        for key in ("_held_rows", "_counts_rows"):
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._views()
 
     def reset(self, seed: int | None = None) -> None:
         """One env (``B = 1``): initial adaptive estimates (0), held commands (0), trigger.
@@ -1244,7 +1236,7 @@ class PaperETCController:
     @property
     def continuous_command(self) -> np.ndarray:
         """Raw ``v`` of the last call, shape (N, 2) [N, N m] (what time-triggering would send)."""
-        return self._out(self._v)
+        return self._out(self.law._v3)
 
     @property
     def held_command(self) -> np.ndarray:
@@ -1254,7 +1246,7 @@ class PaperETCController:
     @property
     def last_s(self) -> np.ndarray:
         """Sliding variables ``s_m`` of the last call, shape (N, 2)."""
-        return self._out(self._s)
+        return self._out(self.law._s3)
 
     @property
     def last_triggered(self) -> np.ndarray:
@@ -1302,36 +1294,57 @@ class PaperETCController:
         raw = self.law.raw_inputs(observations)
         return raw[0] if isinstance(observations, Mapping) else raw
 
-    def _decide(self, raw: np.ndarray, t: float | np.ndarray) -> np.ndarray:
-        """Steps 1-5 on raw observation rows (M, D) at times ``t``: actions (B, N, 4) float32."""
+    def _decide(self, obs: np.ndarray, scaled: bool) -> np.ndarray:
+        """Steps 1-5 on observation rows (M, D): actions (B, N, 4) float32 (a new array).
+
+        With the paper's trigger (:class:`~.triggers.PaperDynamicETC`) steps 2-5 run
+        in one kernel (:func:`.kernels.paper_controller_tail`); with any other
+        trigger the law, the trigger object and the hold are called in turn. The
+        two give the same numbers (the fused kernel is made of the same functions).
+        """
         law = self.law
-        v, s = law._compute(raw, t)  # 1.-2. as rows (M, 2)
-        shape = self._shape3
-        v = v.reshape(shape)
-        s = s.reshape(shape)
+        self.n_calls += 1
+        act = np.empty(self._shape_act, dtype=np.float32)
+        if self._fused:
+            law._front(obs, scaled)
+            trig = self._trig = np.empty(self._e.shape, dtype=bool)
+            _k.paper_controller_tail(
+                *law._finish_args(),
+                self._held,
+                self._e,
+                *self.trigger._fused_inputs(law._t_copy, self.sample_time),
+                trig,
+                law._z,
+                law._em1,
+                law._neg_rate_dt,
+                law._v_prev,
+                self._counts_rows,
+                self._inv_action_scale,
+                act.reshape(law._M, 4),
+            )
+            law._called = True
+            return act
+        law._compute(obs, scaled)  # 1.-2. into law._v, law._s
 
         # 3. trigger: e = vartheta_{k-1} - v_k (raw values everywhere)
         held = self._held
-        e = held - v
-        trig = self.trigger.should_trigger(e, s, held, t, self.sample_time)
-        _copyto(held, v, where=trig)
-        self._counts += trig
+        e = np.subtract(held, law._v3, out=self._e)
+        trig = self.trigger._decide(e, law._s3, held, law.clock(), self.sample_time)
 
         # 4. adaptive laws (27)-(28) over one sample: exact exponential, forcing held
         law.advance()
 
-        self._v = v
-        self._s = s
+        # 3. (the hold) and 5.: vartheta_k, the events, the actions (clipped, flags +-1)
         self._trig = trig
-        self.n_calls += 1
-
-        # 5. actions: held command clipped to the action space, transmit flags +-1
-        act = np.empty(self._shape_act, dtype=np.float32)
-        cmd = act[..., :2]
-        np.multiply(held, self._inv_scale_b, out=cmd, casting="same_kind")
-        np.minimum(cmd, 1.0, out=cmd)
-        np.maximum(cmd, -1.0, out=cmd)
-        act[..., 2:] = _FLAGS[trig.view(np.uint8)]
+        _k.hold_and_act(
+            self._held_rows,
+            law._v,
+            trig.reshape(law._M, 2),
+            self._counts_rows,
+            self._inv_action_scale,
+            self.n_agents,
+            act.reshape(law._M, 4),
+        )
         return act
 
     def __call__(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -1354,9 +1367,7 @@ class PaperETCController:
                 f"the dict API drives one env; the controller has {law._B} "
                 "copies (use act(), or reset() for one)"
             )
-        raw = law._stack(observations)
-        np.multiply(raw, law._obs_scale, out=raw)
-        act = self._decide(raw, float(raw[0, law._i_time]))
+        act = self._decide(law._stack(observations), True)
         return dict(zip(self.agents, act[0], strict=True))
 
     def act(self, observations: np.ndarray, *, scaled: bool = True) -> np.ndarray:
@@ -1377,9 +1388,7 @@ class PaperETCController:
             Per copy and agent the action of :meth:`__call__`: clipped held
             commands and transmit flags (+1 transmit, -1 hold).
         """
-        law = self.law
-        raw = law._raw(np.asarray(observations), scaled)  # rows (M, D)
-        return self._decide(raw, law.sample_times(raw))
+        return self._decide(self.law._rows_of(observations), scaled)
 
     def __repr__(self) -> str:
         ch = self.options.changes()

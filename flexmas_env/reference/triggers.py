@@ -77,9 +77,23 @@ from .gains import (
     paper_trigger_params,
     tuned_send_on_delta_params,
 )
+from .kernels import paper_trigger_step
 
 #: np.copyto without its ``__array_function__`` dispatcher (the same C function, ~0.5 us less)
 _copyto = getattr(np.copyto, "_implementation", np.copyto)
+
+#: The kernels' "no input is forced" and "every input is forced" (broadcast over every
+#: copy, agent and input).
+_NO_FORCE = np.zeros((1, 1, 1), dtype=bool)
+_ALL_FORCED = np.ones((1, 1, 1), dtype=bool)
+#: The kernel's phibar array when it computes phibar itself.
+_NO_PHIBAR = np.zeros((1, 1, 1))
+
+
+def _forced(force: np.ndarray | None) -> np.ndarray:
+    """A trigger kernel's ``force`` argument: 3-D bool, C-contiguous."""
+    return _NO_FORCE if force is None else np.ascontiguousarray(force, dtype=bool)
+
 
 __all__ = [
     "Trigger",
@@ -241,10 +255,23 @@ class Trigger(ABC):
                 f"e, s and vartheta must have shape {shape}, got {np.shape(e)}, "
                 f"{np.shape(s)} and {np.shape(vartheta)}"
             )
+        return self._decide(e, s, vartheta, t, dt)
+
+    def _decide(
+        self,
+        e: np.ndarray,
+        s: np.ndarray,
+        vartheta: np.ndarray,
+        t: float | np.ndarray,
+        dt: float,
+    ) -> np.ndarray:
+        """:meth:`should_trigger` without its checks, for a caller whose arguments are right
+        by construction (the controller): ``(B, N, 2)`` float64 arrays, ``t`` a float
+        or an array (B,) of times that differ, ``dt > 0``."""
         if self._first:
             self._first = False
             self._first_copies = None
-            trig = np.ones(shape, dtype=bool)
+            trig = np.ones(self._shape, dtype=bool)  # type: ignore[arg-type]
             self._advance(trig, e, s, vartheta, t, dt)
             return trig
         fc = self._first_copies
@@ -405,6 +432,9 @@ class PaperDynamicETC(Trigger):
         self._phibar_t: float | None = None
         self._phibar_v: float | np.ndarray = 0.0
         self._dt_cached = None
+        self._t1 = np.zeros(1)  # t_k when it is one number
+        self._uniform_phibar = isinstance(self._amp_u, float) and isinstance(self._decay_u, float)
+        self._g_cap = math.inf if self.g_max is None else self.g_max
 
     def _reset_internal_copies(self, mask: np.ndarray) -> None:
         self._g[mask] = self._g0
@@ -463,6 +493,39 @@ class PaperDynamicETC(Trigger):
     ) -> np.ndarray:
         return self._step(e, s, vartheta, t, dt, force)
 
+    def _kernel_inputs(self, t: float | np.ndarray, dt: float, force: np.ndarray | None) -> tuple:
+        """The arguments of :func:`~flexmas_env.reference.kernels.paper_trigger_step` after
+        ``e`` and ``s``: ``g``, ``gamma``, the times (B,) or (1,), ``phibar``'s amplitude
+        and decay (NaN when they differ between agents or inputs) or its values
+        (3-D), ``dt deltabar``, the bound of ``g`` and the forced inputs (3-D bool)."""
+        dtdb = self._dtdb if self._dt_cached == dt else self._dt_deltabar(dt)
+        if isinstance(t, float):
+            self._t1[0] = t
+            t_arr = self._t1
+        else:
+            t_arr = np.ascontiguousarray(t, dtype=float)
+        if self._uniform_phibar:
+            amp, dec, pb = self._amp_u, self._decay_u, _NO_PHIBAR
+        else:
+            amp, dec = math.nan, 0.0
+            pb = self._phibar_at(t)
+            pb = np.ascontiguousarray(pb.reshape((-1,) * (3 - pb.ndim) + pb.shape))
+        g_cap = self._g_cap
+        return self._g, self._gamma, t_arr, amp, dec, pb, dtdb, g_cap, _forced(force)
+
+    def _fused_inputs(self, t: np.ndarray, dt: float) -> tuple:
+        """:meth:`_kernel_inputs` for a caller that runs the kernel itself (the
+        controller's fused step; ``t`` the copies' times (B,)), with :meth:`_decide`'s
+        first-sample bookkeeping: on a first sample every input is forced, after
+        :meth:`reset_copies` the restarted copies'."""
+        if self._first:
+            self._first = False
+            self._first_copies = None
+            return self._kernel_inputs(t, dt, _ALL_FORCED)
+        fc = self._first_copies
+        self._first_copies = None
+        return self._kernel_inputs(t, dt, fc)
+
     def _step(
         self,
         e: np.ndarray,
@@ -475,22 +538,9 @@ class PaperDynamicETC(Trigger):
         # q = gamma s^2 + phibar; w = q - e^2 is the right side of (32) / deltabar with the
         # pre-decision error. The rule (31) fires where e^2 - gamma s^2 - g - phibar >= 0,
         # i.e. where w + g <= 0; there the post-decision error is 0 and the forcing is q.
-        e2, q, w = self._bufs
-        g = self._g
-        np.multiply(s, s, out=q)
-        q *= self._gamma
-        q += self._phibar_at(t)
-        np.multiply(e, e, out=e2)
-        np.subtract(q, e2, out=w)
-        np.add(w, g, out=e2)
-        trig = e2 <= 0.0
-        if force is not None:  # restarted copies: a first sample
-            trig |= force
-        _copyto(w, q, where=trig)
-        w *= self._dtdb if self._dt_cached == dt else self._dt_deltabar(dt)
-        g += w
-        if self.g_max is not None:
-            np.minimum(g, self.g_max, out=g)
+        # One kernel (flexmas_env.reference.kernels.paper_trigger_step).
+        trig = np.empty(self._shape, dtype=bool)  # type: ignore[arg-type]
+        paper_trigger_step(e, s, *self._kernel_inputs(t, dt, force), trig)
         return trig
 
     def _advance(
@@ -502,17 +552,9 @@ class PaperDynamicETC(Trigger):
         t: float | np.ndarray,
         dt: float,
     ) -> None:
-        e2, q, _ = self._bufs
-        np.multiply(s, s, out=q)
-        q *= self._gamma
-        q += self._phibar_at(t)
-        np.multiply(e, e, out=e2)
-        _copyto(e2, 0.0, where=trig)
-        q -= e2
-        q *= self._dt_deltabar(dt)
-        self._g += q
-        if self.g_max is not None:
-            np.minimum(self._g, self.g_max, out=self._g)
+        # the transmitted inputs (all of them on a first sample) advance with e_post = 0,
+        # which is the kernel's forced decision
+        self._step(e, s, vartheta, t, dt, trig)
 
     @property
     def g(self) -> np.ndarray:
