@@ -405,22 +405,7 @@ def configure(argv: Sequence[str]) -> Config:
         Any bad argument (the message is one line).
     """
     argv = list(argv)
-    is_table1 = bool(argv) and argv[0] == "table1"
-    if is_table1:
-        args = build_table1_parser().parse_args(argv[1:])
-    else:
-        args = build_parser().parse_args(argv)
-    if is_table1:
-        seeds = [0 if args.seed is None else args.seed]
-        specs: list[PolicySpec] = []
-    else:
-        seeds = _seed_list(args)
-        if not args.policy:
-            raise UsageError(f"give at least one --policy ({policy_names_help()})")
-        try:
-            specs = unique_labels([parse_policy(s) for s in args.policy])
-        except PolicyError as exc:
-            raise UsageError(str(exc)) from None
+    args, is_table1, seeds, specs = _parse(argv)
     _check_backend(args)
     _check_out(args.out)
     explicit = _explicit_kwargs(args)
@@ -443,22 +428,7 @@ def configure(argv: Sequence[str]) -> Config:
             if key not in checked:
                 checked[key] = _check_env(kw, seeds[0])
             envs.append(checked[key])
-        policy_sampling = []
-        for (fs, nat, why, kw), penv in zip(per_policy, envs, strict=False):
-            policy_sampling.append(
-                json_safe(
-                    {
-                        "frame_skip": fs,
-                        "dt": dt,
-                        "sample_time": float(penv.sample_time),
-                        "n_steps": int(penv.max_cycles),
-                        "horizon": float(penv.max_cycles * penv.sample_time),
-                        "native_frame_skip": nat,
-                        "source": why,
-                        "env_kwargs": kw,
-                    }
-                )
-            )
+        policy_sampling = _policy_sampling(per_policy, envs, dt)
         t1_env = (
             checked[json.dumps(json_safe(t1_kwargs), sort_keys=True)]
             if (is_table1 or args.table1)
@@ -500,6 +470,55 @@ def configure(argv: Sequence[str]) -> Config:
         for e in checked.values():
             e.close()
     return cfg
+
+
+def _parse(argv: list[str]) -> tuple[argparse.Namespace, bool, list[int], list[PolicySpec]]:
+    """``(args, is_table1, seeds, policies)``: the main command's or ``table1``'s arguments
+    parsed, then the seeds and the policies checked (in this order; no model loaded).
+
+    Raises
+    ------
+    UsageError
+        Bad seeds, no ``--policy``, or a policy that :func:`parse_policy` refuses.
+    """
+    is_table1 = bool(argv) and argv[0] == "table1"
+    if is_table1:
+        args = build_table1_parser().parse_args(argv[1:])
+        return args, True, [0 if args.seed is None else args.seed], []
+    args = build_parser().parse_args(argv)
+    seeds = _seed_list(args)
+    if not args.policy:
+        raise UsageError(f"give at least one --policy ({policy_names_help()})")
+    try:
+        specs = unique_labels([parse_policy(s) for s in args.policy])
+    except PolicyError as exc:
+        raise UsageError(str(exc)) from None
+    return args, False, seeds, specs
+
+
+def _policy_sampling(
+    per_policy: Sequence[tuple[Any, ...]], envs: Sequence[Any], dt: float
+) -> list[dict[str, Any]]:
+    """Each policy's ``sampling`` block of metrics.json (``per_policy``: the
+    ``(frame_skip, native_frame_skip, source, env_kwargs)`` of :func:`_sampling`, ``envs``
+    the checked env of each)."""
+    out = []
+    for (fs, nat, why, kw), penv in zip(per_policy, envs, strict=False):
+        out.append(
+            json_safe(
+                {
+                    "frame_skip": fs,
+                    "dt": dt,
+                    "sample_time": float(penv.sample_time),
+                    "n_steps": int(penv.max_cycles),
+                    "horizon": float(penv.max_cycles * penv.sample_time),
+                    "native_frame_skip": nat,
+                    "source": why,
+                    "env_kwargs": kw,
+                }
+            )
+        )
+    return out
 
 
 def _check_memory(cfg: Config) -> None:

@@ -156,26 +156,12 @@ def execute(cfg: Config) -> dict[str, Any]:
 
 
 def _execute(cfg: Config, tmp: Path | None, t0: float) -> dict[str, Any]:
+    """Plan and run the tasks, assemble the documents, write them into ``tmp`` (if any)."""
     figures = cfg.figures and tmp is not None
     tasks, table_src = plan(cfg, tmp if figures else None)
     results, failures = runner.run_tasks(tasks, cfg.jobs, cfg.quiet, cfg.backend, cfg.address)
     generated_at = _now()
-    # A failed task (Ray only: locally the first failure stops the run) takes its policy
-    # out of the results (a policy is measured on all its seeds or not at all), and
-    # Table 1 if one of its cells is lost; what remains is written, the status is 1.
-    failed_policies = {f.task.key[1] for f in failures if f.task.key[0] == "policy"}
-    failed_keys = {f.task.key for f in failures}
-    table1_failed = cfg.table1 and any(
-        key in failed_keys or (key[0] == "policy" and key[1] in failed_policies)
-        for key in table_src.values()
-    )
-    kept = [k for k in range(len(cfg.policies)) if k not in failed_policies]
-    if failures and not kept and (not cfg.table1 or table1_failed):
-        raise runner.TasksFailed(failures, written=False)
-    failure_notes = [f"not measured: {f.message}" for f in failures]
-    if table1_failed:
-        failure_notes.append("Table 1 not written: one of its runs failed")
-
+    failed_policies, table1_failed, failure_notes = _failures(cfg, table_src, failures)
     table1_doc = table1_md = None
     if cfg.table1 and not table1_failed:
         cells = {vt: results[key].table1_cell for vt, key in table_src.items()}
@@ -185,7 +171,91 @@ def _execute(cfg: Config, tmp: Path | None, t0: float) -> dict[str, Any]:
             seed=cfg.seeds[0],
         )
         table1_md = table1_markdown(table1_doc)
+    policies_out, all_figures, timing = _policy_blocks(cfg, tasks, results, failed_policies)
+    _add_timing(cfg, timing, tasks, table_src, results, failures)
+    metrics_doc = None
+    if policies_out:
+        metrics_doc = metrics_document(
+            scenario=cfg.scenario,
+            seeds=cfg.seeds,
+            policies=policies_out,
+            generator=_generator(cfg.argv),
+            evaluation={
+                "sampling": cfg.sampling,
+                "batch_size": cfg.batch,
+                "deflection_after": cfg.deflection_after,
+            },
+        )
+    timing["wall_time"] = time.perf_counter() - t0
+    _timing_note(cfg, timing)
+    notes = [*cfg.notes, *failure_notes]
+    summary_md = None
+    files: list[str] = []
+    if tmp is None:
+        if metrics_doc is not None:
+            summary_md = summary_markdown(metrics_doc, table1_md, [], notes)
+    else:
+        summary_md = _write_outputs(
+            cfg, tmp, metrics_doc, table1_doc, table1_md, all_figures, notes, figures
+        )
+        files = sorted([*(p.name for p in tmp.iterdir()), MANIFEST])
+        timing["wall_time"] = time.perf_counter() - t0
+        write_json(
+            tmp / MANIFEST,
+            {
+                "generator": _generator(cfg.argv),
+                "generated_at": generated_at,
+                "files": files,
+                "timing": timing,
+            },
+        )
+    return {
+        "metrics": metrics_doc,
+        "table1": table1_doc,
+        "files": files,
+        "summary_md": summary_md,
+        "table1_md": table1_md,
+        "failures": failures,
+    }
 
+
+def _failures(
+    cfg: Config, table_src: Mapping[Any, tuple], failures: Sequence[Any]
+) -> tuple[set[int], bool, list[str]]:
+    """(failed policies' indices, whether Table 1 lost a cell, the notes saying so).
+
+    A failed task (Ray only: locally the first failure stops the run) takes its policy out
+    of the results (a policy is measured on all its seeds or not at all), and Table 1 if
+    one of its cells is lost; what remains is written, the status is 1.
+
+    Raises
+    ------
+    runner.TasksFailed
+        Nothing is left to write.
+    """
+    failed_policies = {f.task.key[1] for f in failures if f.task.key[0] == "policy"}
+    failed_keys = {f.task.key for f in failures}
+    table1_failed = cfg.table1 and any(
+        key in failed_keys or (key[0] == "policy" and key[1] in failed_policies)
+        for key in table_src.values()
+    )
+    kept = [k for k in range(len(cfg.policies)) if k not in failed_policies]
+    if failures and not kept and (not cfg.table1 or table1_failed):
+        raise runner.TasksFailed(list(failures), written=False)
+    notes = [f"not measured: {f.message}" for f in failures]
+    if table1_failed:
+        notes.append("Table 1 not written: one of its runs failed")
+    return failed_policies, bool(table1_failed), notes
+
+
+def _policy_blocks(
+    cfg: Config,
+    tasks: Sequence[Task],
+    results: Mapping[Any, TaskResult],
+    failed_policies: set[int],
+) -> tuple[list[dict[str, Any]], list[str], dict[str, Any]]:
+    """The ``policies`` blocks of metrics.json, their figures and the per-policy timing
+    (``{"policies": [...]}``), for every policy that did not fail."""
     policies_out: list[dict[str, Any]] = []
     all_figures: list[str] = []
     timing: dict[str, Any] = {"policies": []}
@@ -232,6 +302,18 @@ def _execute(cfg: Config, tmp: Path | None, t0: float) -> dict[str, Any]:
                 "chunks": execution["chunks"],
             }
         )
+    return policies_out, all_figures, timing
+
+
+def _add_timing(
+    cfg: Config,
+    timing: dict[str, Any],
+    tasks: Sequence[Task],
+    table_src: Mapping[Any, tuple],
+    results: Mapping[Any, TaskResult],
+    failures: Sequence[Any],
+) -> None:
+    """The run-wide entries of the manifest's ``timing`` (backend, failures, Table 1)."""
     t1_time = sum(
         results[key].wall_time
         for key in set(table_src.values())
@@ -245,36 +327,20 @@ def _execute(cfg: Config, tmp: Path | None, t0: float) -> dict[str, Any]:
         timing["failed"] = [f.message for f in failures]
     if cfg.table1:
         timing["table1_wall_time"] = t1_time
-    metrics_doc = None
-    if policies_out:
-        metrics_doc = metrics_document(
-            scenario=cfg.scenario,
-            seeds=cfg.seeds,
-            policies=policies_out,
-            generator=_generator(cfg.argv),
-            evaluation={
-                "sampling": cfg.sampling,
-                "batch_size": cfg.batch,
-                "deflection_after": cfg.deflection_after,
-            },
-        )
-    timing["wall_time"] = time.perf_counter() - t0
-    _timing_note(cfg, timing)
-    summary_md = None
-    files: list[str] = []
-    notes = [*cfg.notes, *failure_notes]
-    if tmp is None:
-        if metrics_doc is not None:
-            summary_md = summary_markdown(metrics_doc, table1_md, [], notes)
-        return {
-            "metrics": metrics_doc,
-            "table1": table1_doc,
-            "files": files,
-            "summary_md": summary_md,
-            "table1_md": table1_md,
-            "failures": failures,
-        }
 
+
+def _write_outputs(
+    cfg: Config,
+    tmp: Path,
+    metrics_doc: dict[str, Any] | None,
+    table1_doc: dict[str, Any] | None,
+    table1_md: str | None,
+    all_figures: list[str],
+    notes: list[str],
+    figures: bool,
+) -> str | None:
+    """metrics.json and its schema, metrics.csv, Table 1's files, the figures and
+    summary.md into ``tmp`` (the manifest follows); returns summary.md's text."""
     if metrics_doc is not None:
         if figures:
             from baselines import figures as figs
@@ -302,28 +368,11 @@ def _execute(cfg: Config, tmp: Path | None, t0: float) -> dict[str, Any]:
 
             figs.table1_figure(table1_doc, tmp / "table1.png")
             all_figures.append("table1.png")
-    if metrics_doc is not None:
-        summary_md = summary_markdown(metrics_doc, table1_md, all_figures, notes)
-        (tmp / "summary.md").write_text(summary_md)
-    files = sorted([*(p.name for p in tmp.iterdir()), MANIFEST])
-    timing["wall_time"] = time.perf_counter() - t0
-    write_json(
-        tmp / MANIFEST,
-        {
-            "generator": _generator(cfg.argv),
-            "generated_at": generated_at,
-            "files": files,
-            "timing": timing,
-        },
-    )
-    return {
-        "metrics": metrics_doc,
-        "table1": table1_doc,
-        "files": files,
-        "summary_md": summary_md,
-        "table1_md": table1_md,
-        "failures": failures,
-    }
+    if metrics_doc is None:
+        return None
+    summary_md = summary_markdown(metrics_doc, table1_md, all_figures, notes)
+    (tmp / "summary.md").write_text(summary_md)
+    return summary_md
 
 
 def _interrupted(exc: KeyboardInterrupt, cfg: Config | None) -> int:

@@ -107,6 +107,60 @@ def max_deflection_after(traj: Any, t0: float = DEFLECTION_AFTER) -> np.ndarray:
     return maxdef[k0:].max(axis=0)
 
 
+def _settling_times(
+    t: np.ndarray, theta_err: np.ndarray, tip_err: np.ndarray, refs: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Each agent's hub-angle and tip settling times, for every tolerance of
+    :data:`SETTLING_TOLERANCES` (``settling_time_5pct``, ``tip_settling_time_5pct``, ...)."""
+    settle = {}
+    for frac in SETTLING_TOLERANCES:
+        pct = round(frac * 100)
+        settle[f"settling_time_{pct}pct"] = settling_time(t, theta_err, frac * np.abs(refs[:, 0]))
+        settle[f"tip_settling_time_{pct}pct"] = settling_time(t, tip_err, frac * np.abs(refs[:, 1]))
+    return settle
+
+
+def _input_fields(
+    counts: np.ndarray, rate: np.ndarray, ivals: Any, ratio: np.ndarray, margin: np.ndarray
+) -> dict[str, Any]:
+    """One agent's per-input fields (inputs 1 and 2): events, event rate, inter-event
+    times, then the largest ``|beta| / h`` and the smallest constraint margin."""
+    row: dict[str, Any] = {}
+    for m in range(2):
+        gaps = ivals[m][:, 1]
+        row[f"events_input{m + 1}"] = int(counts[m])
+        row[f"event_rate_input{m + 1}"] = rate[m]
+        row[f"min_inter_event_time_input{m + 1}"] = gaps.min() if gaps.size else None
+        row[f"mean_inter_event_time_input{m + 1}"] = gaps.mean() if gaps.size else None
+    for m in range(2):
+        row[f"max_beta_ratio_input{m + 1}"] = ratio[m]
+    for m in range(2):
+        row[f"min_constraint_margin_input{m + 1}"] = margin[m]
+    return row
+
+
+def _max_after(t: np.ndarray, t5: np.ndarray, maxdef: np.ndarray) -> np.ndarray:
+    """Each agent's largest deflection from its settling time ``t5`` on (NaN: never settled)."""
+    after = np.full(maxdef.shape[1], np.nan)
+    for i in range(maxdef.shape[1]):
+        if np.isfinite(t5[i]):
+            k0 = int(np.searchsorted(t, t5[i] - 1e-12))
+            after[i] = maxdef[k0:, i].max()
+    return after
+
+
+def _constraint_stats(
+    beta: np.ndarray, h_lo: np.ndarray, h_hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per agent and input ``(N, 2)``: the largest ``|beta| / h`` (``h`` the bound on the
+    side of ``beta``), the smallest margin to the output constraint (8), and whether it
+    broke (the margin not > 0)."""
+    h = np.where(beta > 0.0, h_hi, h_lo)
+    ratio = (np.abs(beta) / h).max(axis=0)  # (N, 2)
+    margin = np.minimum(h_hi - beta, beta + h_lo).min(axis=0)  # (N, 2)
+    return ratio, margin, ~(margin > 0.0)
+
+
 def episode_metrics(
     traj: Any,
     seed: int | None = None,
@@ -145,18 +199,10 @@ def episode_metrics(
     h_lo = np.asarray(traj.h_lo, dtype=float)
     h_hi = np.asarray(traj.h_hi, dtype=float)
 
-    settle = {}
-    for frac in SETTLING_TOLERANCES:
-        pct = round(frac * 100)
-        settle[f"settling_time_{pct}pct"] = settling_time(t, theta_err, frac * np.abs(refs[:, 0]))
-        settle[f"tip_settling_time_{pct}pct"] = settling_time(t, tip_err, frac * np.abs(refs[:, 1]))
+    settle = _settling_times(t, theta_err, tip_err, refs)
     t5 = settle[f"settling_time_{round(SETTLING_TOLERANCES[0] * 100)}pct"]
     maxdef = np.asarray(traj.max_deflection, dtype=float)
-    after = np.full(N, np.nan)
-    for i in range(N):
-        if np.isfinite(t5[i]):
-            k0 = int(np.searchsorted(t, t5[i] - 1e-12))
-            after[i] = maxdef[k0:, i].max()
+    after = _max_after(t, t5, maxdef)
     after_t0 = max_deflection_after(traj, deflection_after)
 
     iae = _trapezoid(np.abs(alpha), t)  # (N, 2)
@@ -166,10 +212,7 @@ def episode_metrics(
     counts = trig.sum(axis=0)  # (N, 2)
     rate = counts / max(T, 1)
     ivals = inter_event_times(trig, dt)
-    h = np.where(beta > 0.0, h_hi, h_lo)
-    ratio = (np.abs(beta) / h).max(axis=0)  # (N, 2)
-    margin = np.minimum(h_hi - beta, beta + h_lo).min(axis=0)  # (N, 2)
-    violated = ~(margin > 0.0)
+    ratio, margin, violated = _constraint_stats(beta, h_lo, h_hi)
 
     agents: dict[str, dict[str, Any]] = {}
     for i, name in enumerate(traj.agents):
@@ -189,16 +232,7 @@ def episode_metrics(
             "max_deflection_after_t0": after_t0[i],
             "vibration_energy_integral": terms.get("cost_vibration", np.full(N, np.nan))[i],
         }
-        for m in range(2):
-            gaps = ivals[i][m][:, 1]
-            row[f"events_input{m + 1}"] = int(counts[i, m])
-            row[f"event_rate_input{m + 1}"] = rate[i, m]
-            row[f"min_inter_event_time_input{m + 1}"] = gaps.min() if gaps.size else None
-            row[f"mean_inter_event_time_input{m + 1}"] = gaps.mean() if gaps.size else None
-        for m in range(2):
-            row[f"max_beta_ratio_input{m + 1}"] = ratio[i, m]
-        for m in range(2):
-            row[f"min_constraint_margin_input{m + 1}"] = margin[i, m]
+        row.update(_input_fields(counts[i], rate[i], ivals[i], ratio[i], margin[i]))
         row["constraint_violated"] = bool(violated[i].any())
         agents[name] = {k: json_safe(row[k]) for k in AGENT_FIELDS}
 

@@ -230,6 +230,7 @@ DEFAULT_DECISION_INTERVAL = 0.01
 _LAW_MODES = ("trigger", "residual", "safe-trigger", "threshold")
 #: Modes whose transmissions are the tuned rule's, with thresholds set by the action.
 _RULE_MODES = ("threshold", "residual")
+RULE_MODES = _RULE_MODES  # public: training.config derives its flag modes from it
 _FLAGS = np.array([-1.0, 1.0], dtype=np.float32)
 
 

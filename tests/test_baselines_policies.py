@@ -163,3 +163,25 @@ def test_importing_baselines_does_not_import_torch():
         [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
     )
     assert out.stdout.split() == ["False", "False", "False"]
+
+
+def test_the_policy_loader_registry_names_trainings_loaders():
+    """The entry points of ``pyproject.toml`` are installed: the ``flexmas-train`` loader is
+    :func:`training.policy.load_trained` (the RLlib one is only named: it needs Ray)."""
+    from importlib.metadata import entry_points
+
+    from baselines.policy_loaders import LOADER_GROUP, policy_loader
+    from training.policy import load_trained
+
+    values = {ep.name: ep.value for ep in entry_points(group=LOADER_GROUP)}
+    assert values["rllib"] == "training.rllib_train:load_rllib_policy"
+    assert policy_loader("flexmas-train") is load_trained
+
+
+def test_a_missing_policy_loader_is_a_policy_error(monkeypatch, tmp_path):
+    import baselines.policy_loaders as pl
+
+    monkeypatch.setattr(pl, "TRAINED_LOADER", "no-such-loader")
+    spec = pl.PolicySpec("sb3:x", "sb3", "x", "", model_path=tmp_path / "x.zip", mode="full")
+    with pytest.raises(PolicyError, match="no policy loader 'no-such-loader' is registered"):
+        pl.load_trained_policy(spec)

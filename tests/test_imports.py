@@ -30,34 +30,9 @@ PENDING = {
     ("flexmas_env.starts", "flexmas_env.reference.controller"),
     ("flexmas_env.reference.controller", "flexmas_env.graph"),
     ("flexmas_env.torchrl_env", "flexmas_env.config"),
-    ("baselines.policies", "training.policy"),
-    ("baselines.policies", "training.rllib_train"),
-    ("training.rllib_env", "training.rllib_train"),
     ("flexmas_env.engine", "flexmas_env.config"),
     ("flexmas_env.flexmas_v0", "flexmas_env.render"),
     ("flexmas_env.vector", "flexmas_env.render"),
-    # training/: still to move to module level (issue 17, left for a follow-up)
-    ("training.builders", "training.policy"),
-    ("training.callbacks", "training.policy"),
-    ("training.evaluation", "baselines.metrics"),
-    ("training.evaluation", "flexmas_env"),
-    ("training.evaluation", "flexmas_env.rollout"),
-    ("training.policy", "flexmas_env"),
-    ("training.policy", "flexmas_env.modes"),
-    ("training.policy", "flexmas_env.observations"),
-    ("training.policy", "flexmas_env.reference.controller"),
-    ("training.results", "training.evaluation"),
-    ("training.results", "training.policy"),
-    ("training.rllib_backend", "training.evaluation"),
-    ("training.rllib_backend", "training.run_dir"),
-    ("training.run_loop", "training.config"),
-    ("training.run_loop", "training.evaluation"),
-    ("training.run_loop", "training.normalize"),
-    ("training.run_loop", "training.policy"),
-    ("training.run_loop", "training.run_dir"),
-    ("training.sb3_vec", "flexmas_env"),
-    ("training.sb3_vec", "flexmas_env.engine"),
-    ("training.sb3_vec", "flexmas_env.modes"),
 }
 
 
@@ -175,3 +150,17 @@ def _light(name: str) -> bool:
 @pytest.mark.parametrize("name", sorted(m for m in MODULES if _light(m)))
 def test_every_light_module_imports(name):
     importlib.import_module(name)
+
+
+def test_baselines_never_imports_training():
+    """``training/`` imports ``baselines/``'s shared pieces, never the reverse: the loaders of
+    trained models reach ``baselines`` through the entry-point registry
+    (:mod:`baselines.policy_loaders`)."""
+    bad = sorted(
+        (m, n)
+        for m, (top, inner, _) in GRAPH.items()
+        if m.split(".")[0] == "baselines"
+        for n in top | inner
+        if n.split(".")[0] == "training"
+    )
+    assert not bad, f"baselines imports training: {bad}"

@@ -759,7 +759,7 @@ def test_every_sb3_option_has_a_checked_type_and_range():
 
     from stable_baselines3 import PPO, SAC
 
-    from training.config import _RESERVED_ALGO_KWARGS, ALGO_OPTIONS
+    from training.algo_options import _RESERVED_ALGO_KWARGS, ALGO_OPTIONS
 
     for algo, cls in (("ppo", PPO), ("sac", SAC)):
         params = set(inspect.signature(cls.__init__).parameters) - {"self"}

@@ -8,6 +8,7 @@ from typing import Any
 
 from flexmas_env.modes import make_mode_env
 from training.config import DEFAULT_N_ENVS, ConfigError, make_schedule
+from training.policy import translate_policy_kwargs
 
 
 def make_vec_env(
@@ -56,8 +57,6 @@ def build_model(cfg: Mapping[str, Any], venv: Any, tensorboard_log: str | None =
     """A new SB3 model of a resolved config on ``venv`` (``ConfigError`` if SB3 refuses a value)."""
     import torch
     from stable_baselines3 import PPO, SAC
-
-    from training.policy import translate_policy_kwargs
 
     torch.set_num_threads(1)
     cls = {"ppo": PPO, "sac": SAC}[cfg["algo"]]

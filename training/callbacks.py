@@ -15,6 +15,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from training.evaluation import EVAL_FIELDS, PROGRESS_FIELDS, Stopped, append_csv, score
 from training.normalize import ObsNormalizer
+from training.policy import TrainedPolicy
 
 __all__ = ["StopFlag", "StopOnSignal", "Checkpoints", "Progress", "HeldOutEval"]
 
@@ -172,8 +173,6 @@ class HeldOutEval(BaseCallback):
         self._policy = None
 
     def _on_training_start(self) -> None:
-        from training.policy import TrainedPolicy
-
         self._t0 = time.perf_counter()
         n = self.model.num_timesteps
         self._next = (n // self.every + 1) * self.every

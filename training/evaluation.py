@@ -24,6 +24,10 @@ from typing import Any
 
 import numpy as np
 
+import flexmas_env
+from baselines.metrics import episode_metrics, json_safe, scenario_info, summarize
+from flexmas_env.rollout import rollout_batch
+
 __all__ = [
     "score",
     "final_evaluation",
@@ -77,8 +81,6 @@ def score(
     Stopped
         ``should_stop()`` became true (checked every 100 steps).
     """
-    import flexmas_env
-
     B = len(seeds)
     venv = flexmas_env.vector_env(B, autoreset_mode="next_step", **dict(env_kwargs))
     policy.check_env(venv)
@@ -134,9 +136,6 @@ def final_evaluation(
     ``flexmas-eval``). Episodes run ``batch`` at a time as copies of one vector env
     (:func:`flexmas_env.rollout.rollout_batch`).
     """
-    from baselines.metrics import episode_metrics, json_safe, scenario_info, summarize
-    from flexmas_env.rollout import rollout_batch
-
     fe = config.get("final_eval", {})
     seeds = list(fe.get("seeds", []) if seeds is None else seeds)
     over = dict(fe.get("env_kwargs", {}) if env_overrides is None else env_overrides)

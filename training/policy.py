@@ -62,7 +62,10 @@ from typing import Any
 
 import numpy as np
 
-from flexmas_env.modes import decide
+import flexmas_env
+from flexmas_env.modes import decide, make_mode_env
+from flexmas_env.observations import OBS_LIMIT
+from flexmas_env.reference.controller import CommandLaw
 from training.normalize import ObsNormalizer, load_stats, stats_path
 
 __all__ = ["TrainedPolicy", "ModeLogic", "load_trained", "load_model", "CONFIG_NAME"]
@@ -72,15 +75,11 @@ _MAX_DATA_BYTES = 16 * 2**20
 
 
 def _clip_obs_limit() -> float:
-    from flexmas_env.observations import OBS_LIMIT
-
     return float(OBS_LIMIT)
 
 
 def make_template(mode: str, mode_options: Mapping[str, Any], env_kwargs: Mapping[str, Any]):
     """A one-copy :class:`flexmas_env.modes.ModeVectorEnv` of the run (spaces, scales, law)."""
-    from flexmas_env.modes import make_mode_env
-
     return make_mode_env(mode, 1, "next_step", dict(mode_options), **dict(env_kwargs))
 
 
@@ -112,8 +111,6 @@ class ModeLogic:
         self.batch_size = 0
         if template.law is None:
             return
-        from flexmas_env.reference.controller import CommandLaw
-
         t = template.law
         self.law = CommandLaw(t.spec, gains=t.gains, options=t.options)
         self.action_scale = np.asarray(template.action_scale, dtype=np.float64)
@@ -398,17 +395,18 @@ class TrainedPolicy:
                 f"run's env gives ({self.mode_obs_dim},)"
             )
 
+    def fresh(self) -> TrainedPolicy:
+        """A new policy on the same model and normalization (its own law, hold and batch):
+        one per episode of ``flexmas-eval``, the model loaded once."""
+        return TrainedPolicy(self.model, self.config, self.normalizer, self.deterministic)
+
     # -------------------------------------------------------------------- envs
     def make_env(self, **overrides: Any):
         """``flexmas_env.parallel_env(**env_kwargs, **overrides)``: the env it was trained on."""
-        import flexmas_env
-
         return flexmas_env.parallel_env(**{**self.env_kwargs, **overrides})
 
     def make_vector_env(self, num_envs: int, autoreset_mode: str = "next_step", **overrides: Any):
         """``flexmas_env.vector_env(num_envs, autoreset_mode, **env_kwargs, **overrides)``."""
-        import flexmas_env
-
         return flexmas_env.vector_env(
             num_envs, autoreset_mode=autoreset_mode, **{**self.env_kwargs, **overrides}
         )

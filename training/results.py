@@ -37,6 +37,8 @@ from typing import Any
 
 from baselines.metrics import events_by_input, events_markdown
 from flexmas_env.config import RANDOMIZED
+from training.evaluation import final_evaluation
+from training.policy import load_trained
 
 ROOT = Path(__file__).resolve().parents[1]
 LEARNED = ROOT / "results" / "learning"
@@ -92,9 +94,6 @@ def sampled_evaluation(runs: list[Path]) -> dict[str, Any]:
     the same seeds and env: ``{"sb3:<run>": {"episodes": [...]}}``, the episodes of
     :func:`training.evaluation.final_evaluation` (the fields of ``metrics.json``)."""
     import torch
-
-    from training.evaluation import final_evaluation
-    from training.policy import load_trained
 
     torch.set_num_threads(1)
     lo, hi = (int(x) for x in SEEDS.split("-"))

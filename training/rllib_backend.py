@@ -12,6 +12,8 @@ from typing import Any
 import flexmas_env
 from flexmas_env.plain import env_kwargs_from_data
 from training.config import PPO_DEFAULTS, ConfigError
+from training.evaluation import final_evaluation
+from training.run_dir import RunDir, write_json
 from training.run_loop import _seed_text
 from training.settings import PROG
 
@@ -87,6 +89,36 @@ def rllib_config(cfg: Mapping[str, Any], table: Mapping[str, Any]) -> tuple[dict
         raise ConfigError(f"env_kwargs: {exc}") from None
     n_steps = int(ak.get("n_steps", PPO_DEFAULTS["n_steps"]))
     per_iter = n_steps * int(copies if isinstance(copies, int) else 1) * n_agents
+    ppo, model = _ppo_and_model(cfg, table, n_steps, per_iter)
+    out: dict[str, Any] = {"env": env, "seed": cfg["seed"], "ppo": ppo}
+    if model:
+        out["model"] = model
+    for key in ("num_env_runners", "num_envs_per_env_runner", "num_cpus"):
+        if key in table:
+            out[key] = table[key]
+    iterations = table.get("iterations")
+    if iterations is None:
+        iterations = max(1, math.ceil(int(cfg["total_timesteps"]) / max(1, per_iter)))
+    if not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1:
+        raise ConfigError(f"rllib.iterations: must be an integer >= 1, got {iterations!r}")
+    address = table.get("address")
+    if address is not None and (not isinstance(address, str) or not address.strip()):
+        raise ConfigError(f"rllib.address: must be a Ray address string, got {address!r}")
+    from training.rllib_train import resolve_rllib_config
+
+    try:
+        resolved = resolve_rllib_config(out)
+    except ValueError as exc:
+        raise ConfigError(f"rllib: {exc}") from None
+    return resolved, iterations
+
+
+def _ppo_and_model(
+    cfg: Mapping[str, Any], table: Mapping[str, Any], n_steps: int, per_iter: int
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """RLlib's ``ppo`` and ``model`` settings: mapped from ``algo_kwargs`` and
+    ``policy_kwargs`` (:func:`rllib_config`), then the ``[rllib]`` table's over them."""
+    ak = cfg["algo_kwargs"]
     ppo: dict[str, Any] = {
         "train_batch_size_per_learner": n_steps,
         # RLlib counts both in steps of the (batched) env: B * N agent-steps each
@@ -111,27 +143,7 @@ def rllib_config(cfg: Mapping[str, Any], table: Mapping[str, Any]) -> tuple[dict
     if isinstance(pk.get("activation_fn"), str):
         model["fcnet_activation"] = pk["activation_fn"]
     model.update(table.get("model", {}))
-    out: dict[str, Any] = {"env": env, "seed": cfg["seed"], "ppo": ppo}
-    if model:
-        out["model"] = model
-    for key in ("num_env_runners", "num_envs_per_env_runner", "num_cpus"):
-        if key in table:
-            out[key] = table[key]
-    iterations = table.get("iterations")
-    if iterations is None:
-        iterations = max(1, math.ceil(int(cfg["total_timesteps"]) / max(1, per_iter)))
-    if not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1:
-        raise ConfigError(f"rllib.iterations: must be an integer >= 1, got {iterations!r}")
-    address = table.get("address")
-    if address is not None and (not isinstance(address, str) or not address.strip()):
-        raise ConfigError(f"rllib.address: must be a Ray address string, got {address!r}")
-    from training.rllib_train import resolve_rllib_config
-
-    try:
-        resolved = resolve_rllib_config(out)
-    except ValueError as exc:
-        raise ConfigError(f"rllib: {exc}") from None
-    return resolved, iterations
+    return ppo, model
 
 
 class _RLlibEvalPolicy:
@@ -183,9 +195,7 @@ def run_rllib(
     :func:`training.evaluation.final_evaluation` of the trained module on
     ``final_eval.seeds`` (none when empty).
     """
-    from training.evaluation import final_evaluation
     from training.rllib_train import CONFIG_FILE, load_rllib_policy, train_rllib
-    from training.run_dir import RunDir, write_json
 
     say = log if log is not None else (lambda *a: None)
     resolved, iterations = rllib_config(cfg, table)

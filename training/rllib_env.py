@@ -27,7 +27,7 @@ Which is faster
 RLlib's multi-agent env runner vectorizes a ``MultiAgentEnv`` only as a list of copies
 (``SyncVectorMultiAgentEnv``), and its per-agent bookkeeping, not the physics, bounds
 the sampling. Measured here (2 cores, one local env runner sampling with PPO's default
-module, paper scenario N = 6, ``python -m training.rllib_env --bench``), in copy-steps/s
+module, paper scenario N = 6, ``python benchmarks/bench_rllib.py``), in copy-steps/s
 (one copy-step = one step of one N-agent env; agent-steps/s = 6 x):
 
 ==========  ====  ======================  ======================
@@ -314,88 +314,3 @@ def single_spaces(env_config: Mapping[str, Any]) -> tuple[gymnasium.Space, gymna
     env = flexmas_env.parallel_env(**kwargs)
     agent = env.possible_agents[0]
     return env.observation_space(agent), env.action_space(agent)
-
-
-# ========================================================================= bench
-def bench(
-    frame_skip: int = 10, copies: tuple[int, ...] = (1, 8, 32), seconds: float = 5.0
-) -> list[dict]:
-    """Sampling speed of both variants in one local env runner (module docstring's table).
-
-    Starts a local Ray with 2 CPUs unless one runs. One row per (variant, B): the
-    env alone and RLlib's ``EnvRunner.sample`` in copy-steps/s.
-    """
-    import os
-    import time
-
-    import ray
-
-    from training.rllib_train import build_ppo_config, resolve_rllib_config
-
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    started = not ray.is_initialized()
-    if started:
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    rows = []
-    try:
-        for B in copies:
-            for variant in VARIANTS:
-                env_cfg: dict = {"horizon": 2.0, "frame_skip": frame_skip, "variant": variant}
-                if variant == "batched":
-                    env_cfg["num_copies"] = B
-                n_envs = 1 if variant == "batched" else B
-                per_step = B if variant == "batched" else 1
-                envs = [env_creator(env_cfg) for _ in range(n_envs)]
-                obs = [e.reset(seed=k)[0] for k, e in enumerate(envs)]
-                rng = np.random.default_rng(0)
-                n, t0 = 0, time.perf_counter()
-                while time.perf_counter() - t0 < seconds / 2:
-                    for k, e in enumerate(envs):
-                        act = {a: rng.uniform(-1, 1, 4).astype(np.float32) for a in obs[k]}
-                        o, _, term, trunc, _ = e.step(act)
-                        obs[k] = e.reset()[0] if term["__all__"] or trunc["__all__"] else o
-                        n += per_step
-                raw = n / (time.perf_counter() - t0)
-                cfg = resolve_rllib_config(
-                    {
-                        "env": env_cfg,
-                        "num_envs_per_env_runner": n_envs,
-                        "ppo": {"train_batch_size_per_learner": 512, "minibatch_size": 128},
-                    }
-                )
-                algo = build_ppo_config(cfg).build_algo()
-                try:
-                    runner = algo.env_runner
-                    runner.sample(num_timesteps=200)
-                    steps, t0 = 0, time.perf_counter()
-                    while time.perf_counter() - t0 < seconds:
-                        steps += sum(len(ep) for ep in runner.sample(num_timesteps=512))
-                    rate = steps * per_step / (time.perf_counter() - t0)
-                finally:
-                    algo.stop()
-                rows.append(
-                    {
-                        "variant": variant,
-                        "copies": B,
-                        "frame_skip": frame_skip,
-                        "env_copy_steps_per_s": round(raw),
-                        "rllib_copy_steps_per_s": round(rate),
-                    }
-                )
-    finally:
-        if started:
-            ray.shutdown()
-    return rows
-
-
-if __name__ == "__main__":
-    import argparse
-    import json
-
-    parser = argparse.ArgumentParser(prog="python -m training.rllib_env")
-    parser.add_argument("--bench", action="store_true", help="time both variants")
-    parser.add_argument("--frame-skip", type=int, default=10)
-    args = parser.parse_args()
-    if args.bench:
-        for row in bench(args.frame_skip):
-            print(json.dumps(row), flush=True)

@@ -20,7 +20,11 @@ import numpy as np
 
 from baselines.cli import StopFlag, handle_signals
 from training import builders
-from training.config import DEFAULT_N_ENVS, ConfigError, resolve
+from training.config import DEFAULT_N_ENVS, ConfigError, merge, resolve
+from training.evaluation import final_evaluation, plot_learning_curve, truncate_csv
+from training.normalize import ObsNormalizer, load_stats, restore
+from training.policy import TrainedPolicy, load_trained
+from training.run_dir import RunDir, RunDirError, load_replay_buffer, write_json
 from training.settings import PROG
 
 #: What the first signal does, by phase of the command (:class:`baselines.cli.StopFlag`):
@@ -160,70 +164,199 @@ def run(
     return _run(cfg, out, resume, force, argv, log, signals)
 
 
-def _run(
-    cfg: Mapping[str, Any],
-    out: str | Path,
-    resume: bool,
-    force: bool,
-    argv: Sequence[str] | None,
-    log: Any,
-    signals: StopFlag,
-) -> RunResult:
-    import torch
+class _Run:
+    """One run in progress: its config, folder, signal flag and log, and the steps of
+    :func:`_run` (each a method, in the order they happen)."""
 
-    from training.callbacks import Checkpoints, HeldOutEval, Progress, StopOnSignal
-    from training.evaluation import final_evaluation, plot_learning_curve, truncate_csv
-    from training.normalize import ObsNormalizer
-    from training.policy import TrainedPolicy
-    from training.run_dir import RunDir, RunDirError, write_json
+    def __init__(
+        self, cfg: Mapping[str, Any], rd: RunDir, signals: StopFlag, log: Any, resume: bool
+    ) -> None:
+        self.cfg = cfg
+        self.rd = rd
+        self.signals = signals
+        self.say = log if log is not None else (lambda *a: None)
+        self.resume = resume
+        self.state: dict[str, Any] = {}
+        self.total = int(cfg["total_timesteps"])
+        self.title = f"{cfg['algo'].upper()} / {cfg['mode']} ({rd.path.name})"
 
-    torch.set_num_threads(1)
-    say = log if log is not None else (lambda *a: None)
-    rd = RunDir(out)
-    _check_features(cfg)
-    rd.prepare(force=force, resume=resume)
-    signals.phase = "run"
-    state = rd.read_state() if resume else {}
-    total = int(cfg["total_timesteps"])
-    title = f"{cfg['algo'].upper()} / {cfg['mode']} ({rd.path.name})"
-
-    def interrupted(n: int, message: str, **fields: Any) -> RunResult:
-        signum = int(signals.signum or signal.SIGINT)
+    def interrupted(self, n: int, message: str, **fields: Any) -> RunResult:
+        """Record the interruption by the first signal in ``run_state.json``; its result."""
+        signum = int(self.signals.signum or signal.SIGINT)
         name = signal.Signals(signum).name
-        rd.write_state(status="interrupted", num_timesteps=n, signal=name, **fields)
-        return RunResult("interrupted", 128 + signum, n, rd.path, signum, message)
+        self.rd.write_state(status="interrupted", num_timesteps=n, signal=name, **fields)
+        return RunResult("interrupted", 128 + signum, n, self.rd.path, signum, message)
 
-    try:
-        n_state = _count(state.get("num_timesteps"))
+    def checkpoint(self) -> Mapping[str, Any] | None:
+        """The checkpoint a ``--resume`` continues from (None: start, or trained already)."""
+        try:
+            return self.rd.latest_checkpoint()
+        except RunDirError as exc:
+            raise RunDirError(f"--resume: {exc}") from None
+
+    def build(self, ckpt: Mapping[str, Any] | None) -> tuple[Any, Any]:
+        """``(venv, model)``: the training env and a new model or the checkpoint's (a new
+        run's empty folder is removed again when this fails)."""
+        cfg = self.cfg
+        try:
+            venv = builders.make_training_env(cfg)
+            tb = str(self.rd.tensorboard) if cfg["output"]["tensorboard"] else None
+            if ckpt:
+                return venv, _load_checkpoint(cfg, ckpt, venv, tb)
+            return venv, builders.build_model(cfg, venv, tb)
+        except (ConfigError, RunDirError):
+            if not self.resume:
+                self.rd.discard_if_empty()
+            raise
+
+    def prepare_logs(self, model: Any, ckpt: Mapping[str, Any] | None, done: int) -> None:
+        """Resumed: the seed advanced and the logs cut at the checkpoint; resumed without a
+        checkpoint: the logs started over."""
+        rd = self.rd
+        if ckpt:
+            if ckpt.get("note"):
+                print(f"{PROG}: note: {ckpt['note']}", file=sys.stderr, flush=True)
+            model.set_random_seed(_resume_seed(self.cfg["seed"], done))
+            for p in (rd.progress, rd.evaluations):
+                truncate_csv(p, done)
+            self.say(f"{PROG}: resuming {rd.path} at {done} of {self.total} agent-steps")
+        elif self.resume:
+            for p in (rd.progress, rd.evaluations):
+                p.unlink(missing_ok=True)
+            self.say(f"{PROG}: {rd.path} has no checkpoint; starting it over")
+
+    def callbacks(
+        self, n_slots: int, wall0: float, ckpt: Mapping[str, Any] | None
+    ) -> list[Any]:
+        """SB3's callbacks: the stop flag, progress, checkpoints, the held-out evaluation."""
+        from training.callbacks import Checkpoints, HeldOutEval, Progress, StopOnSignal
+
+        cfg, rd = self.cfg, self.rd
+        interval = (
+            int(cfg["algo_kwargs"]["n_steps"]) * n_slots if cfg["algo"] == "ppo" else 64 * n_slots
+        )
+        callbacks = [
+            StopOnSignal(self.signals),
+            Progress(rd.progress, interval, wall_offset=wall0),
+        ]
+        if cfg["checkpoint"]["every"]:
+            callbacks.append(
+                Checkpoints(
+                    rd,
+                    cfg["checkpoint"]["every"],
+                    cfg["checkpoint"]["keep"],
+                    replay_buffer=cfg["algo"] == "sac",
+                )
+            )
+        ev = cfg["eval"]
+        if ev["every"]:
+            ekw = dict(cfg["env_kwargs"])
+            if ev["horizon"] is not None:
+                ekw["horizon"] = ev["horizon"]
+            callbacks.append(
+                HeldOutEval(
+                    rd,
+                    dict(cfg),
+                    ev["every"],
+                    ev["seeds"],
+                    ekw,
+                    flag=self.signals,
+                    wall_offset=wall0,
+                    best=_best(self.state) if ckpt else -math.inf,
+                )
+            )
+        return callbacks
+
+    def learn(
+        self, venv: Any, model: Any, ckpt: Mapping[str, Any] | None, wall0: float
+    ) -> RunResult | tuple[Any, int]:
+        """Train to ``total_timesteps``; then the model saved and its policy with the run's
+        normalization, ``(policy, agent-steps)``, or (a signal) a checkpoint and the
+        interrupted result."""
+        cfg, rd, signals = self.cfg, self.rd, self.signals
+        n_slots = venv.num_envs
+        callbacks = self.callbacks(n_slots, wall0, ckpt)
+        self.say(
+            f"{PROG}: {cfg['algo'].upper()} mode {cfg['mode']}, {n_slots} slots "
+            f"({cfg['num_envs']} copies x {n_slots // cfg['num_envs']} agents), "
+            f"{self.total} agent-steps -> {rd.path}"
+        )
+        t0 = time.perf_counter()
+        remaining = max(0, self.total - int(model.num_timesteps))
+        if remaining > 0 and not signals.requested:
+            model.learn(
+                total_timesteps=remaining,
+                callback=callbacks,
+                reset_num_timesteps=ckpt is None,
+                tb_log_name=cfg["algo"],
+                progress_bar=cfg["output"]["progress_bar"],
+            )
+        wall = wall0 + time.perf_counter() - t0
+        n = int(model.num_timesteps)
+        if signals.requested:
+            rd.save_checkpoint(
+                model, venv, keep=cfg["checkpoint"]["keep"], replay_buffer=cfg["algo"] == "sac"
+            )
+            plot_learning_curve(rd.progress, rd.evaluations, rd.curve, self.title)
+            venv.close()
+            return self.interrupted(
+                n,
+                f"interrupted at {n} of {self.total} agent-steps; checkpoint in "
+                f"{rd.checkpoints} (continue with --resume --out {rd.path})",
+                train_wall_time=wall,
+            )
+        signals.phase = "final"
+        rd.save_model(model, venv, rd.model)
+        rd.save_checkpoint(model, venv, keep=cfg["checkpoint"]["keep"], replay_buffer=False)
+        rd.write_state(status="trained", num_timesteps=n, train_wall_time=wall)
+        plot_learning_curve(rd.progress, rd.evaluations, rd.curve, self.title)
+        normalizer = ObsNormalizer.from_vec_normalize(venv)
+        policy = TrainedPolicy(model, dict(self.cfg), normalizer)
+        venv.close()
+        return policy, n
+
+    def finish(self, policy: Any, n: int) -> RunResult:
+        """The final evaluation (if any seeds), then the run marked finished."""
+        cfg, rd, signals = self.cfg, self.rd, self.signals
+        if cfg["final_eval"]["seeds"]:
+            self.say(f"{PROG}: evaluating on seeds {_seed_text(cfg['final_eval']['seeds'])}")
+            try:
+                if signals.requested:
+                    raise _Interrupted
+                doc = final_evaluation(_StoppablePolicy(policy, signals), cfg)
+            except _Interrupted:
+                return self.interrupted(
+                    n,
+                    f"interrupted in the final evaluation; the trained model is saved "
+                    f"({rd.model}; --resume --out {rd.path} runs the evaluation)",
+                )
+            doc["num_timesteps"] = n
+            write_json(rd.evaluation, doc)
+            self.say(f"{PROG}: mean return per agent {doc['mean_return']:.6g} -> {rd.evaluation}")
+        signals.phase = "done"
+        rd.write_state(status="finished", num_timesteps=n, finished_at=_now())
+        self.say(f"{PROG}: saved {rd.model}")
+        return RunResult("finished", 0, n, rd.path)
+
+    def steps(self, argv: Sequence[str] | None) -> RunResult:
+        """The run from its state: complete already, trained (only the final evaluation
+        left), or trained from the start or a checkpoint."""
+        rd, resume, total = self.rd, self.resume, self.total
+        n_state = _count(self.state.get("num_timesteps"))
         trained = resume and rd.model.is_file() and n_state >= total
         if trained and rd.evaluation.is_file():
-            say(
+            self.say(
                 f"{PROG}: {rd.path}: the run is complete ({n_state} of {total} agent-steps); "
                 "nothing to resume"
             )
             return RunResult("complete", 0, n_state, rd.path)
-        ckpt = None
-        if resume and not trained:
-            try:
-                ckpt = rd.latest_checkpoint()
-            except RunDirError as exc:
-                raise RunDirError(f"--resume: {exc}") from None
+        ckpt = self.checkpoint() if resume and not trained else None
         done = int(ckpt["num_timesteps"]) if ckpt else 0
-        wall0 = _seconds(state.get("train_wall_time")) if ckpt else 0.0
+        wall0 = _seconds(self.state.get("train_wall_time")) if ckpt else 0.0
         if not trained:
-            try:
-                venv = builders.make_training_env(cfg)
-                tb = str(rd.tensorboard) if cfg["output"]["tensorboard"] else None
-                if ckpt:
-                    model = _load_checkpoint(cfg, ckpt, venv, tb)
-                else:
-                    model = builders.build_model(cfg, venv, tb)
-            except (ConfigError, RunDirError):
-                if not resume:
-                    rd.discard_if_empty()
-                raise
+            venv, model = self.build(ckpt)
         if not resume:
-            rd.write_config(dict(cfg))
+            rd.write_config(dict(self.cfg))
         rd.write_state(
             status="running",
             total_timesteps=total,
@@ -233,122 +366,42 @@ def _run(
             versions=_versions(),
             **({} if resume else {"started_at": _now()}),
         )
-        if not trained:
-            if ckpt:
-                if ckpt.get("note"):
-                    print(f"{PROG}: note: {ckpt['note']}", file=sys.stderr, flush=True)
-                model.set_random_seed(_resume_seed(cfg["seed"], done))
-                for p in (rd.progress, rd.evaluations):
-                    truncate_csv(p, done)
-                say(f"{PROG}: resuming {rd.path} at {done} of {total} agent-steps")
-            elif resume:
-                for p in (rd.progress, rd.evaluations):
-                    p.unlink(missing_ok=True)
-                say(f"{PROG}: {rd.path} has no checkpoint; starting it over")
-            n_slots = venv.num_envs
-            interval = (
-                int(cfg["algo_kwargs"]["n_steps"]) * n_slots
-                if cfg["algo"] == "ppo"
-                else 64 * n_slots
-            )
-            callbacks = [
-                StopOnSignal(signals),
-                Progress(rd.progress, interval, wall_offset=wall0),
-            ]
-            if cfg["checkpoint"]["every"]:
-                callbacks.append(
-                    Checkpoints(
-                        rd,
-                        cfg["checkpoint"]["every"],
-                        cfg["checkpoint"]["keep"],
-                        replay_buffer=cfg["algo"] == "sac",
-                    )
-                )
-            ev = cfg["eval"]
-            if ev["every"]:
-                ekw = dict(cfg["env_kwargs"])
-                if ev["horizon"] is not None:
-                    ekw["horizon"] = ev["horizon"]
-                callbacks.append(
-                    HeldOutEval(
-                        rd,
-                        dict(cfg),
-                        ev["every"],
-                        ev["seeds"],
-                        ekw,
-                        flag=signals,
-                        wall_offset=wall0,
-                        best=_best(state) if ckpt else -math.inf,
-                    )
-                )
-            say(
-                f"{PROG}: {cfg['algo'].upper()} mode {cfg['mode']}, {n_slots} slots "
-                f"({cfg['num_envs']} copies x {n_slots // cfg['num_envs']} agents), "
-                f"{total} agent-steps -> {rd.path}"
-            )
-            t0 = time.perf_counter()
-            remaining = max(0, total - int(model.num_timesteps))
-            if remaining > 0 and not signals.requested:
-                model.learn(
-                    total_timesteps=remaining,
-                    callback=callbacks,
-                    reset_num_timesteps=ckpt is None,
-                    tb_log_name=cfg["algo"],
-                    progress_bar=cfg["output"]["progress_bar"],
-                )
-            wall = wall0 + time.perf_counter() - t0
-            n = int(model.num_timesteps)
-            if signals.requested:
-                rd.save_checkpoint(
-                    model,
-                    venv,
-                    keep=cfg["checkpoint"]["keep"],
-                    replay_buffer=cfg["algo"] == "sac",
-                )
-                plot_learning_curve(rd.progress, rd.evaluations, rd.curve, title)
-                venv.close()
-                return interrupted(
-                    n,
-                    f"interrupted at {n} of {total} agent-steps; checkpoint in "
-                    f"{rd.checkpoints} (continue with --resume --out {rd.path})",
-                    train_wall_time=wall,
-                )
-            signals.phase = "final"
-            rd.save_model(model, venv, rd.model)
-            rd.save_checkpoint(model, venv, keep=cfg["checkpoint"]["keep"], replay_buffer=False)
-            rd.write_state(status="trained", num_timesteps=n, train_wall_time=wall)
-            plot_learning_curve(rd.progress, rd.evaluations, rd.curve, title)
-            normalizer = ObsNormalizer.from_vec_normalize(venv)
-            policy = TrainedPolicy(model, dict(cfg), normalizer)
-            venv.close()
-        else:
-            from training.policy import load_trained
-
-            signals.phase = "final"
+        if trained:
+            self.signals.phase = "final"
             try:
                 policy = load_trained(rd.path)
             except ValueError as exc:
                 raise RunDirError(f"--resume: {str(exc).splitlines()[0]}") from None
-            n = n_state
-        if cfg["final_eval"]["seeds"]:
-            say(f"{PROG}: evaluating on seeds {_seed_text(cfg['final_eval']['seeds'])}")
-            try:
-                if signals.requested:
-                    raise _Interrupted
-                doc = final_evaluation(_StoppablePolicy(policy, signals), cfg)
-            except _Interrupted:
-                return interrupted(
-                    n,
-                    f"interrupted in the final evaluation; the trained model is saved "
-                    f"({rd.model}; --resume --out {rd.path} runs the evaluation)",
-                )
-            doc["num_timesteps"] = n
-            write_json(rd.evaluation, doc)
-            say(f"{PROG}: mean return per agent {doc['mean_return']:.6g} -> {rd.evaluation}")
-        signals.phase = "done"
-        rd.write_state(status="finished", num_timesteps=n, finished_at=_now())
-        say(f"{PROG}: saved {rd.model}")
-        return RunResult("finished", 0, n, rd.path)
+            return self.finish(policy, n_state)
+        self.prepare_logs(model, ckpt, done)
+        learned = self.learn(venv, model, ckpt, wall0)
+        if isinstance(learned, RunResult):
+            return learned
+        return self.finish(*learned)
+
+
+def _run(
+    cfg: Mapping[str, Any],
+    out: str | Path,
+    resume: bool,
+    force: bool,
+    argv: Sequence[str] | None,
+    log: Any,
+    signals: StopFlag,
+) -> RunResult:
+    """:func:`run` with its signal flag installed: the folder prepared, then :class:`_Run`'s
+    steps; a second signal stops at once, a failure is recorded in ``run_state.json``."""
+    import torch
+
+    torch.set_num_threads(1)
+    rd = RunDir(out)
+    _check_features(cfg)
+    rd.prepare(force=force, resume=resume)
+    signals.phase = "run"
+    job = _Run(cfg, rd, signals, log, resume)
+    job.state = rd.read_state() if resume else {}
+    try:
+        return job.steps(argv)
     except KeyboardInterrupt:  # a second signal: at once
         signum = signals.last or signal.SIGINT
         with contextlib.suppress(Exception):
@@ -388,9 +441,6 @@ def _load_checkpoint(
     """
     from stable_baselines3 import PPO, SAC
 
-    from training.normalize import load_stats, restore
-    from training.run_dir import load_replay_buffer
-
     path = Path(ckpt["normalization"])
     try:
         restore(venv, load_stats(path))
@@ -415,8 +465,6 @@ def _load_checkpoint(
 
 def _unloadable(path: Path, what: str, exc: BaseException) -> Exception:
     """The one-line RunDirError of a checkpoint file that does not load."""
-    from training.run_dir import RunDirError
-
     if isinstance(exc, zipfile.BadZipFile) or isinstance(exc.__cause__, zipfile.BadZipFile):
         detail = "not a complete zip archive: truncated?"
     else:
@@ -490,8 +538,6 @@ def train(
     RuntimeError
         The run was interrupted (the checkpoint is saved).
     """
-    from training.config import merge
-
     base = {"final_eval": {"seeds": []}, "output": {"tensorboard": False}}
     given = {
         "algo": algo,

@@ -52,6 +52,10 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
+import flexmas_env
+from flexmas_env.engine import INFO_KEYS
+from flexmas_env.modes import MODE_INFO_KEYS
+
 __all__ = ["VectorEnvVecEnv", "ParallelEnvVecEnv", "DEFAULT_RENDER_COPIES"]
 
 #: Frames of :meth:`VectorEnvVecEnv.get_images`: one per copy for the first this
@@ -136,9 +140,6 @@ class VectorEnvVecEnv(VecEnv):
         info_keys: Iterable[str] = (),
         **env_kwargs: Any,
     ) -> None:
-        import flexmas_env
-        from flexmas_env.engine import INFO_KEYS
-
         if "autoreset_mode" in env_kwargs:
             raise ValueError(
                 "VectorEnvVecEnv: autoreset_mode is fixed to 'same_step' (SB3's semantics)"
@@ -182,8 +183,6 @@ class VectorEnvVecEnv(VecEnv):
                     f"got {getattr(env, 'autoreset_mode', None)!r}"
                 )
             if getattr(env, "law", None) is not None:  # a mode env with a command law
-                from flexmas_env.modes import MODE_INFO_KEYS
-
                 allowed += list(MODE_INFO_KEYS)
         info_keys = tuple([info_keys] if isinstance(info_keys, str) else info_keys)
         unknown = [k for k in info_keys if k not in allowed]
