@@ -5,21 +5,30 @@ is unset, before NumPy is imported): every number is per core. Wall times, best
 of several repeats (the machine may be shared: the CPU time of the best repeat
 is recorded next to it, and the load average before and after the run).
 
-Items (the issue's numbering):
+Items (issue 16's targets are ratios measured in the same run):
 
-1. The core (``NetworkSimulator.step``) and the vector env (``step_arrays``) at
-   B = 1, 64, 1024, 4096 and their ratio (``benchmarks/bench_core.py``); B = 4096
-   with and without ``param_spread=10`` in a fresh process each: the first reset's
-   cost, the step rates, the peak memory; the single env through the PettingZoo
-   dict API (``benchmarks/bench_env.py``). Targets: vector env at B = 1024 over
-   2.5e6 agent-steps/s and at least half the core's rate; single env over 2e4 steps/s.
+1. The core (``NetworkSimulator.step``), the vector env (``step_arrays``) and the bare
+   batched product of the core's shapes at B = 1, 64, 1024, 4096
+   (``benchmarks/bench_core.py``); B = 4096 with and without ``param_spread=10`` in a
+   fresh process each: the first reset's cost, the step rates, the peak memory; the
+   single env through the PettingZoo dict API (``benchmarks/bench_env.py``). Targets:
+   env / core >= 0.7 and core / bare >= 0.7 at B = 64, 1024, 4096; the single env's
+   dict step <= 2 times its simulator's step.
 2. The reference controller: 64 randomized seeds of the 20 s paper run on the
-   vector env against one seed on the single env (``benchmarks/bench_reference.py``).
-   Target: under 10 times the single seed's wall time.
-3. PPO end to end: ``benchmarks/bench_ppo.py`` (another engineer's), if present.
+   vector env against one seed on the single env (``benchmarks/bench_reference.py``),
+   target <= 4 times; the paper run against its simulator's 20,000 steps and the
+   controller's own cost per copy-step (``benchmarks/bench_controller.py``), target
+   <= 3 times.
+3. PPO end to end: ``benchmarks/bench_ppo.py``, with and without staggered starts,
+   target >= 0.8 of the do-nothing ceiling.
 4. Growth against n_segments and N (``benchmarks/bench_growth.py``): a table and
    ``results/bench_growth.png``.
 5. Peak memory at B = 4096 (item 1's subprocesses).
+6. ``param_spread=10`` at B = 4096 (``benchmarks/bench_param_spread.py``): construction
+   and first reset <= 1.5 times the bare ``expm`` of its blocks, peak RSS <= 1.15 times
+   the block store.
+7. The compiled passes' first call with a cold and a warm numba cache
+   (``benchmarks/bench_compile.py``).
 
 Also a cProfile of one vector-env step at B = 1024 and B = 1 (top functions by
 own time), for the engine's author.
@@ -55,12 +64,22 @@ sys.path.insert(0, str(ROOT))
 import scipy  # noqa: E402
 
 import flexmas_env  # noqa: E402
-from benchmarks.bench_core import BATCH_SIZES, bench_throughput, random_actions  # noqa: E402
+from benchmarks import bench_compile, bench_param_spread  # noqa: E402
+from benchmarks.bench_core import (  # noqa: E402
+    BATCH_SIZES,
+    TARGET_CORE_OVER_BARE,
+    TARGET_ENV_OVER_CORE,
+    bench_throughput,
+    random_actions,
+)
 from benchmarks.bench_env import bench_env  # noqa: E402
 from benchmarks.bench_growth import bench_growth, explain, plot_growth, print_growth  # noqa: E402
 from benchmarks.bench_reference import bench_reference  # noqa: E402
 
 MEMORY_BATCH = 4096
+#: Issue 16: 64 randomized seeds of the reference on the vector env in at most this many
+#: times the wall time of one seed on the single env.
+REFERENCE_TARGET = 4.0
 
 
 # ------------------------------------------------------------------ machine
@@ -242,24 +261,25 @@ def _g(x: float) -> str:
 def print_throughput(rows: list[dict], targets: dict, title: str) -> None:
     print(f"\n{title}")
     head = (
-        f"{'B':>5} {'spread':>6} {'core µs/step':>13} {'core agent-steps/s':>19} "
-        f"{'env µs/step':>12} {'env agent-steps/s':>18} {'env/core':>9} {'CPU/wall':>9}"
+        f"{'B':>5} {'spread':>6} {'bare µs':>9} {'core µs/step':>13} {'core agent-steps/s':>19} "
+        f"{'env µs/step':>12} {'env agent-steps/s':>18} {'core/bare':>10} {'env/core':>9} "
+        f"{'CPU/wall':>9}"
     )
     print(head)
     for r in rows:
         print(
-            f"{r['batch_size']:>5} {r['param_spread']:>6g} {r['core_us_per_step']:>13.1f} "
-            f"{_g(r['core_agent_steps_per_s']):>19} {r['env_us_per_step']:>12.1f} "
-            f"{_g(r['env_agent_steps_per_s']):>18} {r['env_over_core']:>9.2f} "
+            f"{r['batch_size']:>5} {r['param_spread']:>6g} {r['bare_us_per_step']:>9.1f} "
+            f"{r['core_us_per_step']:>13.1f} {_g(r['core_agent_steps_per_s']):>19} "
+            f"{r['env_us_per_step']:>12.1f} {_g(r['env_agent_steps_per_s']):>18} "
+            f"{r['core_over_bare']:>10.2f} {r['env_over_core']:>9.2f} "
             f"{r['env_cpu_over_wall']:>9.2f}"
         )
-    if targets:
-        rate, ratio = targets["env_rate_1024"], targets["env_over_core_1024"]
+    for B, t in targets.items():
         print(
-            f"   target B = 1024 env > 2.5e6 agent-steps/s: {_g(rate)} "
-            f"({_met(targets['env_rate_1024_met'], 2.5e6 / rate).replace('*', '')}); "
-            f"env/core >= 0.5: {ratio:.2f} "
-            f"({_met(targets['env_over_core_1024_met'], 0.5 / ratio).replace('*', '')})"
+            f"   B = {B}: env/core {t['env_over_core']:.2f} (target >= {TARGET_ENV_OVER_CORE}: "
+            f"{_met(t['env_over_core_met']).replace('*', '')}), core/bare "
+            f"{t['core_over_bare']:.2f} (target >= {TARGET_CORE_OVER_BARE}: "
+            f"{_met(t['core_over_bare_met']).replace('*', '')})"
         )
 
 
@@ -278,17 +298,49 @@ def print_configs(rows: list[dict]) -> None:
 
 
 def print_env(r: dict) -> None:
-    ok = _met(r["meets_target"], 2e4 / r["env_steps_per_s"]).replace("*", "")
+    ok = _met(r["meets_target"]).replace("*", "")
     print("\n1. Single env, PettingZoo parallel API, dict actions (random, pre-sampled)")
     print(
         f"   {r['env_steps_per_s']:.4g} steps/s ({r['us_per_step']:.1f} µs/step, median "
-        f"{r['us_per_step_median']:.1f}, CPU {r['cpu_us_per_step']:.1f}; its simulator alone "
-        f"{r['physics_us_per_step']:.1f} µs); target > 2e4 steps/s: {ok}"
+        f"{r['us_per_step_median']:.1f}, CPU {r['cpu_us_per_step']:.1f}); its simulator alone "
+        f"{r['physics_us_per_step']:.1f} µs: {r['over_simulator']:.2f} times (target <= "
+        f"{r['target_over_simulator']:g}: {ok})"
     )
 
 
+def print_spread(r: dict) -> None:
+    print(
+        f"\n6. param_spread = {r['param_spread']:g}, B = {r['batch_size']} "
+        f"({r['blocks']} step blocks; benchmarks/bench_param_spread.py, a fresh process)"
+    )
+    print(
+        f"   construction + first reset {r['construct_reset_s']:.2f} s (CPU "
+        f"{r['construct_reset_cpu_s']:.2f} s) against the bare expm of its blocks "
+        f"{r['bare_expm_s']:.2f} s (CPU {r['bare_expm_cpu_s']:.2f} s): {r['ratio']:.2f} "
+        f"(CPU {r['ratio_cpu']:.2f}; target <= {r['ratio_target']:g}: "
+        f"{_met(r['ratio_met']).replace('*', '')})"
+    )
+    print(
+        f"   peak RSS {r['maxrss_peak_mb']:.0f} MB: {r['peak_over_warmup_mb']:.0f} MB over a B = 1 "
+        f"warm-up, {r['peak_over_imports_mb']:.0f} MB over the imports, block store "
+        f"{r['store_mb']:.0f} MB: {r['memory_ratio']:.2f} (target <= "
+        f"{r['memory_ratio_target']:g}: {_met(r['memory_ratio_met']).replace('*', '')}); "
+        f"{r['peak_over_imports_mb'] / r['store_mb']:.2f} over the imports"
+    )
+
+
+def print_compile(r: dict) -> None:
+    print("\n7. The compiled passes' first call (benchmarks/bench_compile.py, fresh processes)")
+    for name in ("cold", "warm"):
+        x = r[name]
+        print(
+            f"   {name:>4} cache: import {x['import_s']:.2f} s, first resets and steps "
+            f"{x['first_steps_s']:.2f} s, whole process {x['process_s']:.2f} s"
+        )
+
+
 def print_reference(r: dict) -> None:
-    ok = "met" if r["meets_target"] else "MISSED"
+    ok = "met" if r["ratio_vector_over_single"] <= REFERENCE_TARGET else "MISSED"
     print(f"\n2. Reference controller (faithful, paper trigger), {r['scenario']}")
     print(
         f"   {r['n_seeds']} seeds on the vector env: {r['vector_wall_s']:.1f} s "
@@ -303,7 +355,7 @@ def print_reference(r: dict) -> None:
     )
     print(
         f"   ratio {r['ratio_vector_over_single']:.2f} ({r['seeds_per_single_seed_time']:.1f} "
-        f"seeds in one seed's time); target < 10: {ok}"
+        f"seeds in one seed's time); target <= {REFERENCE_TARGET:g}: {ok}"
     )
 
 
@@ -318,66 +370,135 @@ def print_profile(p: dict) -> None:
         )
 
 
-def _summary(results: dict) -> str:
-    """The targets met and missed (with by how much), and what the spread costs."""
-    t, e, ref = results["throughput_targets"], results["single_env"], results["reference"]
-    met, missed = [], []
-    (met if ref["meets_target"] else missed).append(
-        f"the reference controller's {ref['n_seeds']} randomized seeds on the vector env in "
-        f"{ref['ratio_vector_over_single']:.1f} times the wall time of one seed on the single "
-        "env (target < 10)"
-    )
-    (met if t["env_rate_1024_met"] else missed).append(
-        f"the vector env at B = 1024 ({_sci(t['env_rate_1024'])} agent-steps/s"
-        + ("" if t["env_rate_1024_met"] else f", {2.5e6 / t['env_rate_1024']:.1f}x short")
-        + " of 2.5 x 10^6)"
-    )
-    (met if t["env_over_core_1024_met"] else missed).append(
-        f"its ratio to the core in the same run ({t['env_over_core_1024']:.2f}"
-        + ("" if t["env_over_core_1024_met"] else f", {0.5 / t['env_over_core_1024']:.1f}x short")
-        + " of 0.5)"
-    )
-    b1 = next((r for r in results["throughput"] if r["batch_size"] == 1), None)
-    b1_text = (
-        f"; the same engine at B = 1 through `step_arrays` takes {b1['env_us_per_step']:.1f} µs, "
-        f"the core {b1['core_us_per_step']:.1f} µs"
-        if b1
-        else ""
-    )
-    (met if e["meets_target"] else missed).append(
-        f"the single env ({e['us_per_step']:.1f} µs per dict step"
-        + ("" if e["meets_target"] else f", {e['us_per_step'] / 50:.1f}x short")
-        + f" of 50 µs{b1_text})"
-    )
-    p = results.get("ppo")
-    if p and "meets_targets" in p:
-        (met if p["meets_targets"] else missed).append("`bench_ppo.py`'s own targets")
-    ratios = [r["env_over_core"] for r in results["throughput"]]
-    own = [1 / x - 1 for x in ratios]
-    text = (
-        f"**Targets** (this `make bench` took {results['total_s'] / 60:.1f} min): met: "
-        + ("; ".join(met) or "none")
-        + ". Missed: "
-        + ("; ".join(missed) or "none")
-        + f". The env's own per-step work (observations, rewards, margins, bound checks, "
-        f"infos) costs {min(own):.1f} to {max(own):.1f} times the physics, depending on B."
-    )
-    cfg = {r["param_spread"]: r for r in results.get("batch_4096", [])}
-    if 0.0 in cfg and 10.0 in cfg:
-        a, b = cfg[0.0], cfg[10.0]
-        text += (
-            f" With `param_spread=10` every copy-agent has its own step matrix: at B = "
-            f"{b['batch_size']} the core is {b['core_us_per_step'] / a['core_us_per_step']:.1f}x "
-            f"slower (one matrix-vector product per copy-agent instead of one matrix product "
-            f"per agent), the first reset computes {b['batch_size'] * b['n_agents']} matrix "
-            f"exponentials ({b['reset_first_s']:.1f} s, against {a['reset_first_s']:.2f} s "
-            f"without), and the peak memory is {b['maxrss_peak_mb']:.0f} MB against "
-            f"{a['maxrss_peak_mb']:.0f} MB: the blocks are held twice, in the process-wide "
-            f"`STEP_CACHE` and in the per-copy array."
+def target_rows(results: dict) -> list[tuple[str, str, str, bool | None]]:
+    """Issue 16's targets: ``(what, measured, target, met)`` rows (``met`` None: no target)."""
+    rows: list[tuple[str, str, str, bool | None]] = []
+    for B, t in results["throughput_targets"].items():
+        rows.append(
+            (
+                f"vector env / core, B = {B} (same run)",
+                f"{t['env_over_core']:.2f}",
+                f">= {TARGET_ENV_OVER_CORE}",
+                t["env_over_core_met"],
+            )
         )
-    return text + (
-        " Runs on this shared machine vary by up to 2x (the CPU / wall column shows when the "
-        "best repeat still waited for a core)."
+        rows.append(
+            (
+                f"core / its bare batched product, B = {B}",
+                f"{t['core_over_bare']:.2f}",
+                f">= {TARGET_CORE_OVER_BARE}",
+                t["core_over_bare_met"],
+            )
+        )
+    e = results["single_env"]
+    rows.append(
+        (
+            "single env dict step / `NetworkSimulator(batch_size=1).step`",
+            f"{e['us_per_step']:.1f} µs / {e['physics_us_per_step']:.1f} µs = "
+            f"{e['over_simulator']:.2f}",
+            f"<= {e['target_over_simulator']:g}",
+            e["meets_target"],
+        )
+    )
+    c = results.get("controller")
+    if c:
+        rows.append(
+            (
+                "paper run (`rollout(parallel_env(), PaperETCController(env), seed=0)`, 20 s) / "
+                "that simulator's 20,000 steps",
+                f"{c['paper_run_s']:.2f} s / {c['simulator_20000_s']:.2f} s = "
+                f"{c['paper_run_over_simulator']:.2f}",
+                f"<= {c['paper_run_target']:g}",
+                c["paper_run_met"],
+            )
+        )
+        rows.append(
+            (
+                "the reference controller's own cost per copy-step, B = 1 and B = 64",
+                f"{c['controller_us_per_step_b1']:.1f} µs; "
+                f"{c['controller_us_per_copy_step_b64']:.2f} µs",
+                "",
+                None,
+            )
+        )
+    ref = results["reference"]
+    rows.append(
+        (
+            f"{ref['n_seeds']} randomized seeds of the reference on the vector env / one seed "
+            "on the single env",
+            f"{ref['vector_wall_s']:.1f} s / {ref['single_wall_s']:.2f} s = "
+            f"{ref['ratio_vector_over_single']:.2f}",
+            f"<= {REFERENCE_TARGET:g}",
+            ref["ratio_vector_over_single"] <= REFERENCE_TARGET,
+        )
+    )
+    sp = results.get("param_spread")
+    if sp:
+        rows.append(
+            (
+                f"param_spread = {sp['param_spread']:g}, B = {sp['batch_size']}: construction "
+                "and first reset / the bare expm of its blocks",
+                f"{sp['construct_reset_s']:.2f} s / {sp['bare_expm_s']:.2f} s = "
+                f"{sp['ratio']:.2f} (CPU {sp['ratio_cpu']:.2f})",
+                f"<= {sp['ratio_target']:g}",
+                sp["ratio_met"],
+            )
+        )
+        rows.append(
+            (
+                f"param_spread = {sp['param_spread']:g}, B = {sp['batch_size']}: peak RSS over a "
+                "B = 1 warm-up / the block store",
+                f"{sp['peak_over_warmup_mb']:.0f} MB / {sp['store_mb']:.0f} MB = "
+                f"{sp['memory_ratio']:.2f} ({sp['peak_over_imports_mb'] / sp['store_mb']:.2f} "
+                "over the imports, numba's loaded kernels included)",
+                f"<= {sp['memory_ratio_target']:g}",
+                sp["memory_ratio_met"],
+            )
+        )
+    p = results.get("ppo")
+    if p and "ratios" in p:
+        r = p["ratios"]["cpu"]
+        t = p["targets"]
+        rows.append(
+            (
+                "PPO end to end / the do-nothing ceiling (`bench_ppo.py`, CPU clock)",
+                f"{r['vector_over_null']:.2f}",
+                f">= {t['vector_over_null']:g}",
+                r["vector_over_null"] >= t["vector_over_null"],
+            )
+        )
+        rows.append(
+            (
+                "PPO end to end with staggered starts / its do-nothing ceiling",
+                f"{r['staggered_over_null']:.2f}",
+                f">= {t['staggered_over_null']:g}",
+                r["staggered_over_null"] >= t["staggered_over_null"],
+            )
+        )
+    cp = results.get("compile")
+    if cp:
+        rows.append(
+            (
+                "the compiled passes' first call: cold cache (compile) / warm cache (load)",
+                f"{cp['cold']['first_steps_s']:.2f} s / {cp['warm']['first_steps_s']:.2f} s",
+                "cached on disk",
+                None,
+            )
+        )
+    return rows
+
+
+def _summary(results: dict) -> str:
+    """The targets met and missed."""
+    rows = target_rows(results)
+    met = [w for w, _, _, ok in rows if ok is True]
+    missed = [f"{w} ({m}; {t})" for w, m, t, ok in rows if ok is False]
+    return (
+        f"**Targets** (this `make bench` took {results['total_s'] / 60:.1f} min): "
+        f"{len(met)} met, {len(missed)} missed"
+        + (": " + "; ".join(missed) if missed else "")
+        + ". Runs on this shared machine vary by up to 2x (the CPU / wall column shows when "
+        "the best repeat still waited for a core)."
     )
 
 
@@ -393,46 +514,30 @@ def markdown(results: dict) -> str:
         f"{m.get('git_commit', '?')}. "
         f"`python benchmarks/bench.py --markdown results/bench.json` prints this table.",
         "",
-        "Core (`NetworkSimulator.step`) and vector env (`vector_env(num_envs=B).step_arrays`), "
-        "paper network (6 agents, n = 20, dt = 1 ms, frame_skip 1, all physics on), random "
-        "actions sampled outside the timed loop, core and env timed in alternating repeats:",
+        "Core (`NetworkSimulator.step`), vector env (`vector_env(num_envs=B).step_arrays`) "
+        "and the bare batched product of the core's shapes (`np.matmul` of the rows with the "
+        "step blocks, nothing else), paper network (6 agents, n = 20, dt = 1 ms, frame_skip "
+        "1, all physics on), random actions sampled outside the timed loop, the three timed "
+        "in alternating repeats:",
         "",
-        "| B | param_spread | core µs/step | core agent-steps/s | env µs/step "
-        "| env agent-steps/s | env / core | env CPU / wall |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| B | param_spread | bare µs | core µs/step | core agent-steps/s | env µs/step "
+        "| env agent-steps/s | core / bare | env / core | env CPU / wall |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     rows = list(results["throughput"])
     rows += [r for r in results.get("batch_4096", []) if r["param_spread"] > 0]
     for r in rows:
         lines.append(
-            f"| {r['batch_size']} | {r['param_spread']:g} | {r['core_us_per_step']:.1f} "
+            f"| {r['batch_size']} | {r['param_spread']:g} | {r['bare_us_per_step']:.1f} "
+            f"| {r['core_us_per_step']:.1f} "
             f"| {_sci(r['core_agent_steps_per_s'])} | {r['env_us_per_step']:.1f} "
-            f"| {_sci(r['env_agent_steps_per_s'])} | {r['env_over_core']:.2f} "
-            f"| {r['env_cpu_over_wall']:.2f} |"
+            f"| {_sci(r['env_agent_steps_per_s'])} | {r['core_over_bare']:.2f} "
+            f"| {r['env_over_core']:.2f} | {r['env_cpu_over_wall']:.2f} |"
         )
-    t = results["throughput_targets"]
-    e = results["single_env"]
-    ref = results["reference"]
-    lines += [
-        "",
-        "| what | measured | target |",
-        "|---|---|---|",
-        f"| vector env, B = 1024 | {_sci(t['env_rate_1024'])} agent-steps/s | > 2.5 x 10^6: "
-        f"{_met(t['env_rate_1024_met'], t['env_rate_1024_target'] / t['env_rate_1024'])} |",
-        f"| vector env / core, B = 1024 (same run) | {t['env_over_core_1024']:.2f} | >= 0.5: "
-        f"{_met(t['env_over_core_1024_met'], 0.5 / t['env_over_core_1024'])} |",
-        f"| single env, PettingZoo parallel API, dict actions | {_sci(e['env_steps_per_s'])} "
-        f"steps/s ({e['us_per_step']:.1f} µs/step, CPU {e['cpu_us_per_step']:.1f} µs; its "
-        f"simulator alone {e['physics_us_per_step']:.1f} µs) | > 2 x 10^4 (50 µs): "
-        f"{_met(e['meets_target'], e['target_env_steps_per_s'] / e['env_steps_per_s'])} |",
-        f"| reference controller, {ref['n_seeds']} randomized seeds of the 20 s paper run on "
-        f"the vector env vs 1 seed on the single env (alternating chunks) | "
-        f"{ref['vector_wall_s']:.1f} s vs {ref['single_wall_s']:.2f} s (CPU "
-        f"{ref['vector_cpu_s']:.1f} s vs {ref['single_cpu_s']:.2f} s): ratio "
-        f"{ref['ratio_vector_over_single']:.2f} "
-        f"({ref['seeds_per_single_seed_time']:.1f} seeds in one seed's time) | < 10: "
-        f"{_met(ref['meets_target'])} |",
-    ]
+    lines += ["", "| what | measured | target |", "|---|---|---|"]
+    for what, meas, target, ok in target_rows(results):
+        verdict = "" if ok is None else (" met" if ok else " **missed**")
+        lines.append(f"| {what} | {meas} | {target}{':' if ok is not None else ''}{verdict} |")
     for r in results.get("batch_4096", []):
         lines.append(
             f"| B = {r['batch_size']}, param_spread = {r['param_spread']:g}: first reset; "
@@ -442,17 +547,17 @@ def markdown(results: dict) -> str:
         )
     p = results.get("ppo")
     if p and "agent_steps_per_s" in p:
-        rows_p, rat, c = p["agent_steps_per_s"], p["ratios"], p["config"]
+        rows_p, c = p["agent_steps_per_s"], p["config"]
         shown = "; ".join(
             f"{name} {rows_p[name]['cpu']['end_to_end']:,.0f} (wall "
             f"{rows_p[name]['wall']['end_to_end']:,.0f})"
             for name in rows_p
         )
+        rat = p["ratios"]["cpu"]
         lines.append(
             f"| PPO end to end (`benchmarks/bench_ppo.py`, {c['slots']} slots, CPU clock, "
-            f"agent-steps/s) | {shown}; vector / null {rat['cpu']['vector_over_null']:.2f}, "
-            f"vector / parallel {rat['cpu']['vector_over_parallel']:.2f} | >= 0.5 and >= 3 "
-            f"(its targets, CPU clock): {_met(p['meets_targets'])} |"
+            f"agent-steps/s) | {shown}; vector / parallel {rat['vector_over_parallel']:.2f} "
+            f"| >= 3: {_met(rat['vector_over_parallel'] >= 3.0)} |"
         )
     elif p:
         lines.append(f"| PPO end to end (`benchmarks/bench_ppo.py`) | {p.get('error')} | |")
@@ -542,6 +647,12 @@ def main(argv: list[str] | None = None) -> int:
 
     results["reference"] = bench_reference(horizon=1.0 if args.quick else None)
     print_reference(results["reference"])
+
+    if not args.quick:
+        results["param_spread"] = bench_param_spread.run()
+        print_spread(results["param_spread"])
+    results["compile"] = bench_compile.run(repeats=1 if args.quick else 2)
+    print_compile(results["compile"])
 
     if not (args.quick or args.no_ppo):
         results["ppo"] = ppo(out_dir)

@@ -1,13 +1,14 @@
 """The physics core against the vector env: agent-steps/s, reset cost and peak memory.
 
 * :func:`bench_throughput`: the core alone (:class:`flexmas_env.NetworkSimulator`,
-  ``step(v (B, N, 2))``) and the vector env (``flexmas_env.vector_env``,
-  ``step_arrays(actions (B, N, 4))``) on the paper network (6 agents, n = 20,
+  ``step(v (B, N, 2))``), the vector env (``flexmas_env.vector_env``,
+  ``step_arrays(actions (B, N, 4))``) and the bare batched product of the core's shapes
+  (:func:`bare_product`, what the physics cannot go below) on the paper network (6 agents, n = 20,
   dt = 1 ms, frame_skip 1, backlash + saturation, disturbances and uncertainties
   on, no parameter spread) for B = 1, 64, 1024, 4096. Random actions (uniform in
   ``[-1, 1]``, about half of the transmit flags set) are sampled before the timed
   loop; the core gets the same commands (``actions[..., :2] * action_scale``).
-  The core and the env are timed in alternating repeats, so both see the same
+  The three are timed in alternating repeats, so all see the same
   load; each reports its best repeat. ``terminate_on_violation=False`` so that
   random actions never end an episode inside the timed loop (an episode end would
   time a masked reset).
@@ -41,9 +42,12 @@ import flexmas_env  # noqa: E402
 from flexmas_env import NetworkSimulator, paper_scenario  # noqa: E402
 
 BATCH_SIZES = (1, 64, 1024, 4096)
-#: Targets of the issue: vector env at B = 1024.
-TARGET_ENV_RATE_1024 = 2.5e6
-TARGET_ENV_CORE_RATIO_1024 = 0.5
+#: Issue 16's targets, ratios of rates in the same run at these batch sizes: the vector env
+#: at least this fraction of the core (the env's own work at most 0.43 of the physics) ...
+TARGET_BATCH_SIZES = (64, 1024, 4096)
+TARGET_ENV_OVER_CORE = 0.7
+#: ... and the core at least this fraction of the bare batched product of its own shapes.
+TARGET_CORE_OVER_BARE = 0.7
 
 
 def maxrss_mb() -> float:
@@ -96,7 +100,8 @@ def time_core_and_env(
     v = [np.ascontiguousarray(a[..., :2] * env.action_scale, dtype=np.float64) for a in actions]
     acts = list(actions)
     n = len(acts)
-    best = {"core": (np.inf, np.inf), "env": (np.inf, np.inf)}
+    best = {"core": (np.inf, np.inf), "env": (np.inf, np.inf), "bare": (np.inf, np.inf)}
+    bare = bare_product(sim)
 
     def disturbed() -> bool:
         return any(c < undisturbed * w for w, c in best.values())
@@ -106,7 +111,11 @@ def time_core_and_env(
     while done < repeats or (disturbed() and time.perf_counter() < t_end):
         if int(env.engine.cycles.max()) + n >= env.max_cycles:
             env.reset_arrays(seed=0)  # outside the timer: no truncation inside a repeat
-        for key, fn, seq in (("core", sim.step, v), ("env", env.step_arrays, acts)):
+        for key, fn, seq in (
+            ("core", sim.step, v),
+            ("env", env.step_arrays, acts),
+            ("bare", bare, acts),
+        ):
             wall, cpu = _timed(fn, seq)
             if wall < best[key][0]:
                 best[key] = (wall, cpu)
@@ -119,9 +128,25 @@ def time_core_and_env(
         "core_cpu_s_per_step": best["core"][1] / n,
         "env_s_per_step": best["env"][0] / n,
         "env_cpu_s_per_step": best["env"][1] / n,
+        "bare_s_per_step": best["bare"][0] / n,
         "steps_per_repeat": n,
         "repeats": repeats,
     }
+
+
+def bare_product(sim: NetworkSimulator):
+    """The physics' bare batched product at the simulator's own shapes, as a function of one
+    (ignored) argument: ``np.matmul`` of the rows ``(N, B, S + 2)`` with the step blocks
+    (``(N, S + 2, X)``, or one per copy-agent with per-copy parameters) into a buffer of its
+    own, with nothing else of a step (actuators, forces, clocks)."""
+    S = sim.n_state
+    rows = np.array(sim._buf[..., : S + 2])
+    out = np.empty_like(sim._nxt)
+    if sim.per_copy_parameters:
+        blocks = sim._Gc
+        return lambda _: np.matmul(rows[..., None, :], blocks, out=out[..., None, :])
+    G = sim._G
+    return lambda _: np.matmul(rows, G, out=out)
 
 
 def _row(B: int, N: int, t: dict[str, float], **extra) -> dict:
@@ -136,6 +161,8 @@ def _row(B: int, N: int, t: dict[str, float], **extra) -> dict:
         "env_us_per_step": t["env_s_per_step"] * 1e6,
         "env_agent_steps_per_s": env_rate,
         "env_over_core": env_rate / core_rate,
+        "bare_us_per_step": t["bare_s_per_step"] * 1e6,
+        "core_over_bare": t["bare_s_per_step"] / t["core_s_per_step"],
         "core_cpu_over_wall": t["core_cpu_s_per_step"] / t["core_s_per_step"],
         "env_cpu_over_wall": t["env_cpu_s_per_step"] / t["env_s_per_step"],
         "steps_per_repeat": t["steps_per_repeat"],
@@ -177,18 +204,25 @@ def bench_throughput(
         t = time_core_and_env(sim, env, random_actions(n, B, N, seed + 1), repeats, extra_s)
         rows.append(_row(B, N, t, n_segments=n_segments, param_spread=0.0))
         del sim, env
-    r1024 = next((r for r in rows if r["batch_size"] == 1024), None)
-    targets = {}
-    if r1024 is not None:
-        targets = {
-            "env_rate_1024": r1024["env_agent_steps_per_s"],
-            "env_rate_1024_target": TARGET_ENV_RATE_1024,
-            "env_rate_1024_met": bool(r1024["env_agent_steps_per_s"] > TARGET_ENV_RATE_1024),
-            "env_over_core_1024": r1024["env_over_core"],
-            "env_over_core_1024_target": TARGET_ENV_CORE_RATIO_1024,
-            "env_over_core_1024_met": bool(r1024["env_over_core"] >= TARGET_ENV_CORE_RATIO_1024),
+    return {"throughput": rows, "throughput_targets": ratio_targets(rows)}
+
+
+def ratio_targets(rows: list[dict]) -> dict:
+    """Issue 16's ratio targets of the rows at :data:`TARGET_BATCH_SIZES`: the vector env at
+    least :data:`TARGET_ENV_OVER_CORE` of the core and the core at least
+    :data:`TARGET_CORE_OVER_BARE` of its bare product, both measured in the same run."""
+    out = {}
+    for r in rows:
+        B = r["batch_size"]
+        if B not in TARGET_BATCH_SIZES:
+            continue
+        out[str(B)] = {
+            "env_over_core": r["env_over_core"],
+            "env_over_core_met": bool(r["env_over_core"] >= TARGET_ENV_OVER_CORE),
+            "core_over_bare": r["core_over_bare"],
+            "core_over_bare_met": bool(r["core_over_bare"] >= TARGET_CORE_OVER_BARE),
         }
-    return {"throughput": rows, "throughput_targets": targets}
+    return out
 
 
 def bench_batch_config(

@@ -7,7 +7,8 @@ action validation, physics, observations, rewards, infos and the returned
 dicts. The default scenario (all physics on); ``terminate_on_violation`` is off
 so that random actions run full episodes (an episode end inside the loop
 triggers a reset, which is timed too but happens at most once per 20000 steps).
-Target: over 20,000 env steps/s (50 µs per step).
+Target (issue 16): the dict step in at most twice the time of the env's own
+simulator (``NetworkSimulator(batch_size=1).step``) on the same commands.
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_env.py``.
 """
@@ -25,8 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from flexmas_env.flexmas_v0 import parallel_env  # noqa: E402
 
-#: Target of the issue: env steps per second of the single env.
-TARGET_ENV_STEPS_PER_S = 2e4
+#: Issue 16's target: the dict step over its simulator's step (same commands, same run).
+TARGET_OVER_SIMULATOR = 2.0
 
 
 def bench_env(n_steps: int = 250, repeats: int = 40, seed: int = 0) -> dict:
@@ -48,8 +49,8 @@ def bench_env(n_steps: int = 250, repeats: int = 40, seed: int = 0) -> dict:
         ``env_steps_per_s``, ``agent_steps_per_s``, ``us_per_step`` (best repeat),
         ``us_per_step_median``, ``cpu_us_per_step`` (CPU time of the best repeat),
         ``physics_us_per_step`` (the env's own simulator stepped alone, best repeat),
-        ``n_agents``, ``n_steps``, ``repeats``, ``target_env_steps_per_s`` and
-        ``meets_target``.
+        ``over_simulator`` (their ratio), ``n_agents``, ``n_steps``, ``repeats``,
+        ``target_over_simulator`` and ``meets_target``.
     """
     env = parallel_env(terminate_on_violation=False)
     env.reset(seed=seed)
@@ -97,8 +98,9 @@ def bench_env(n_steps: int = 250, repeats: int = 40, seed: int = 0) -> dict:
         "n_agents": len(agents),
         "n_steps": n_steps,
         "repeats": repeats,
-        "target_env_steps_per_s": TARGET_ENV_STEPS_PER_S,
-        "meets_target": bool(steps_per_s > TARGET_ENV_STEPS_PER_S),
+        "over_simulator": best / physics,
+        "target_over_simulator": TARGET_OVER_SIMULATOR,
+        "meets_target": bool(best / physics <= TARGET_OVER_SIMULATOR),
     }
 
 

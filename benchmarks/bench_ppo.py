@@ -23,8 +23,14 @@ other processes' turns). The env runs with
 ``frame_skip=1`` (one 1 ms physics step per env step) and its default options
 otherwise (``--horizon`` s episodes, constraint terminations on).
 
-Targets (the issue's): ``vector`` end to end at least half of ``null``'s and at
-least 3 times ``parallel``'s (judged on the ``cpu`` clock).
+``staggered``  :class:`training.sb3_vec.VectorEnvVecEnv` on the ``full`` mode with the
+              staggered starts of the learnable-triggers issue (4 s episodes from a
+              start in [0, 16] s, :data:`STAGGERED_OPTIONS`), and ``null_staggered``,
+              the do-nothing ``VecEnv`` of its spaces.
+
+Targets (issue 16): ``vector`` and ``staggered`` end to end at least 0.8 of their
+do-nothing ceilings, and ``vector`` at least 3 times ``parallel`` (judged on the
+``cpu`` clock).
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_ppo.py [--rollouts 4] [--json PATH]``
 (about a minute on 2 cores; writes ``results/bench_ppo.json`` by default).
@@ -46,6 +52,15 @@ import numpy as np  # noqa: E402
 
 PPO_KWARGS = {"n_steps": 64, "batch_size": 4096, "n_epochs": 4}
 B = 64
+#: The staggered-start rows: the ``full`` mode with the learnable-triggers issue's staggered
+#: starts (``training/configs/ppo_threshold.toml``'s 4 s episodes from t0 in [0, 16] s).
+STAGGERED_OPTIONS = {"start_time_max": 16.0}
+STAGGERED_ENV = {"frame_skip": 1, "horizon": 4.0}
+#: Targets: ``vector`` (and ``staggered``) end to end at least this fraction of their
+#: do-nothing ceiling (``null``, ``null_staggered``: the same spaces and slots) ...
+TARGET_OVER_NULL = 0.8
+#: ... and ``vector`` at least this many times ``parallel``.
+TARGET_OVER_PARALLEL = 3.0
 
 
 def make_null_vec_env(num_envs: int, observation_space, action_space):
@@ -91,15 +106,26 @@ def make_null_vec_env(num_envs: int, observation_space, action_space):
 
 def make_envs(horizon: float) -> dict:
     import flexmas_env
+    from flexmas_env.modes import make_mode_env
     from training.sb3_vec import ParallelEnvVecEnv, VectorEnvVecEnv
 
     kw = {"frame_skip": 1, "horizon": horizon}
     vector = VectorEnvVecEnv(B, **kw)
+
+    def staggered():
+        env = make_mode_env("full", B, "same_step", STAGGERED_OPTIONS, **STAGGERED_ENV)
+        return VectorEnvVecEnv(env=env)
+
+    probe = staggered()
     return {
         "vector": lambda: VectorEnvVecEnv(B, **kw),
         "parallel": lambda: ParallelEnvVecEnv([lambda: flexmas_env.parallel_env(**kw)] * B),
         "null": lambda: make_null_vec_env(
             vector.num_envs, vector.observation_space, vector.action_space
+        ),
+        "staggered": staggered,
+        "null_staggered": lambda: make_null_vec_env(
+            probe.num_envs, probe.observation_space, probe.action_space
         ),
     }
 
@@ -176,7 +202,7 @@ def run(rollouts: int = 4, horizon: float = 20.0, env_steps: int = 300) -> dict:
     for name, make in makers.items():
         venv = make()
         row = bench_ppo(venv, rollouts)
-        env = bench_env_step(venv, env_steps) if name != "null" else None
+        env = bench_env_step(venv, env_steps) if not name.startswith("null") else None
         for clk in ("wall", "cpu"):
             row[clk]["env"] = None if env is None else env[clk]
         venv.close()
@@ -188,6 +214,8 @@ def run(rollouts: int = 4, horizon: float = 20.0, env_steps: int = 300) -> dict:
         ratios[clk] = {
             "vector_over_null": vec / rows["null"][clk]["end_to_end"],
             "vector_over_parallel": vec / rows["parallel"][clk]["end_to_end"],
+            "staggered_over_null": rows["staggered"][clk]["end_to_end"]
+            / rows["null_staggered"][clk]["end_to_end"],
         }
     r = ratios["cpu"]
     return {
@@ -210,8 +238,16 @@ def run(rollouts: int = 4, horizon: float = 20.0, env_steps: int = 300) -> dict:
         },
         "agent_steps_per_s": rows,
         "ratios": ratios,
-        "targets": {"vector_over_null": 0.5, "vector_over_parallel": 3.0},
-        "meets_targets": bool(r["vector_over_null"] >= 0.5 and r["vector_over_parallel"] >= 3.0),
+        "targets": {
+            "vector_over_null": TARGET_OVER_NULL,
+            "staggered_over_null": TARGET_OVER_NULL,
+            "vector_over_parallel": TARGET_OVER_PARALLEL,
+        },
+        "meets_targets": bool(
+            r["vector_over_null"] >= TARGET_OVER_NULL
+            and r["staggered_over_null"] >= TARGET_OVER_NULL
+            and r["vector_over_parallel"] >= TARGET_OVER_PARALLEL
+        ),
     }
 
 
@@ -239,8 +275,10 @@ def table(result: dict) -> str:
     for clk in ("cpu", "wall"):
         r = result["ratios"][clk]
         lines.append(
-            f"{clk}: vector / null = {r['vector_over_null']:.2f} (target >= 0.5), "
-            f"vector / parallel = {r['vector_over_parallel']:.2f} (target >= 3)"
+            f"{clk}: vector / null = {r['vector_over_null']:.2f} (target >= "
+            f"{TARGET_OVER_NULL:g}), staggered / its null = {r['staggered_over_null']:.2f} "
+            f"(target >= {TARGET_OVER_NULL:g}), vector / parallel = "
+            f"{r['vector_over_parallel']:.2f} (target >= {TARGET_OVER_PARALLEL:g})"
         )
     lines.append("targets (on cpu): " + ("met" if result["meets_targets"] else "MISSED"))
     return "\n".join(lines)

@@ -263,7 +263,7 @@ class NetworkEngine:
         # with a parameter spread the smallest stiffness and density factors are 1 - spread
         shrink = 1.0 - c.param_spread / 100.0
         lam = np.array([np.linalg.eigvalsh(m.K[1:, 1:])[0] for m in sim.models])
-        kv_min = sim._kv_diag[:, 0, 1:].min(axis=1)
+        kv_min = sim.kinetic_diagonal[:, 1:].min(axis=1)
         self._pot_limit = (0.5 * shrink * lam * zlim[1] ** 2)[:, None]  # (N, 1)
         self._kin_limit = (0.5 * shrink * kv_min * zlim[nq + 1] ** 2)[:, None]
 
@@ -536,7 +536,7 @@ class NetworkEngine:
             ok = np.empty(B, dtype=bool)
             k_band, k_coef, kv, kv_coef = sim.vibration_operands()
             _k.finish(
-                sim._buf, sim.n_state // 2, sim.n_state + 2, _XTIP, _THETA, self._ref_tip_n,
+                sim.rows, sim.n_state // 2, sim.signal_slot, _XTIP, _THETA, self._ref_tip_n,
                 self._ref_theta_n, k_band, k_coef, kv, kv_coef, acc, self._prev_rate,
                 self._pot, self._kin, self._sig_idx, self._length, self._ref_nb, self._Hbar_k,
                 self.held, self.last_trigger, sim.times, self.layout.n_profile,
@@ -638,7 +638,7 @@ class NetworkEngine:
         if acc is None:
             acc = np.zeros_like(self._rate)
         _k.cost_rates(
-            sim._buf, sim.n_state // 2, sim.n_state + 2, _XTIP, _THETA, self._ref_tip_n,
+            sim.rows, sim.n_state // 2, sim.signal_slot, _XTIP, _THETA, self._ref_tip_n,
             self._ref_theta_n, *sim.vibration_operands(), acc, twice, self._rate, self._pot,
             self._kin,
         )
@@ -661,7 +661,7 @@ class NetworkEngine:
         beta = np.empty((B, N, 2))
         inside = np.empty(B, dtype=bool)
         _k.observe(
-            sim._buf, sim.n_state // 2, sim.n_state + 2, self._sig_idx, self._length,
+            sim.rows, sim.n_state // 2, sim.signal_slot, self._sig_idx, self._length,
             self._ref_nb, self._Hbar_k, self.held, self.last_trigger, sim.times,
             self.layout.n_profile, self._inv_scale, OBS_LIMIT, obs, raw, alpha, beta, inside,
         )
@@ -675,7 +675,7 @@ class NetworkEngine:
         sim = self.sim
         obs32, raw, _, _, ok = self._observe_all(want_raw=True)
         _k.states_inside(
-            sim._buf, sim.n_state, self._inv_zlim, self._pot, self._kin, self._pot_limit_n,
+            sim.rows, sim.n_state, self._inv_zlim, self._pot, self._kin, self._pot_limit_n,
             self._kin_limit_n, ok,
         )
         return obs32, raw, ok
@@ -764,7 +764,7 @@ class NetworkEngine:
         theta[np.arange(1, N + 1), np.arange(N)] = 1.0
         amp[np.arange(N + 1, M), np.arange(N)] = 1.0
         z = _initial_states(sim.grid, theta, amp, S)
-        sig = np.einsum("nks,bns->bnk", sim._signal_maps, z)
+        sig = np.einsum("nks,bns->bnk", sim.signal_maps, z)
         consts = self.consts
         raw = np.stack(
             [

@@ -598,6 +598,41 @@ class NetworkSimulator:
         v.flags.writeable = False
         return v
 
+    # ------------------------------------------- the interface of the compiled passes
+    @property
+    def rows(self) -> np.ndarray:
+        """The current rows ``(N, B, S + 2 + n_signals)``, ``[z (S), F (2), signals (z)]``.
+
+        The array itself, not a copy: the engine's compiled passes
+        (:mod:`flexmas_env.kernels`) read the state and the signals from it in place
+        and :func:`~flexmas_env.kernels.drive` writes the force slot. It is the
+        current buffer until the next :meth:`step` (which swaps two buffers): read it
+        again after each step. Use :attr:`z`, :attr:`signals` for read-only views.
+        """
+        return self._buf
+
+    @property
+    def force_slot(self) -> int:
+        """Where the force ``F`` sits in a row of :attr:`rows` (``S``)."""
+        return self.n_state
+
+    @property
+    def signal_slot(self) -> int:
+        """Where the signals start in a row of :attr:`rows` (``S + 2``)."""
+        return self.n_state + 2
+
+    @property
+    def kinetic_diagonal(self) -> np.ndarray:
+        """The diagonal of each agent's vibrational kinetic matrix ``(N, n + 1)`` [kg]
+        (the scenario's parameters; ``1/2 sum_j kv_j yd_j^2`` is the kinetic part)."""
+        return self._kv_diag[:, 0, :]
+
+    @property
+    def signal_maps(self) -> np.ndarray:
+        """The linear maps ``(N, n_signals, S)`` from an agent's state to its boundary
+        signals (:attr:`flexmas_env.beam.BeamModel.signals`)."""
+        return self._signal_maps
+
     @property
     def last_force(self) -> np.ndarray:
         """Total boundary force ``F = u + d + f_nl`` applied in the last step, ``(B, N, 2)``.
