@@ -129,15 +129,15 @@ def explain(by_n: list[dict], by_agents: list[dict]) -> str:
         f"copy with the (2n+4) x (2n+9) step matrix ({S0[0]}x{S0[1]} at n = {ns[0]}, "
         f"{S1[0]}x{S1[1]} at n = {ns[-1]}, {mb:.1f} MB for the network), O(n^2) flops per "
         f"agent-step, and the env adds the vibration energy (a quadratic form in the "
-        f"stiffness matrix, also O(n^2) when done dense) to the O(1) per-agent work "
+        f"banded stiffness matrix, O(n) in the compiled pass) to the O(1) per-agent work "
         f"(observations, rewards, checks); from n = {ns[2]} to {ns[-1]} the cost per "
         f"agent-step grows as n^{a_env:.2f} (env) and n^{a_core:.2f} (core), towards n^2; at "
         f"small n the fixed per-agent work dominates (the env costs {overhead[0]:.0f} ns per "
         f"agent-step more than the core at n = {ns[0]}, {overhead[-1]:.0f} at n = {ns[-1]}). "
         f"Against the network size at n = 20 the cost per agent-step is {flat}, N^{b_env:.2f} "
         f"(env) and N^{b_core:.2f} (core) from N = {Ns[0]} to {Ns[-1]}: the physics is per "
-        f"agent, and the protocol terms of the observation (two (N x N) @ (N x 4B) products "
-        f"with Hbar) are O(N) per agent-step, O(N^2) per copy, while the env's fixed "
+        f"agent, and the protocol terms of the observation (beta = Hbar alpha and Hbar beta, "
+        f"per copy in the compiled pass) are O(N) per agent-step, O(N^2) per copy, while the env's fixed "
         f"per-step Python cost is spread over B N agent-steps (small N pays more of it per "
         f"agent-step)." + cache
     )
