@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from flexmas_env.engine import TERMINATION_REASONS
+from flexmas_env.reward import REWARD_TERMS  # the env's info keys
 
 __all__ = [
     "Trajectory",
@@ -410,8 +411,6 @@ def _trajectory(
     the reward; ``cont`` / ``held`` (n, N, 2) or None. Both recorders end here, so
     their trajectories are built by the same arithmetic.
     """
-    from flexmas_env.reward import REWARD_TERMS
-
     state = state32 * st["col_scale"]  # raw, float64
     prof_idx = np.arange(0, n + 1, profile_every)
     profile_t = prof_idx * st["sample_time"]
@@ -499,7 +498,6 @@ def rollout(
     N = len(agents)
     T = int(env.max_cycles)
     n_obs = st["n_obs"]
-    from flexmas_env.reward import REWARD_TERMS  # the env's info keys
 
     has_cont = hasattr(policy, "continuous_command")
     has_held = hasattr(policy, "held_command")
@@ -705,8 +703,6 @@ def rollout_batch_iter(
             f"rollout_batch: the policy ({type(policy).__name__}) has no act(obs) and "
             "reset_batch(B); run it one copy at a time with rollout()"
         )
-    from flexmas_env.reward import REWARD_TERMS
-
     st = _static(venv)
     agents = st["agents"]
     N = len(agents)

@@ -3,28 +3,24 @@
 :class:`PaperETCController` (:mod:`.controller`) is the paper's adaptive
 event-triggered boundary controller (26)-(32) as a ``flexmas_v0`` policy, for
 one env (a dict of observations) or ``B`` copies (``(B, N, D)`` arrays of a
-vector env). It is :class:`CommandLaw` (the command law (26) and the adaptive
-laws (27)-(28), batched, reusable by a policy that chooses transmissions
-itself) plus a trigger, both built from an :class:`InterfaceSpec` (the env's
-static interface as plain data) or from an env. The
-other pieces do not depend on the environment: :mod:`.gains` (every number of
-the controller and of the triggers, with its source, and the paper's printed
-results), :mod:`.triggers` (sampled event triggers vectorized over
-``(B, N, 2)``) and :mod:`.theorem` (the sufficient conditions of Theorem 1).
+vector env). It is :class:`CommandLaw` (:mod:`.law`: the command law (26) and
+the adaptive laws (27)-(28), batched, reusable by a policy that chooses
+transmissions itself) plus a trigger, both built from an :class:`InterfaceSpec`
+(:mod:`.interface`: the env's static interface as plain data, and the
+controller's options and variants) or from an env. :mod:`.formulas` states the
+law as pure functions (the readable reference the tests check against),
+:mod:`.kernels` is the compiled arithmetic the law and the paper's trigger run.
+The other pieces do not depend on the environment: :mod:`.gains` (every number
+of the controller and of the triggers, with its source, and the paper's printed
+results), :mod:`.triggers` (sampled event triggers vectorized over ``(B, N, 2)``,
+their base class in :mod:`.trigger_base`) and :mod:`.theorem` (the sufficient
+conditions of Theorem 1).
 """
 
 from __future__ import annotations
 
-from .controller import (
-    FAITHFUL_OPTIONS,
-    OBSERVATION_INPUTS,
-    PRACTICAL_OPTIONS,
-    VARIANTS,
-    CommandLaw,
-    ControllerOptions,
-    InterfaceSpec,
-    PaperETCController,
-    as_interface_spec,
+from .controller import PaperETCController
+from .formulas import (
     barrier_gain,
     control_law,
     leaky_step,
@@ -51,6 +47,16 @@ from .gains import (
     paper_trigger_params,
     rbf_features,
 )
+from .interface import (
+    FAITHFUL_OPTIONS,
+    OBSERVATION_INPUTS,
+    PRACTICAL_OPTIONS,
+    VARIANTS,
+    ControllerOptions,
+    InterfaceSpec,
+    as_interface_spec,
+)
+from .law import CommandLaw
 from .theorem import (
     XI_TERM_NAMES,
     TheoremCheck,

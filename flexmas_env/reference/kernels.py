@@ -286,6 +286,10 @@ def law_front(
 ) -> None:
     """Steps 1-2 up to the transcendental functions, for every row.
 
+    One pass over the rows computes everything NumPy's ``cos``, ``exp`` and ``expm1``
+    then take, so each observation row is read once; the function is long for its
+    parameter list (the body is about 50 lines).
+
     Parameters
     ----------
     obs : ndarray, shape (M, D), float32 or float64
