@@ -405,15 +405,17 @@ def cost_rates(
     pot, kin : ndarray, shape (N, B)
         Out [J].
     """
-    for b in range(buf.shape[1]):
-        _rates_of_copy(
-            b, buf, n_q, s_sig, i_xtip, i_theta, ref_tip, ref_theta, k_band, k_coef, kv,
-            kv_coef, acc, twice, rate, pot, kin,
-        )
+    for i in range(buf.shape[0]):  # agent by agent: the rows (N, B, W) in memory order
+        for b in range(buf.shape[1]):
+            _rates_of_row(
+                i, b, buf, n_q, s_sig, i_xtip, i_theta, ref_tip, ref_theta, k_band, k_coef,
+                kv, kv_coef, acc, twice, rate, pot, kin,
+            )
 
 
 @njit(cache=True, inline="always")
-def _rates_of_copy(
+def _rates_of_row(
+    i: int,
     b: int,
     buf: np.ndarray,
     n_q: int,
@@ -432,20 +434,19 @@ def _rates_of_copy(
     pot: np.ndarray,
     kin: np.ndarray,
 ) -> None:
-    """:func:`cost_rates` of copy ``b``."""
-    for i in range(buf.shape[0]):
-        r0 = buf[i, b, s_sig + i_xtip] - ref_tip[i]
-        r1 = buf[i, b, s_sig + i_theta] - ref_theta[i]
-        p, k = _vibration_parts(buf, i, b, n_q, k_band, k_coef, kv, kv_coef)
-        pot[i, b] = p
-        kin[i, b] = k
-        rate[i, b, 0] = r0 * r0
-        rate[i, b, 1] = r1 * r1
-        rate[i, b, 2] = p + k
-        for c in range(3):
+    """:func:`cost_rates` of agent ``i`` in copy ``b``."""
+    r0 = buf[i, b, s_sig + i_xtip] - ref_tip[i]
+    r1 = buf[i, b, s_sig + i_theta] - ref_theta[i]
+    p, k = _vibration_parts(buf, i, b, n_q, k_band, k_coef, kv, kv_coef)
+    pot[i, b] = p
+    kin[i, b] = k
+    rate[i, b, 0] = r0 * r0
+    rate[i, b, 1] = r1 * r1
+    rate[i, b, 2] = p + k
+    for c in range(3):
+        acc[i, b, c] += rate[i, b, c]
+        if twice:
             acc[i, b, c] += rate[i, b, c]
-            if twice:
-                acc[i, b, c] += rate[i, b, c]
 
 
 @njit(cache=True)
@@ -509,28 +510,56 @@ def observe(
     inside : ndarray bool, shape (B,)
         Out: every observation of the copy finite and ``|obs| <= limit``.
     """
-    ab = np.empty((buf.shape[0], 8))
-    row = np.empty(obs.shape[2])
-    for b in range(buf.shape[1]):
+    N, B = buf.shape[0], buf.shape[1]
+    gathered = np.empty((B, N, 4 + sig[4] + n_profile))
+    for i in range(N):
+        for b in range(B):
+            _gather_row(i, b, buf, s_sig, sig, length, ref, n_profile, gathered)
+    scratch = np.empty((N, 8 + obs.shape[2]))
+    for b in range(B):
         _observe_copy(
-            b, buf, s_sig, sig, length, ref, Hbar, held, last_trigger, times, n_profile,
-            inv_scale, limit, obs, raw, alpha, beta, inside, ab, row,
+            b, gathered, sig[4], ref, Hbar, held, last_trigger, times, inv_scale, limit, obs,
+            raw, alpha, beta, inside, scratch,
         )
 
 
 @njit(cache=True, inline="always")
-def _observe_copy(
+def _gather_row(
+    i: int,
     b: int,
     buf: np.ndarray,
     s_sig: int,
     sig: np.ndarray,
     length: np.ndarray,
     ref: np.ndarray,
+    n_profile: int,
+    gathered: np.ndarray,
+) -> None:
+    """What the observations need of agent ``i``'s row in copy ``b``, in the (copy, agent)
+    order of the observations: ``gathered[b, i] = [alpha (2), alphad (2), signals,
+    y_1..y_n (profile)]`` (6)."""
+    a2 = buf[i, b, s_sig + sig[0]] - ref[i, 0]
+    gathered[b, i, 0] = length[i] * a2 + buf[i, b, s_sig + sig[2]]
+    gathered[b, i, 1] = a2
+    gathered[b, i, 2] = length[i] * buf[i, b, s_sig + sig[1]] + buf[i, b, s_sig + sig[3]]
+    gathered[b, i, 3] = buf[i, b, s_sig + sig[1]]
+    for j in range(sig[4]):
+        gathered[b, i, 4 + j] = buf[i, b, s_sig + j]
+    k = 4 + sig[4]
+    for j in range(n_profile):
+        gathered[b, i, k + j] = buf[i, b, 1 + j]
+
+
+@njit(cache=True, inline="always")
+def _observe_copy(
+    b: int,
+    gathered: np.ndarray,
+    n_sig: int,
+    ref: np.ndarray,
     Hbar: np.ndarray,
     held: np.ndarray,
     last_trigger: np.ndarray,
     times: np.ndarray,
-    n_profile: int,
     inv_scale: np.ndarray,
     limit: float,
     obs: np.ndarray,
@@ -538,39 +567,43 @@ def _observe_copy(
     alpha: np.ndarray,
     beta: np.ndarray,
     inside: np.ndarray,
-    ab: np.ndarray,
-    row: np.ndarray,
+    scratch: np.ndarray,
 ) -> None:
-    """:func:`observe` of copy ``b`` (``ab`` ``(N, 8)`` and ``row`` ``(D,)``: scratch)."""
-    N = buf.shape[0]
-    n_sig = sig[4]
+    """:func:`observe` of copy ``b`` from its :func:`_gather_row` values (``scratch``:
+    ``(N, 8 + D)``, the protocol terms and one row)."""
+    N = gathered.shape[1]
     want_raw = raw.shape[0] > 0
     t = times[b]
-    for i in range(N):
-        a1 = buf[i, b, s_sig + sig[0]] - ref[i, 0]
-        ab[i, 1] = a1
-        ab[i, 0] = length[i] * a1 + buf[i, b, s_sig + sig[2]]
-        ab[i, 2] = length[i] * buf[i, b, s_sig + sig[1]] + buf[i, b, s_sig + sig[3]]
-        ab[i, 3] = buf[i, b, s_sig + sig[1]]
-    for i in range(N):  # beta, betad = Hbar alpha, Hbar alphad (7)
-        for c in range(4):
-            acc = 0.0
-            for j in range(N):
-                acc += Hbar[i, j] * ab[j, c]
-            ab[i, 4 + c] = acc
+    for i in range(N):  # beta, betad = Hbar alpha, Hbar alphad (7); four sums at once
+        a0 = a1 = a2 = a3 = 0.0
+        for j in range(N):
+            h = Hbar[i, j]
+            a0 += h * gathered[b, j, 0]
+            a1 += h * gathered[b, j, 1]
+            a2 += h * gathered[b, j, 2]
+            a3 += h * gathered[b, j, 3]
+        scratch[i, 0] = a0
+        scratch[i, 1] = a1
+        scratch[i, 2] = a2
+        scratch[i, 3] = a3
     ok = True
+    D = obs.shape[2]
+    n_profile = gathered.shape[2] - 4 - n_sig
     for i in range(N):
+        row = scratch[i, 8:]
         for j in range(n_sig):
-            row[j] = buf[i, b, s_sig + j]
+            row[j] = gathered[b, i, 4 + j]
         k = n_sig
-        for c in range(8):
-            row[k + c] = ab[i, c]
+        for c in range(4):
+            row[k + c] = gathered[b, i, c]
+            row[k + 4 + c] = scratch[i, c]
         k += 8
-        for c in range(2):  # Hbar beta
-            acc = 0.0
-            for j in range(N):
-                acc += Hbar[i, j] * ab[j, 4 + c]
-            row[k + c] = acc
+        h0 = h1 = 0.0  # Hbar beta
+        for j in range(N):
+            h0 += Hbar[i, j] * scratch[j, 0]
+            h1 += Hbar[i, j] * scratch[j, 1]
+        row[k] = h0
+        row[k + 1] = h1
         k += 2
         row[k] = ref[i, 0]
         row[k + 1] = ref[i, 1]
@@ -581,8 +614,8 @@ def _observe_copy(
         row[k + 6] = t
         k += 7
         for j in range(n_profile):
-            row[k + j] = buf[i, b, 1 + j]
-        for k in range(row.shape[0]):
+            row[k + j] = gathered[b, i, 4 + n_sig + j]
+        for k in range(D):
             x = np.float32(row[k] * inv_scale[k])
             obs[b, i, k] = x
             if not abs(x) <= limit:
@@ -590,8 +623,8 @@ def _observe_copy(
             if want_raw:
                 raw[b, i, k] = row[k]
         for c in range(2):
-            alpha[b, i, c] = ab[i, c]
-            beta[b, i, c] = ab[i, 4 + c]
+            alpha[b, i, c] = gathered[b, i, c]
+            beta[b, i, c] = scratch[i, c]
     inside[b] = ok
 
 
@@ -815,18 +848,23 @@ def finish(
     """The end of an env step, one copy at a time while its row is in cache:
     :func:`cost_rates` of the last physics step (added once), :func:`observe` (no raw
     observations) and :func:`score`; the arguments are theirs."""
-    ab = np.empty((buf.shape[0], 8))
-    row = np.empty(obs.shape[2])
-    raw = np.empty((0, obs.shape[1], obs.shape[2]))
+    N, B = buf.shape[0], buf.shape[1]
+    n_sig = sig[4]
+    gathered = np.empty((B, N, 4 + n_sig + n_profile))
+    for i in range(N):  # agent by agent: the rows (N, B, W) in memory order
+        for b in range(B):
+            _rates_of_row(
+                i, b, buf, n_q, s_sig, i_xtip, i_theta, ref_tip, ref_theta, k_band, k_coef,
+                kv, kv_coef, acc, False, rate, pot, kin,
+            )
+            _gather_row(i, b, buf, s_sig, sig, length, ref, n_profile, gathered)
+    raw = np.empty((0, N, obs.shape[2]))
+    scratch = np.empty((N, 8 + obs.shape[2]))
     n_state = 2 * n_q
-    for b in range(buf.shape[1]):
-        _rates_of_copy(
-            b, buf, n_q, s_sig, i_xtip, i_theta, ref_tip, ref_theta, k_band, k_coef, kv,
-            kv_coef, acc, False, rate, pot, kin,
-        )
+    for b in range(B):  # copy by copy: the protocol terms need all its agents
         _observe_copy(
-            b, buf, s_sig, sig, length, ref, Hbar, held, last_trigger, times, n_profile,
-            inv_scale, limit, obs, raw, alpha, beta, ok, ab, row,
+            b, gathered, n_sig, ref, Hbar, held, last_trigger, times, inv_scale, limit, obs,
+            raw, alpha, beta, ok, scratch,
         )
         _score_copy(
             b, acc, half_dt, bounds, ntrig, weights, beta, h_hi, h_lo, pot, kin, pot_limit,
