@@ -88,7 +88,7 @@ from flexmas_env.disturbances import (
     paper_uncertainty,
 )
 from flexmas_env.graph import SignedDigraph, agent_name
-from flexmas_env.parameters import check_finite, check_int
+from flexmas_env.parameters import ActuatorParams, ManipulatorParams, check_finite, check_int
 from flexmas_env.scenario import NetworkScenario, paper_scenario
 
 __all__ = [
@@ -447,73 +447,21 @@ def random_scenario(
     """
     n = _check_integer("n_agents", n_agents, 1)
     seed_ = _check_integer("seed", seed, 0)
-    if edge_probability is None:
-        p = min(1.0, EXTRA_LINKS_PER_AGENT / (n - 1)) if n > 1 else 0.0
-    else:
-        p = _check_fraction("edge_probability", edge_probability)
+    p = _edge_probability(n, edge_probability)
     q = _check_fraction("antagonistic_fraction", antagonistic_fraction)
-    if leader_links is None:
-        k = max(1, n // AGENTS_PER_LEADER_LINK)
-    else:
-        k = _check_integer("leader_links", leader_links, 1)
-        if k > n:
-            raise ValueError(
-                f"{_WHO}: field 'leader_links' must be in 1..n_agents = 1..{n}, got {k}"
-            )
+    k = _leader_links(n, leader_links)
     limit = _check_fraction("beta0_limit", beta0_limit, open_low=True)
     attempts = _check_integer("max_attempts", max_attempts, 1)
-    if not isinstance(disturbance_indices, str) or disturbance_indices not in DISTURBANCE_INDICES:
-        raise ValueError(
-            f"{_WHO}: field 'disturbance_indices' must be one of {DISTURBANCE_INDICES}, "
-            f"got {disturbance_indices!r}"
-        )
-    if name is None:
-        label = f"random(n_agents={n}, seed={seed_})"
-    elif isinstance(name, str):
-        label = name
-    else:
-        raise ValueError(f"{_WHO}: field 'name' must be a str or None, got {name!r}")
+    _check_disturbance_indices(disturbance_indices)
+    label = _label(name, n, seed_)
 
     base = paper_scenario()
-    n_paper = base.n_agents
-    manipulators = tuple(
-        dataclasses.replace(base.manipulators[i % n_paper], name=agent_name(i)) for i in range(n)
-    )
-    actuators = tuple(
-        dataclasses.replace(base.actuators[i % n_paper], name=agent_name(i)) for i in range(n)
-    )
+    manipulators, actuators = _paper_plants(base, n)
     lengths = np.array([m.l for m in manipulators])
     h = np.minimum(np.asarray(base.h_lo), np.asarray(base.h_hi))  # (2,)
-
     rng = np.random.default_rng(seed_)
-    worst = math.inf
-    for _ in range(attempts):
-        draw = _draw(n, rng, p, q, k)
-        # the rejection test in O(links); only near the limit (round-off) the dense one decides
-        ratio = _initial_ratio_sparse(draw, lengths, base.theta_d, h)
-        graph = None
-        if abs(ratio - limit) <= _RATIO_TIE * limit:
-            graph = _graph(draw)
-            ratio = float(np.max(np.abs(_initial_beta(graph, lengths, base.theta_d)) / h))
-        worst = min(worst, ratio)
-        if ratio <= limit:
-            graph = _graph(draw) if graph is None else graph
-            break
-    else:
-        raise ValueError(
-            f"{_WHO}: no draw of {attempts} (field 'max_attempts') keeps the initial outputs "
-            f"within beta0_limit = {limit:g} of the output constraint (best max "
-            f"|beta(0)| / h = {worst:.3g}) for n_agents = {n}, leader_links = {k}; "
-            "raise 'leader_links' (sum_i b_i d_i = N, so each leader link carries about "
-            f"N / leader_links = {n / k:.3g} agents), 'beta0_limit' or 'max_attempts'"
-        )
-
-    if disturbance_indices == "continue":
-        disturbance: SinusoidalDisturbance = paper_disturbance(n)
-        uncertainty: Uncertainty = paper_uncertainty(n)
-    else:
-        disturbance = cycled_disturbance(n, paper_disturbance(n_paper))
-        uncertainty = CycledUncertainty(paper_uncertainty(n_paper), n)
+    graph = _accepted_graph(rng, n, p, q, k, lengths, base.theta_d, h, limit, attempts)
+    disturbance, uncertainty = _disturbance_and_uncertainty(n, disturbance_indices, base.n_agents)
     return NetworkScenario(
         manipulators=manipulators,
         actuators=actuators,
@@ -524,6 +472,110 @@ def random_scenario(
         disturbance=disturbance,
         uncertainty=uncertainty,
         name=label,
+    )
+
+
+def _edge_probability(n: int, edge_probability: float | None) -> float:
+    """The checked ``edge_probability``, or its default ``min(1, EXTRA_LINKS_PER_AGENT /
+    (N - 1))`` (0 for ``N = 1``)."""
+    if edge_probability is None:
+        return min(1.0, EXTRA_LINKS_PER_AGENT / (n - 1)) if n > 1 else 0.0
+    return _check_fraction("edge_probability", edge_probability)
+
+
+def _leader_links(n: int, leader_links: int | None) -> int:
+    """The checked ``leader_links`` (``1..N``), or its default ``max(1, N //
+    AGENTS_PER_LEADER_LINK)``."""
+    if leader_links is None:
+        return max(1, n // AGENTS_PER_LEADER_LINK)
+    k = _check_integer("leader_links", leader_links, 1)
+    if k > n:
+        raise ValueError(f"{_WHO}: field 'leader_links' must be in 1..n_agents = 1..{n}, got {k}")
+    return k
+
+
+def _check_disturbance_indices(value: object) -> None:
+    """ValueError unless ``value`` is one of :data:`DISTURBANCE_INDICES`."""
+    if not isinstance(value, str) or value not in DISTURBANCE_INDICES:
+        raise ValueError(
+            f"{_WHO}: field 'disturbance_indices' must be one of {DISTURBANCE_INDICES}, "
+            f"got {value!r}"
+        )
+
+
+def _label(name: object, n: int, seed: int) -> str:
+    """The scenario's name: ``name``, or ``"random(n_agents=N, seed=S)"`` for None."""
+    if name is None:
+        return f"random(n_agents={n}, seed={seed})"
+    if isinstance(name, str):
+        return name
+    raise ValueError(f"{_WHO}: field 'name' must be a str or None, got {name!r}")
+
+
+def _paper_plants(
+    base: NetworkScenario, n: int
+) -> tuple[tuple[ManipulatorParams, ...], tuple[ActuatorParams, ...]]:
+    """Agent ``i`` (0-based) gets the paper's agent ``i mod 6``'s manipulator and actuator,
+    renamed ``manipulator_<i + 1>``."""
+    n_paper = base.n_agents
+    manipulators = tuple(
+        dataclasses.replace(base.manipulators[i % n_paper], name=agent_name(i)) for i in range(n)
+    )
+    actuators = tuple(
+        dataclasses.replace(base.actuators[i % n_paper], name=agent_name(i)) for i in range(n)
+    )
+    return manipulators, actuators
+
+
+def _accepted_graph(
+    rng: np.random.Generator,
+    n: int,
+    p: float,
+    q: float,
+    k: int,
+    lengths: np.ndarray,
+    theta_d: float,
+    h: np.ndarray,
+    limit: float,
+    attempts: int,
+) -> SignedDigraph:
+    """The first of ``attempts`` draws (:func:`_draw`) whose initial outputs keep
+    ``max |beta(0)| / h <= limit``, as a :class:`SignedDigraph`; ValueError if none.
+
+    The rejection test is the sparse one, in ``O(links)``; only a ratio within
+    :data:`_RATIO_TIE` of the limit (round-off) is decided by the dense graph's ``beta``.
+    ``lengths`` (N,) [m], ``theta_d`` [rad], ``h`` (2,) the constraint magnitudes.
+    """
+    worst = math.inf
+    for _ in range(attempts):
+        draw = _draw(n, rng, p, q, k)
+        ratio = _initial_ratio_sparse(draw, lengths, theta_d, h)
+        graph = None
+        if abs(ratio - limit) <= _RATIO_TIE * limit:
+            graph = _graph(draw)
+            ratio = float(np.max(np.abs(_initial_beta(graph, lengths, theta_d)) / h))
+        worst = min(worst, ratio)
+        if ratio <= limit:
+            return _graph(draw) if graph is None else graph
+    raise ValueError(
+        f"{_WHO}: no draw of {attempts} (field 'max_attempts') keeps the initial outputs "
+        f"within beta0_limit = {limit:g} of the output constraint (best max "
+        f"|beta(0)| / h = {worst:.3g}) for n_agents = {n}, leader_links = {k}; "
+        "raise 'leader_links' (sum_i b_i d_i = N, so each leader link carries about "
+        f"N / leader_links = {n / k:.3g} agents), 'beta0_limit' or 'max_attempts'"
+    )
+
+
+def _disturbance_and_uncertainty(
+    n: int, indices: str, n_paper: int
+) -> tuple[SinusoidalDisturbance, Uncertainty]:
+    """``paper_disturbance(N)``, ``paper_uncertainty(N)`` (``"continue"``), or the paper's
+    six agents' cycled over ``N`` (``"cycle"``)."""
+    if indices == "continue":
+        return paper_disturbance(n), paper_uncertainty(n)
+    return (
+        cycled_disturbance(n, paper_disturbance(n_paper)),
+        CycledUncertainty(paper_uncertainty(n_paper), n),
     )
 
 
