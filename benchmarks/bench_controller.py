@@ -153,7 +153,7 @@ def paper_run(horizon: float | None, repeats: int) -> dict[str, Any]:
     ctl = PaperETCController(env)
     traj = rollout(env, ctl, seed=0)  # warm-up; its commands drive the simulator below
     sim = env.simulator
-    held = [np.ascontiguousarray(c[None], dtype=float) for c in traj.command]
+    held = [np.array(c[None], dtype=float) for c in traj.command]  # writeable, as the env's
 
     def physics() -> float:
         sim.reset()  # not timed
@@ -163,6 +163,7 @@ def paper_run(horizon: float | None, repeats: int) -> dict[str, Any]:
             step(h)
         return time.perf_counter() - t0
 
+    physics()  # warm-up (a compiled kernel of the simulator may load or compile)
     run_s, sim_s = np.inf, np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()

@@ -235,13 +235,24 @@ class PaperETCController:
         self.n_calls = 0
 
     def _views(self) -> None:
-        """Row views (M, 2) of the held commands and the counts (the kernels' layout)."""
+        """Row views (M, 2) of the held commands and the counts (the kernels' layout), and
+        the fused kernel's arguments other than the trigger's and the actions."""
         self._held_rows = self._held.reshape(-1, 2)
         self._counts_rows = self._counts.reshape(-1, 2)
+        law = self.law
+        self._tail_head = (*law._finish_args, self._held, self._e)
+        self._tail_rest = (
+            law._z,
+            law._em1,
+            law._neg_rate_dt,
+            law._v_prev,
+            self._counts_rows,
+            self._inv_action_scale,
+        )
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for key in ("_held_rows", "_counts_rows"):
+        for key in ("_held_rows", "_counts_rows", "_tail_head", "_tail_rest"):
             state.pop(key, None)
         return state
 
@@ -363,17 +374,10 @@ class PaperETCController:
             law._front(obs, scaled)
             trig = self._trig = np.empty(self._e.shape, dtype=bool)
             _k.paper_controller_tail(
-                *law._finish_args(),
-                self._held,
-                self._e,
+                *self._tail_head,
                 *self.trigger._fused_inputs(law._t_copy, self.sample_time),
                 trig,
-                law._z,
-                law._em1,
-                law._neg_rate_dt,
-                law._v_prev,
-                self._counts_rows,
-                self._inv_action_scale,
+                *self._tail_rest,
                 act.reshape(law._M, 4),
             )
             law._called = True

@@ -259,8 +259,8 @@ def _decaying(rate: float, floor: float, t: float) -> float:
 @numba.njit(**_JIT)
 def law_front(
     obs: np.ndarray,
-    obs_scale: np.ndarray,
     scaled: bool,
+    obs_scale: np.ndarray,
     N: int,
     Mlin: np.ndarray,
     plan: np.ndarray,
@@ -294,9 +294,9 @@ def law_front(
     ----------
     obs : ndarray, shape (M, D), float32 or float64
         Observation rows (scaled, or raw SI values when ``scaled`` is False).
+    scaled : bool
     obs_scale : ndarray, shape (D,)
         ``raw = obs * obs_scale``.
-    scaled : bool
     N : int
         Agents per copy.
     Mlin : ndarray, shape (N, 16, D)

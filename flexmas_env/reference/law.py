@@ -214,6 +214,7 @@ class CommandLaw:
         shape3 = (self._B, self.n_agents, 2)
         self._v3 = self._v.reshape(shape3)
         self._s3 = self._s.reshape(shape3)
+        self._kernel_args()
 
     def _rows(self, mask: Any) -> np.ndarray:
         """A copy mask (B,) as a row mask (M,)."""
@@ -396,17 +397,23 @@ class CommandLaw:
         between them (why: the kernels' module docstring).
         """
         self._front(obs, scaled)
-        _k.law_finish(*self._finish_args())
+        _k.law_finish(*self._finish_args)
         self._pending = True
         self._called = True
 
     def _front(self, obs: np.ndarray, scaled: bool) -> None:
         """:func:`.kernels.law_front` and the transcendental functions after it."""
+        _k.law_front(obs, scaled, *self._front_args)
+        np.cos(self._arg, out=self._arg)
+        np.exp(self._d2, out=self._phi_feat)
+        np.expm1(self._z, out=self._em1)  # for advance(): it depends on the time only
+
+    def _kernel_args(self) -> None:
+        """The kernels' arguments after the observation (constants and buffers), built
+        once per allocation: a call unpacks a tuple instead of looking up 25 attributes."""
         g = self.gains
-        _k.law_front(
-            obs,
+        self._front_args = (
             self._obs_scale,
-            scaled,
             self.n_agents,
             self._Mlin,
             self._plan,
@@ -430,13 +437,7 @@ class CommandLaw:
             self._t_copy,
             self._phi_row,
         )
-        np.cos(self._arg, out=self._arg)
-        np.exp(self._d2, out=self._phi_feat)
-        np.expm1(self._z, out=self._em1)  # for advance(): it depends on the time only
-
-    def _finish_args(self) -> tuple[Any, ...]:
-        """The arguments of :func:`.kernels.law_finish`."""
-        return (
+        self._finish_args = (
             self._lin,
             self._arg,
             self._phi_row,
@@ -446,6 +447,17 @@ class CommandLaw:
             self._F,
             self._v,
             self._s,
+        )
+        self._advance_args = (
+            self._E,
+            self._F,
+            self._s,
+            self._z,
+            self._em1,
+            self._neg_rate_dt,
+            self.n_agents,
+            self._v,
+            self._v_prev,
         )
 
     def features(self, Xs: np.ndarray) -> np.ndarray:
@@ -463,17 +475,7 @@ class CommandLaw:
         """
         if not self._pending:
             raise RuntimeError("advance() needs a sample: call the law on an observation first")
-        _k.law_advance(
-            self._E,
-            self._F,
-            self._s,
-            self._z,
-            self._em1,
-            self._neg_rate_dt,
-            self.n_agents,
-            self._v,
-            self._v_prev,
-        )
+        _k.law_advance(*self._advance_args)
         self._pending = False
 
     def network_command_gain(self) -> np.ndarray:
@@ -498,7 +500,10 @@ class CommandLaw:
         return self._bn(np.abs(np.add.reduce(self._W * dphi, axis=-1)))
 
     # --------------------------------------------------------------- pickling
-    _VIEWS = ("_phi_feat", "_W", "_D", "_Xs_rows", "_v3", "_s3")
+    _VIEWS = (
+        *("_phi_feat", "_W", "_D", "_Xs_rows", "_v3", "_s3"),
+        *("_front_args", "_finish_args", "_advance_args"),
+    )
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
