@@ -55,6 +55,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
@@ -289,6 +290,59 @@ class TheoremCheck:
         return "\n".join(lines)
 
 
+def _xi_terms(
+    a: Mapping[str, np.ndarray], H: np.ndarray, gains: ControllerGains, vs: np.ndarray
+) -> tuple[dict[str, float], dict[str, int | None]]:
+    """The terms of Xi (39) (their maxima over the agents) and the agent (1-based) of each
+    maximum (None for the graph term, which is not per agent)."""
+    mu, nu, k1, k2 = gains.mu, gains.nu, gains.k1, gains.k2
+    rho, c, m, Ih = a["rho"], a["c"], a["m"], a["Ih"]
+    # (39): the graph term lambda_M(varsigma1 c^-1 rho Hbar); infinite without damping
+    if np.any(c <= 0):
+        graph_term = float("inf")
+    else:
+        graph_term = float(_eig_diag_times_spd(vs[0] * rho / c, H)[-1])
+    diag_terms = {
+        XI_TERM_NAMES[1]: mu / (nu * vs[0]),
+        XI_TERM_NAMES[2]: vs[1] * m / k1,
+        XI_TERM_NAMES[3]: mu / (nu * vs[1]),
+        XI_TERM_NAMES[4]: vs[2] * Ih / k2,
+        XI_TERM_NAMES[5]: mu / (nu * vs[2]),
+    }
+    xi_terms = {XI_TERM_NAMES[0]: graph_term}
+    xi_agents: dict[str, int | None] = {XI_TERM_NAMES[0]: None}
+    for name, vals in diag_terms.items():
+        xi_terms[name] = float(vals.max())
+        xi_agents[name] = int(np.argmax(vals)) + 1
+    return xi_terms, xi_agents
+
+
+def _conditions(
+    a: Mapping[str, np.ndarray], H: np.ndarray, gains: ControllerGains, tp: PaperDynamicETCParams
+) -> dict[str, Any]:
+    """The left sides of (52), (54) and (55) (``tp``: the trigger parameters broadcast
+    to ``(N, 2)``); ``c55b``, ``c55c`` read-only (N, 2) arrays."""
+    mu, nu, k1, k2 = gains.mu, gains.nu, gains.k1, gains.k2
+    rho, c, m, Ih = a["rho"], a["c"], a["m"], a["Ih"]
+    c55b = gains.kappa - tp.deltabar * tp.gamma - 0.5
+    c55c = tp.deltabar - 0.5
+    c55b.setflags(write=False)
+    c55c.setflags(write=False)
+    lam_mu_c = float(np.min(mu * c))
+    lam_mu_rho_h = float(_eig_diag_times_spd(mu * rho, H)[-1])
+    return {
+        "lam_mu_c": lam_mu_c,
+        "lam_mu_rho_h": lam_mu_rho_h,
+        "c54a": lam_mu_c - lam_mu_rho_h,
+        "c54b": float(np.min(nu * k1 - mu * m)),
+        "c55a": float(np.min(nu * k2 - mu * Ih)),
+        "c52_1": float(_eig_diag_times_pd(nu * k1 - mu * m, H)[0]),
+        "c52_2": float(_eig_diag_times_pd(nu * k2 - mu * Ih, H)[0]),
+        "c55b": c55b,
+        "c55c": c55c,
+    }
+
+
 def check_theorem1(
     manipulators: Sequence[ManipulatorParams],
     Hbar: np.ndarray,
@@ -341,40 +395,13 @@ def check_theorem1(
     H = _check_hbar(Hbar, n)
     tp = trigger_params.broadcast(n)
     vs = _varsigma_array(varsigma, n)
-    mu, nu, k1, k2 = gains.mu, gains.nu, gains.k1, gains.k2
-    rho, c, m, Ih = a["rho"], a["c"], a["m"], a["Ih"]
-
-    # (39): the graph term lambda_M(varsigma1 c^-1 rho Hbar); infinite without damping
-    if np.any(c <= 0):
-        graph_term = float("inf")
-    else:
-        graph_term = float(_eig_diag_times_spd(vs[0] * rho / c, H)[-1])
-    diag_terms = {
-        XI_TERM_NAMES[1]: mu / (nu * vs[0]),
-        XI_TERM_NAMES[2]: vs[1] * m / k1,
-        XI_TERM_NAMES[3]: mu / (nu * vs[1]),
-        XI_TERM_NAMES[4]: vs[2] * Ih / k2,
-        XI_TERM_NAMES[5]: mu / (nu * vs[2]),
-    }
-    xi_terms = {XI_TERM_NAMES[0]: graph_term}
-    xi_agents: dict[str, int | None] = {XI_TERM_NAMES[0]: None}
-    for name, vals in diag_terms.items():
-        xi_terms[name] = float(vals.max())
-        xi_agents[name] = int(np.argmax(vals)) + 1
+    xi_terms, xi_agents = _xi_terms(a, H, gains, vs)
     xi_argmax = max(XI_TERM_NAMES, key=lambda k: xi_terms[k])  # first of equal maxima
     xi = xi_terms[xi_argmax]
-
-    lam_mu_c = float(np.min(mu * c))
-    lam_mu_rho_h = float(_eig_diag_times_spd(mu * rho, H)[-1])
-    c54a = lam_mu_c - lam_mu_rho_h
-    c54b = float(np.min(nu * k1 - mu * m))
-    c55a = float(np.min(nu * k2 - mu * Ih))
-    c52_1 = float(_eig_diag_times_pd(nu * k1 - mu * m, H)[0])
-    c52_2 = float(_eig_diag_times_pd(nu * k2 - mu * Ih, H)[0])
-    c55b = gains.kappa - tp.deltabar * tp.gamma - 0.5
-    c55c = tp.deltabar - 0.5
-    c55b.setflags(write=False)
-    c55c.setflags(write=False)
+    cond = _conditions(a, H, gains, tp)
+    lam_mu_c, lam_mu_rho_h = cond["lam_mu_c"], cond["lam_mu_rho_h"]
+    c54a, c54b, c55a = cond["c54a"], cond["c54b"], cond["c55a"]
+    c52_1, c52_2, c55b, c55c = cond["c52_1"], cond["c52_2"], cond["c55b"], cond["c55c"]
 
     holds = {
         "Xi": bool(0.0 < xi < 1.0),
