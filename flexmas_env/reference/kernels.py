@@ -123,7 +123,7 @@ def pairwise_sum(a: np.ndarray) -> float:
     return pairwise_sum(a[:n2]) + pairwise_sum(a[n2:])
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def pairwise_dot(a: np.ndarray, b: np.ndarray, r: int, m: int) -> float:
     """:func:`pairwise_sum` of the products ``a[r, m] * b[r, m]`` (3-D float64 arrays of
     the same shape), without storing them; eight entries (the paper's 7 RBF nodes and
@@ -188,7 +188,7 @@ def linear_plan(Mlin: np.ndarray) -> np.ndarray:
     return plan
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def linear_map(
     Mlin: np.ndarray,
     i: int,
@@ -271,7 +271,7 @@ def law_front(
     arg_max: float,
     vfac: np.ndarray,
     v_prev: np.ndarray,
-    Cs: np.ndarray,
+    CsT: np.ndarray,
     neg_inv_b2: np.ndarray,
     neg_rate_dt: np.ndarray,
     decay_rate: float,
@@ -313,8 +313,8 @@ def law_front(
         ``1 / S`` of the command coordinate (0: no command input).
     v_prev : ndarray, shape (M, 2)
         ``v_{k-1}``.
-    Cs, neg_inv_b2 : ndarray, shapes (2, P, 5) and (2, P)
-        Scaled RBF centres and ``-1 / b^2``.
+    CsT, neg_inv_b2 : ndarray, shapes (2, 5, P) and (2, P)
+        Scaled RBF centres (coordinate before node) and ``-1 / b^2``.
     neg_rate_dt : ndarray, shape (N, 2, 2)
         ``-[sigma, varpi] T``.
     decay_rate, phi_floor, varrho_floor : float
@@ -334,7 +334,7 @@ def law_front(
         Out: ``phi(t)`` of each row's copy.
     """
     D = obs.shape[1]
-    P = Cs.shape[1]
+    P = CsT.shape[2]
     x = np.empty(D)
     lanes = np.empty(_LANES)
     for b in range(obs.shape[0] // N):
@@ -363,12 +363,12 @@ def law_front(
                 arg[r, m] = a
                 x0, x1, x2 = lin[r, 4 + 5 * m], lin[r, 5 + 5 * m], lin[r, 6 + 5 * m]
                 x3, x4 = lin[r, 7 + 5 * m], lin[r, 8 + 5 * m]
-                for p in range(P):
-                    d0 = x0 - Cs[m, p, 0]
-                    d1 = x1 - Cs[m, p, 1]
-                    d2_ = x2 - Cs[m, p, 2]
-                    d3 = x3 - Cs[m, p, 3]
-                    d4 = x4 - Cs[m, p, 4]
+                for p in range(P):  # CsT[m, j] is contiguous in p: one vector loop
+                    d0 = x0 - CsT[m, 0, p]
+                    d1 = x1 - CsT[m, 1, p]
+                    d2_ = x2 - CsT[m, 2, p]
+                    d3 = x3 - CsT[m, 3, p]
+                    d4 = x4 - CsT[m, 4, p]
                     acc = ((d0 * d0 + d2_ * d2_) + d4 * d4) + (d1 * d1 + d3 * d3)
                     d2[r, m, p] = acc * neg_inv_b2[m, p]
                 z[r, m, 0] = neg_rate_dt[i, m, 0] * rho

@@ -424,7 +424,7 @@ class CommandLaw:
             _BLF_ARG_MAX,
             self._vfac,
             self._v_prev,
-            self._Cs,
+            np.ascontiguousarray(self._Cs.transpose(0, 2, 1)),
             self._neg_inv_b2,
             self._neg_rate_dt,
             g.decay_rate,
