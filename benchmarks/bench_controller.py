@@ -41,13 +41,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import flexmas_env  # noqa: E402
-from benchmarks.bench_reference import RANDOMIZED, bench_reference  # noqa: E402
+from benchmarks.bench_reference import RANDOMIZED, TARGET_RATIO, bench_reference  # noqa: E402
 from flexmas_env.reference import PaperETCController  # noqa: E402
 from flexmas_env.rollout import rollout  # noqa: E402
 
 #: Targets of issue 16 (ratios measured in the same run).
 TARGET_PAPER_RUN_RATIO = 3.0
-TARGET_64_SEEDS_RATIO = 4.0
+TARGET_64_SEEDS_RATIO = TARGET_RATIO
 
 
 def _best(fn: Any, repeats: int) -> float:

@@ -20,8 +20,8 @@ terminate on a broken output constraint, 20 s at 1 ms = 20000 steps).
 
 The two loops run in the same process in alternating chunks of 1000 steps, so
 that both see the same machine load; each loop's wall time is the sum of its
-chunks (the resets are timed separately). Target: the 64 seeds in under 10
-times the wall time of the one seed.
+chunks (the resets are timed separately). Target (issue 16): the 64 seeds in at
+most 4 times the wall time of the one seed.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ RANDOMIZED = {
     "randomize_disturbance_phase": True,
 }
 #: Target: 64 seeds on the vector env in under this many single-env seeds' wall time.
-TARGET_RATIO = 10.0
+TARGET_RATIO = 4.0
 
 
 class _VectorRun:
@@ -174,7 +174,7 @@ def bench_reference(n_seeds: int = 64, chunk: int = 1000, horizon: float | None 
         "ratio_with_resets": (vec_wall + vec.reset_s) / (single_wall + single.reset_s),
         "seeds_per_single_seed_time": n_seeds / ratio,
         "target_ratio": TARGET_RATIO,
-        "meets_target": bool(ratio < TARGET_RATIO),
+        "meets_target": bool(ratio <= TARGET_RATIO),
     }
 
 
