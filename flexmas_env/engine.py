@@ -505,8 +505,8 @@ class NetworkEngine:
         trig = np.empty((B, N, 2), dtype=bool)
         ntrig = np.empty((B, N), dtype=np.int64)
         bad = _k.take_actions(
-            A, self._action_scale_k, sim.times, self.held, self.last_trigger, self.counts, trig,
-            ntrig,
+            A, self._action_scale_k, sim.clocks, self.dt, self.held, self.last_trigger,
+            self.counts, trig, ntrig,
         )
         if bad >= 0:  # NaN or inf: refused before anything changed
             b, i = divmod(bad, N)
@@ -524,7 +524,6 @@ class NetworkEngine:
                 u = sim.step(self.held)
                 self._rates(acc, twice=True)
             u = sim.step(self.held)
-            self.cycles += 1
             # the last step's rates, the observations and the scores in one pass
             obs32 = np.empty((B, N, self.n_obs), dtype=np.float32)
             alpha = np.empty((B, N, 2))
@@ -535,20 +534,21 @@ class NetworkEngine:
             viol = np.empty((B, N, 2), dtype=bool)
             ok = np.empty(B, dtype=bool)
             k_band, k_coef, kv, kv_coef = sim.vibration_operands()
-            _k.finish(
+            flags = _k.finish(
                 sim.rows, sim.n_state // 2, sim.signal_slot, _XTIP, _THETA, self._ref_tip_n,
                 self._ref_theta_n, k_band, k_coef, kv, kv_coef, acc, self._prev_rate,
                 self._pot, self._kin, self._sig_idx, self._length, self._ref_nb, self._Hbar_k,
-                self.held, self.last_trigger, sim.times, self.layout.n_profile,
+                self.held, self.last_trigger, sim.clocks, self.dt, self.layout.n_profile,
                 self._inv_scale, OBS_LIMIT, obs32, alpha, beta, 0.5 * self.dt,
                 self._bounds_k, ntrig, self._weights, self._h_hi_n, self._h_lo_n,
                 self._pot_limit_n, self._kin_limit_n, self._inv_zlim, costs, rewards, margin,
-                viol, ok,
+                viol, ok, self.cycles,
             )
             reason = np.zeros(B, dtype=np.int64)
             culprits = np.zeros((B, N), dtype=bool)
             abnormal = np.zeros(B, dtype=bool)
-            quiet = ok.all() and not (self.config.terminate_on_violation and viol.any())
+            # bit 0: a copy out of bounds; bit 1: a violation (ends a copy if so configured)
+            quiet = not (flags & 1 or (flags & 2 and self.config.terminate_on_violation))
             if quiet:  # the common step: no copy ends, nothing to annotate
                 terminated = abnormal.copy()
                 if self.config.shared_reward:
@@ -662,7 +662,7 @@ class NetworkEngine:
         inside = np.empty(B, dtype=bool)
         _k.observe(
             sim.rows, sim.n_state // 2, sim.signal_slot, self._sig_idx, self._length,
-            self._ref_nb, self._Hbar_k, self.held, self.last_trigger, sim.times,
+            self._ref_nb, self._Hbar_k, self.held, self.last_trigger, sim.clocks, self.dt,
             self.layout.n_profile, self._inv_scale, OBS_LIMIT, obs, raw, alpha, beta, inside,
         )
         return obs, raw, alpha, beta, inside

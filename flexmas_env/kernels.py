@@ -227,7 +227,8 @@ def vibration_energy(
 def take_actions(
     actions: np.ndarray,
     action_scale: np.ndarray,
-    times: np.ndarray,
+    steps: np.ndarray,
+    dt: float,
     held: np.ndarray,
     last_trigger: np.ndarray,
     counts: np.ndarray,
@@ -242,8 +243,10 @@ def take_actions(
         ``[command 1, command 2, flag 1, flag 2]`` (any real dtype).
     action_scale : ndarray, shape (N, 2)
         Command per unit action [N, N m].
-    times : ndarray, shape (B,)
-        Each copy's time [s] (the trigger times).
+    steps : ndarray int64, shape (B,)
+        Each copy's step count: its time is ``steps * dt`` [s] (the trigger times).
+    dt : float
+        The physics step [s].
     held, last_trigger : ndarray float64, shape (B, N, 2)
         Updated where triggered.
     counts : ndarray int64, shape (B, N, 2)
@@ -275,7 +278,7 @@ def take_actions(
                 if fire:
                     a = min(max(np.float64(actions[b, i, m]), -1.0), 1.0)
                     held[b, i, m] = a * action_scale[i, m]
-                    last_trigger[b, i, m] = times[b]
+                    last_trigger[b, i, m] = steps[b] * dt
                     counts[b, i, m] += 1
                     n += 1
             ntrig[b, i] = n
@@ -295,8 +298,10 @@ def drive(
     s_force: int,
     sig: np.ndarray,
     u: np.ndarray,
+    steps: np.ndarray,
 ) -> None:
-    """Actuators and the total boundary force of one physics step, in place.
+    """Actuators and the total boundary force of one physics step, in place; the step
+    counts ``steps`` ``(B,)`` (the copies' clocks) advance by one.
 
     Parameters
     ----------
@@ -320,6 +325,8 @@ def drive(
         Signal indices of ``x(l), xd(l), theta, thetad``.
     u : ndarray, shape (B, N, 2)
         Out: actuator outputs.
+    steps : ndarray int64, shape (B,)
+        Incremented.
     """
     B, N = v.shape[0], v.shape[1]
     nd = d.shape[1]
@@ -355,6 +362,8 @@ def drive(
                 elif use_x:
                     F += f_extra[i, b, m]
                 buf[i, b, s_force + m] = F
+    for b in range(B):
+        steps[b] += 1
 
 
 @njit(cache=True)
@@ -460,7 +469,8 @@ def observe(
     Hbar: np.ndarray,
     held: np.ndarray,
     last_trigger: np.ndarray,
-    times: np.ndarray,
+    steps: np.ndarray,
+    dt: float,
     n_profile: int,
     inv_scale: np.ndarray,
     limit: float,
@@ -492,7 +502,9 @@ def observe(
         ``[a theta_d, a l theta_d]``.
     Hbar : ndarray, shape (N, N)
     held, last_trigger : ndarray, shape (B, N, 2)
-    times : ndarray, shape (B,)
+    steps : ndarray int64, shape (B,)
+        Step counts: the time of copy ``b`` is ``steps[b] * dt`` [s].
+    dt : float
     n_profile : int
         Deflections ``y_1..y_n`` appended (profile mode) or 0.
     inv_scale : ndarray, shape (D,)
@@ -518,8 +530,8 @@ def observe(
     scratch = np.empty((N, 8 + obs.shape[2]))
     for b in range(B):
         _observe_copy(
-            b, gathered, sig[4], ref, Hbar, held, last_trigger, times, inv_scale, limit, obs,
-            raw, alpha, beta, inside, scratch,
+            b, gathered, sig[4], ref, Hbar, held, last_trigger, steps, dt, inv_scale, limit,
+            obs, raw, alpha, beta, inside, scratch,
         )
 
 
@@ -559,7 +571,8 @@ def _observe_copy(
     Hbar: np.ndarray,
     held: np.ndarray,
     last_trigger: np.ndarray,
-    times: np.ndarray,
+    steps: np.ndarray,
+    dt: float,
     inv_scale: np.ndarray,
     limit: float,
     obs: np.ndarray,
@@ -573,7 +586,7 @@ def _observe_copy(
     ``(N, 8 + D)``, the protocol terms and one row)."""
     N = gathered.shape[1]
     want_raw = raw.shape[0] > 0
-    t = times[b]
+    t = steps[b] * dt
     for i in range(N):  # beta, betad = Hbar alpha, Hbar alphad (7); four sums at once
         a0 = a1 = a2 = a3 = 0.0
         for j in range(N):
@@ -823,7 +836,8 @@ def finish(
     Hbar: np.ndarray,
     held: np.ndarray,
     last_trigger: np.ndarray,
-    times: np.ndarray,
+    steps: np.ndarray,
+    dt: float,
     n_profile: int,
     inv_scale: np.ndarray,
     limit: float,
@@ -844,10 +858,20 @@ def finish(
     margin: np.ndarray,
     violation: np.ndarray,
     ok: np.ndarray,
-) -> None:
-    """The end of an env step, one copy at a time while its row is in cache:
-    :func:`cost_rates` of the last physics step (added once), :func:`observe` (no raw
-    observations) and :func:`score`; the arguments are theirs."""
+    cycles: np.ndarray,
+) -> int:
+    """The end of an env step: :func:`cost_rates` of the last physics step (added once),
+    :func:`observe` (no raw observations) and :func:`score`, whose arguments these are;
+    ``cycles`` ``(B,)`` (the env steps of each copy's episode) is incremented.
+
+    The rows are read agent by agent (their order in memory), then the observations and
+    scores are written copy by copy (the protocol terms need all agents of a copy).
+
+    Returns
+    -------
+    int
+        Bit 0: some copy is not ``ok``; bit 1: some constraint is violated.
+    """
     N, B = buf.shape[0], buf.shape[1]
     n_sig = sig[4]
     gathered = np.empty((B, N, 4 + n_sig + n_profile))
@@ -863,10 +887,19 @@ def finish(
     n_state = 2 * n_q
     for b in range(B):  # copy by copy: the protocol terms need all its agents
         _observe_copy(
-            b, gathered, n_sig, ref, Hbar, held, last_trigger, times, inv_scale, limit, obs,
-            raw, alpha, beta, ok, scratch,
+            b, gathered, n_sig, ref, Hbar, held, last_trigger, steps, dt, inv_scale, limit,
+            obs, raw, alpha, beta, ok, scratch,
         )
         _score_copy(
             b, acc, half_dt, bounds, ntrig, weights, beta, h_hi, h_lo, pot, kin, pot_limit,
             kin_limit, buf, n_state, inv_zlim, costs, rewards, margin, violation, ok,
         )
+    flags = 0
+    for b in range(B):
+        cycles[b] += 1
+        if not ok[b]:
+            flags |= 1
+        for i in range(N):
+            if violation[b, i, 0] or violation[b, i, 1]:
+                flags |= 2
+    return flags

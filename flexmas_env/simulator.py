@@ -612,6 +612,12 @@ class NetworkSimulator:
         return self._buf
 
     @property
+    def clocks(self) -> np.ndarray:
+        """Each copy's step count ``(B,)`` int64 (time ``clocks * dt``): the array itself,
+        which the compiled passes read (use :attr:`step_counts` for a copy)."""
+        return self._k
+
+    @property
     def force_slot(self) -> int:
         """Where the force ``F`` sits in a row of :attr:`rows` (``S``)."""
         return self.n_state
@@ -993,7 +999,7 @@ class NetworkSimulator:
         # u, the backlash state and F = u + d + f in one pass (flexmas_env.kernels)
         _k.drive(
             v, act._tau, act.stacked, act.nonlinear, d, self._f_coef, extra, self._buf, S,
-            self._f_sig, u,
+            self._f_sig, u, self._k,
         )
         F = self._buf[..., S : S + 2]
         if self._Gc is None:
@@ -1002,8 +1008,7 @@ class NetworkSimulator:
             np.matmul(self._buf[..., None, : S + 2], self._Gc, out=self._nxt[..., None, :])
         # keep the applied force in the new row's F-slot (see last_force), then swap
         self._nxt[..., S : S + 2] = F
-        self._buf, self._nxt = self._nxt, self._buf
-        self._k += 1
+        self._buf, self._nxt = self._nxt, self._buf  # (the clocks advanced in drive)
         return u
 
     def _nonlinear_now(self) -> np.ndarray:

@@ -62,13 +62,14 @@ def test_take_actions_refuses_a_non_finite_action_before_writing_anything():
     A = np.full((B, N, 4), 0.5)
     A[1, 2, 3] = np.inf
     scale = np.full((N, 2), 10.0)
-    bad = K.take_actions(A, scale, np.array([0.1, 0.2]), held, last, counts, trig, ntrig)
+    steps = np.array([100, 200])
+    bad = K.take_actions(A, scale, steps, 1e-3, held, last, counts, trig, ntrig)
     assert bad == 1 * N + 2
     assert np.all(held == 1.0) and not counts.any() and not trig.any()
     A[1, 2, 3] = 3.0  # finite: clipped to 1, held = 1 * scale
-    assert K.take_actions(A, scale, np.array([0.1, 0.2]), held, last, counts, trig, ntrig) == -1
+    assert K.take_actions(A, scale, steps, 1e-3, held, last, counts, trig, ntrig) == -1
     assert np.all(held == 5.0) and np.all(counts == 1) and np.all(ntrig == 2)
-    assert np.all(last[1] == 0.2)
+    assert np.all(last[1] == 200 * 1e-3)
 
 
 def test_the_end_of_step_pass_equals_its_three_parts():
@@ -82,7 +83,7 @@ def test_the_end_of_step_pass_equals_its_three_parts():
         env.step_arrays(rng.uniform(-1, 1, (B, N, 4)))
     eng, sim = env.engine, env.engine.sim
     ops = sim.vibration_operands()
-    t = sim.times
+    k = sim.clocks
     ntrig = rng.integers(0, 3, size=(B, N))
     D = eng.n_obs
 
@@ -103,13 +104,14 @@ def test_the_end_of_step_pass_equals_its_three_parts():
         }
 
     a, s = outputs(), outputs()
-    K.finish(
+    cycles = np.zeros(B, dtype=np.int64)
+    flags = K.finish(
         sim.rows, sim.n_state // 2, sim.signal_slot, 4, 0, eng._ref_tip_n, eng._ref_theta_n,
         *ops, a["acc"], a["rate"], a["pot"], a["kin"], eng._sig_idx, eng._length, eng._ref_nb,
-        eng._Hbar_k, eng.held, eng.last_trigger, t, 0, eng._inv_scale, 1000.0, a["obs"],
+        eng._Hbar_k, eng.held, eng.last_trigger, k, eng.dt, 0, eng._inv_scale, 1000.0, a["obs"],
         a["alpha"], a["beta"], 0.5 * eng.dt, eng._bounds_k, ntrig, eng._weights, eng._h_hi_n,
         eng._h_lo_n, eng._pot_limit_n, eng._kin_limit_n, eng._inv_zlim, a["costs"],
-        a["rewards"], a["margin"], a["viol"], a["ok"],
+        a["rewards"], a["margin"], a["viol"], a["ok"], cycles,
     )
     K.cost_rates(
         sim.rows, sim.n_state // 2, sim.signal_slot, 4, 0, eng._ref_tip_n, eng._ref_theta_n,
@@ -117,7 +119,7 @@ def test_the_end_of_step_pass_equals_its_three_parts():
     )
     K.observe(
         sim.rows, sim.n_state // 2, sim.signal_slot, eng._sig_idx, eng._length, eng._ref_nb,
-        eng._Hbar_k, eng.held, eng.last_trigger, t, 0, eng._inv_scale, 1000.0, s["obs"],
+        eng._Hbar_k, eng.held, eng.last_trigger, k, eng.dt, 0, eng._inv_scale, 1000.0, s["obs"],
         np.empty((0, N, D)), s["alpha"], s["beta"], s["ok"],
     )
     K.score(
@@ -127,6 +129,8 @@ def test_the_end_of_step_pass_equals_its_three_parts():
     )
     for key in a:
         np.testing.assert_array_equal(a[key], s[key], err_msg=key)
+    assert np.all(cycles == 1)
+    assert flags == int(not a["ok"].all()) | (2 * int(a["viol"].any()))
     # the rewards are the weighted costs of flexmas_env.reward
     from flexmas_env.reward import weighted_reward
 
