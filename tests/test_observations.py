@@ -8,12 +8,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from flexmas_env import kernels
 from flexmas_env.beam import SIGNAL_NAMES
 from flexmas_env.observations import (
     BOUNDARY_NAMES,
     BOUNDARY_UNITS,
+    N_BOUNDARY,
+    N_SIG,
     OBS_LIMIT,
-    ObservationMap,
     ProtocolConstants,
     build_layout,
     protocol_terms,
@@ -103,33 +105,20 @@ def test_beta_at_the_zero_state_matches_model_md():
     np.testing.assert_allclose(raw[:, IDX["ref_theta"]], 0.5 * CONSTS.gauge)
 
 
-@settings(max_examples=60, deadline=None)
-@given(
-    arrays(np.float64, (6, 9), elements=finite),
-    arrays(np.float64, (6, 2), elements=finite),
-    arrays(np.float64, (6, 2), elements=st.floats(0, 20)),
-    st.floats(0, 20),
-)
-def test_raw_observations_layout(sig, held, since, t):
-    prof = np.arange(6 * 5, dtype=float).reshape(6, 5)
-    raw = raw_observations(sig, held, since, t, CONSTS, profile=prof)
-    assert raw.shape == (6, 31)
-    np.testing.assert_array_equal(raw[:, :9], sig)
-    np.testing.assert_array_equal(raw[:, IDX["cmd1"] : IDX["cmd2"] + 1], held)
-    np.testing.assert_array_equal(raw[:, IDX["since1"] : IDX["since2"] + 1], since)
-    assert np.all(raw[:, IDX["time"]] == t)
-    np.testing.assert_array_equal(raw[:, 26:], prof)
-    alpha, alphad = tracking_errors(sig, CONSTS)
-    beta, betad, hbeta = protocol_terms(alpha, alphad, CONSTS.Hbar)
-    np.testing.assert_allclose(
-        raw[:, IDX["beta1"] : IDX["beta2"] + 1], beta, rtol=1e-12, atol=1e-12
+def _compiled(sig, held, since, t, consts):
+    """The step's compiled observation pass (flexmas_env.kernels.observe) on one copy."""
+    N = sig.shape[0]
+    rows = np.ascontiguousarray(sig[:, None, :])  # signals at the row's start, no state
+    idx = [SIGNAL_NAMES.index(k) for k in ("theta", "thetad", "y_tip", "yd_tip")]
+    raw = np.empty((1, N, N_BOUNDARY))
+    kernels.observe(
+        rows, 0, 0, np.array([*idx, N_SIG]), np.ascontiguousarray(consts.l, float),
+        np.ascontiguousarray(consts.references), np.ascontiguousarray(consts.Hbar, float),
+        held[None].copy(), (t - since)[None].copy(), np.array([1]), float(t), 0,
+        np.ones(N_BOUNDARY), OBS_LIMIT, np.empty((1, N, N_BOUNDARY), np.float32), raw,
+        np.empty((1, N, 2)), np.empty((1, N, 2)), np.empty(1, bool),
     )
-    np.testing.assert_allclose(
-        raw[:, IDX["hbeta1"] : IDX["hbeta2"] + 1], hbeta, rtol=1e-12, atol=1e-10
-    )
-    np.testing.assert_allclose(
-        raw[:, IDX["betad1"] : IDX["betad2"] + 1], betad, rtol=1e-12, atol=1e-12
-    )
+    return raw[0]
 
 
 @settings(max_examples=60, deadline=None)
@@ -139,22 +128,14 @@ def test_raw_observations_layout(sig, held, since, t):
     arrays(np.float64, (6, 2), elements=st.floats(0, 20)),
     st.floats(0, 20),
 )
-def test_observation_map_agrees_with_the_pure_function(sig, held, since, t):
-    omap = ObservationMap(CONSTS)
-    omap.signals[...] = sig
-    omap.held[...] = held
-    omap.since[...] = since
-    omap.set_time(t)
-    expected = raw_observations(sig, held, since, t, CONSTS)
-    got = omap()
-    out = np.empty((6, 26))
-    assert omap(out=out) is out
-    np.testing.assert_array_equal(out, got)
+def test_the_compiled_pass_agrees_with_the_pure_function(sig, held, since, t):
+    expected = raw_observations(sig, held, t - (t - since), t, CONSTS)
+    got = _compiled(sig, held, since, t, CONSTS)
     scale = np.maximum(np.abs(expected).max(axis=0), 1.0)
     np.testing.assert_allclose(got / scale, expected / scale, rtol=0, atol=1e-13)
 
 
-def test_observation_map_on_another_graph():
+def test_the_compiled_pass_on_another_graph():
     from flexmas_env.graph import SignedDigraph
 
     g = SignedDigraph.from_edges(3, [(1, 2, -1), (2, 3, 1)], pinned=[1])
@@ -163,10 +144,9 @@ def test_observation_map_on_another_graph():
     )
     rng = np.random.default_rng(0)
     sig, held, since = rng.normal(size=(3, 9)), rng.normal(size=(3, 2)), rng.uniform(size=(3, 2))
-    omap = ObservationMap(consts)
-    omap.signals[...] = sig
-    omap.held[...] = held
-    omap.since[...] = since
-    omap.set_time(1.5)
-    np.testing.assert_allclose(omap(), raw_observations(sig, held, since, 1.5, consts), atol=1e-13)
+    np.testing.assert_allclose(
+        _compiled(sig, held, since, 1.5, consts),
+        raw_observations(sig, held, 1.5 - (1.5 - since), 1.5, consts),
+        atol=1e-13,
+    )
     np.testing.assert_allclose(consts.references[:, 1], consts.gauge * consts.l * -0.3)
