@@ -244,9 +244,7 @@ aec = flexmas_env.env()                                   # AEC form
 
 from __future__ import annotations
 
-import copy as _copy
 import dataclasses
-import warnings
 from collections.abc import Mapping
 
 import gymnasium
@@ -254,15 +252,14 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from flexmas_env import observations as _obs
-from flexmas_env.config import DEFAULT_HORIZON, RENDER_MODES, check_seed, make_config
+from flexmas_env.config import DEFAULT_HORIZON, check_seed, make_config
 from flexmas_env.engine import (
     ACTION_MARGIN,
     INFO_KEYS,
     TERMINATION_REASONS,
     NetworkEngine,
 )
-from flexmas_env.observations import OBS_LIMIT, ObservationLayout
+from flexmas_env.fronts import METADATA, Front, state_names_and_space
 
 __all__ = [
     "FlexMASParallelEnv",
@@ -278,13 +275,6 @@ __all__ = [
 
 #: Registry id (PettingZoo 1.27 registry, both "aec" and "parallel").
 ENV_ID = "flexmas_env/flexmas-v0"
-
-METADATA = {
-    "name": "flexmas_v0",
-    "render_modes": list(RENDER_MODES),
-    "render_fps": 30,
-    "is_parallelizable": True,
-}
 
 #: Per-input info entries, in the order of the packed row the adapter slices.
 _PACKED = ("u", "command", "alpha", "beta", "margin")
@@ -321,83 +311,46 @@ def _agent_infos(names: tuple[str, ...], info: Mapping[str, np.ndarray]) -> dict
     }
 
 
-class FlexMASParallelEnv(ParallelEnv):
+class FlexMASParallelEnv(Front, ParallelEnv):
     """The ``flexmas_v0`` parallel environment; the module docstring documents it.
 
-    Keyword arguments: see the module docstring, section Arguments.
+    Keyword arguments: see the module docstring, section Arguments. The attributes it
+    shares with the other fronts (``engine``, ``simulator``, ``max_cycles``, ``horizon``,
+    ``trigger_counts``, ``action_scale``, ``layout``, the observation names and scales,
+    ``sample_time``, ...) come from :class:`flexmas_env.fronts.Front`, as views of the
+    engine's one copy.
     """
 
     metadata = METADATA
+    _front = "flexmas_v0"
+    _copies = 0
+    _render_hint = "render_mode='rgb_array' or 'human' to the constructor"
 
     def __init__(self, **kwargs) -> None:
         config = make_config(**kwargs)
-        self._init_from_config(config)
-
-    def _init_from_config(self, config) -> None:
-        self.config = config
-        self._engine = engine = NetworkEngine(config, 1)
+        engine = NetworkEngine(config, 1)
+        self._init_front(engine)
         for f in dataclasses.fields(config):  # the options as attributes (max_cycles: a property)
             if f.name != "max_cycles":
                 setattr(self, f.name, getattr(config, f.name))
-        self.sample_time = config.sample_time
-        N = engine.n_agents
-        self._N = N
-        self.possible_agents = list(engine.agents)
+        self._N = engine.n_agents
         self.agents: list[str] = []
         self._names = engine.agents
         self._agent_set = frozenset(self._names)
         self.agent_index = {name: i for i, name in enumerate(self._names)}
-        self.action_scale: np.ndarray = engine.action_scale
+        layout = engine.layout
         self._action_spaces = {
             name: gymnasium.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
             for name in self._names
         }
-        layout = engine.layout
-        self.layout: ObservationLayout = layout
-        self.observation_names: tuple[str, ...] = layout.names
-        self.observation_units: tuple[str, ...] = layout.units
-        self.observation_scale: np.ndarray = layout.scale
-        self.observation_index: dict[str, int] = layout.index
         self._observation_spaces = {
             name: gymnasium.spaces.Box(layout.low, layout.high, dtype=np.float32)
             for name in self._names
         }
-        self.state_names, self.state_space = _state_names_and_space(engine)
-        self.terminal_penalty = engine.terminal_penalty
-        self.step_penalty = engine.step_penalty
-        self._renderer = None
+        self.state_names, self.state_space = state_names_and_space(engine)
         self._render_every = max(1, round(1.0 / (self.metadata["render_fps"] * self.sample_time)))
 
     # ============================================================ properties
-    @property
-    def engine(self) -> NetworkEngine:
-        """The batched engine (``B = 1``) this env adapts."""
-        return self._engine
-
-    @property
-    def simulator(self):
-        """The physics (:class:`flexmas_env.simulator.NetworkSimulator`, ``B = 1``)."""
-        return self._engine.sim
-
-    @property
-    def max_cycles(self) -> int:
-        """Episode length in env steps (truncation); settable (PettingZoo's tests set it)."""
-        return self._engine.max_cycles
-
-    @max_cycles.setter
-    def max_cycles(self, value: int) -> None:
-        self._engine.max_cycles = value
-
-    @property
-    def horizon(self) -> float:
-        """Episode length [s], ``max_cycles * sample_time``."""
-        return self._engine.horizon
-
-    @property
-    def trigger_counts(self) -> np.ndarray:
-        """Triggers so far in the episode, per agent and input, shape (N, 2) int (a copy)."""
-        return self._engine.counts[0].copy()
-
     @property
     def time(self) -> float:
         """Elapsed time [s]."""
@@ -407,28 +360,6 @@ class FlexMASParallelEnv(ParallelEnv):
     def termination_message(self) -> str | None:
         """A sentence on the last termination (the entry, agent and value), or None."""
         return self._engine.termination_message(0)
-
-    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The (cached) observation space of ``agent``."""
-        try:
-            return self._observation_spaces[agent]
-        except (KeyError, TypeError):
-            raise ValueError(
-                f"flexmas_v0: unknown agent {agent!r}; agents are {self.possible_agents}"
-            ) from None
-
-    def action_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The (cached) action space of ``agent``."""
-        try:
-            return self._action_spaces[agent]
-        except (KeyError, TypeError):
-            raise ValueError(
-                f"flexmas_v0: unknown agent {agent!r}; agents are {self.possible_agents}"
-            ) from None
-
-    def unscale_observation(self, obs: np.ndarray) -> np.ndarray:
-        """Raw float64 values (SI units) of observations, shape ``(n_obs,)`` or ``(..., n_obs)``."""
-        return self.layout.unscale(obs)
 
     # ================================================================= reset
     def reset(
@@ -540,54 +471,18 @@ class FlexMASParallelEnv(ParallelEnv):
         (clamp node included), ``theta`` [rad] and ``thetad`` [rad/s]."""
         return self._engine.profiles(0)
 
-    # ========================================================== copy, pickle
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state["_renderer"] = None  # a window is not state; it is reopened on demand
-        return state
-
-    def __copy__(self) -> FlexMASParallelEnv:
-        # an independent copy: sharing the state buffers could not branch a rollout
-        return _copy.deepcopy(self)
-
     # ================================================================ render
-    def _get_renderer(self):
-        if self._renderer is None:
-            from flexmas_env.render import BeamRenderer
-
-            consts = self._engine.consts
-            self._renderer = BeamRenderer(
-                self._names, consts.l, consts.references[:, 0], mode=self.render_mode
-            )
-        return self._renderer
-
     def render(self, *args, **kwargs) -> np.ndarray | None:
         """Draw all beams (``rgb_array``: uint8 (H, W, 3); ``human``: a window, None).
 
         Any argument is accepted and ignored (RLlib passes the mode).
         """
-        if self.render_mode is None:
-            warnings.warn(
-                "flexmas_v0: render() called without a render_mode; pass "
-                "render_mode='rgb_array' or 'human' to the constructor",
-                stacklevel=2,
-            )
-            return None
-        eng = self._engine
-        return self._get_renderer().draw(
-            eng.profiles(0), eng.last_triggered[0], eng.counts[0], float(eng.times[0])
-        )
+        return self._draw(0)
 
     def _render_human_in_step(self) -> None:
         r = self._get_renderer()
         if not (r.has_figure and r.headless):  # headless: nothing to show between frames
             self.render()
-
-    def close(self) -> None:
-        """Close the render window, if any."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
 
 
 def _check_one_action(name: str, action: object) -> None:
@@ -602,42 +497,6 @@ def _check_one_action(name: str, action: object) -> None:
             f"flexmas_v0: {name}: action must have shape (4,) (command 1, command 2, "
             f"transmit 1, transmit 2), got shape {a.shape}"
         )
-
-
-def _state_names_and_space(engine: NetworkEngine) -> tuple[tuple[str, ...], gymnasium.spaces.Box]:
-    """Names and bounds of :meth:`NetworkEngine.state` for one copy."""
-    c = engine.config
-    n = c.n_segments
-    nb = _obs.N_BOUNDARY
-    layout = engine.layout
-    # backlash state bound: |tau| <= p (S + max(Br, -Bl)) with |v| <= S (nonlinear), S (ideal)
-    S = engine.action_scale
-    cmd_scale = layout.scale[_obs.SL_CMD]
-    if c.actuator_nonlinearity:
-        acts = c.scenario.actuators
-        p = np.array([a.p for a in acts])
-        br = np.array([a.Br for a in acts])
-        bl = np.array([a.Bl for a in acts])
-        tau_raw = p * (S + np.maximum(br, -bl))
-    else:
-        tau_raw = S
-    tau_lim = np.maximum(np.max(tau_raw, axis=0) / cmd_scale, 1.0) * 1.001
-    per_low = np.concatenate([layout.low[:nb], np.full(2 * n, -OBS_LIMIT), -tau_lim])
-    per_high = np.concatenate([layout.high[:nb], np.full(2 * n, OBS_LIMIT), tau_lim])
-    per_names = (
-        list(layout.names[:nb])
-        + [f"y_{j}" for j in range(1, n + 1)]
-        + [f"yd_{j}" for j in range(1, n + 1)]
-        + ["tau1", "tau2"]
-    )
-    names = tuple(f"{a}.{e}" for a in engine.agents for e in per_names)
-    N = engine.n_agents
-    space = gymnasium.spaces.Box(
-        np.tile(per_low, N).astype(np.float32),
-        np.tile(per_high, N).astype(np.float32),
-        dtype=np.float32,
-    )
-    return names, space
 
 
 #: The unwrapped parallel environment class (PettingZoo's own environments make

@@ -170,7 +170,6 @@ twin that continues bit for bit.
 
 from __future__ import annotations
 
-import copy as _copy
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -178,6 +177,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from flexmas_env.fronts import Autoreset, BatchedFront
 from flexmas_env.observations import MAX_HORIZON, OBS_LIMIT
 from flexmas_env.reference.controller import VARIANTS, CommandLaw, InterfaceSpec
 from flexmas_env.reference.gains import tuned_send_on_delta_params
@@ -196,6 +196,7 @@ __all__ = [
     "DEFAULT_SAFE_FACTOR",
     "DEFAULT_DECISION_INTERVAL",
     "ModeVectorEnv",
+    "ModeLogic",
     "make_mode_env",
     "decide",
 ]
@@ -313,6 +314,212 @@ def decide(
     return act, held, cmd, forced
 
 
+class ModeLogic:
+    """A mode's decision logic on the plain env's observations, batched over ``(B, N)``:
+    the one implementation of it.
+
+    :class:`ModeVectorEnv` drives it at every sample of the env it steps (:meth:`evaluate`,
+    :meth:`extend`, :meth:`step`, :meth:`restart` on its autoreset); an evaluator that
+    steps the plain env itself and only asks a policy for actions
+    (:class:`training.policy.TrainedPolicy`) drives it with :meth:`observe` and
+    :meth:`decide`, which add what the wrapper's step structure does: a copy restarts when
+    its observation's ``time`` entry is 0 (an episode's first sample), and in ``threshold``
+    and ``residual`` the network's action is taken every :attr:`decision_samples` samples
+    from the episode's start (:attr:`due`) and held in between.
+
+    Per sample ``k``: ``v_k, s_k = law(obs_k)``, the extended observation
+    ``[obs_k, e_k / scale, s_k / S_SCALE, (v_k / scale)]`` (clipped to ``+-OBS_LIMIT``);
+    then, with the action, :func:`decide` (the flags, the hold
+    ``vartheta_k = where(flag, command_k, vartheta_{k-1})``, the env action
+    ``[clip(vartheta_k / action_scale, -1, 1), +-1]`` float32; in ``threshold`` and
+    ``residual`` an episode's first sample transmits every input, as the tuned rule does)
+    and ``law.advance()``. ``full``: the observation as it is and the action as it is
+    (float32).
+
+    Parameters
+    ----------
+    template : ModeVectorEnv
+        Of the mode, options and env kwargs (any batch size): its options, scales, bounds
+        and its law's gains and variant.
+    law : CommandLaw, optional
+        The law to drive (the wrapper's own); default a new one like the template's.
+
+    Attributes
+    ----------
+    mode : str
+    law : CommandLaw or None
+        None in ``full``.
+    n_agents, D, obs_dim, act_dim : int
+        ``N``, the plain observation length, the extended one ``D'`` and the mode's action
+        length ``A``.
+    decision_samples : int
+        Samples per decision (1 but in ``threshold`` and ``residual``).
+    batch_size : int
+        ``B`` of the last :meth:`reset` (0 before).
+    held, v, s : ndarray, shape (B, N, 2)
+        The held command ``vartheta``, the law's ``v_k`` and ``s_k`` (raw).
+    first : ndarray of bool, shape (B,)
+        Copies at an episode's first sample (no decision since their reset).
+    """
+
+    def __init__(self, template: ModeVectorEnv, law: CommandLaw | None = None) -> None:
+        self.mode = template.mode
+        self.n_agents = template.n_agents
+        self.D = len(template.venv.observation_names)
+        self.obs_dim = template.single_obs_dim
+        self.act_dim = template.single_action_space(template.possible_agents[0]).shape[0]
+        self.decision_samples = int(template.decision_samples)
+        self.law: CommandLaw | None = None
+        self.batch_size = 0
+        self._started = False
+        self._alloc(0)
+        if template.law is None:
+            return
+        if law is None:
+            t = template.law
+            law = CommandLaw(t.spec, gains=t.gains, options=t.options)
+        self.law = law
+        self.action_scale = np.asarray(template.action_scale, dtype=np.float64)
+        self._inv_action_scale = 1.0 / self.action_scale
+        self._inv_extra_scale = 1.0 / np.asarray(template.observation_scale[self.D :])
+        self.bound = template.bound  # safe-trigger's and the rule modes' (c S, r), or None
+        self.residual_fraction = template.residual_fraction
+        self._residual_step = (
+            self.residual_fraction * self.action_scale if self.mode == "residual" else None
+        )
+        self._i_time = template.venv.observation_index["time"]
+
+    def _alloc(self, B: int) -> None:
+        N = self.n_agents
+        self.held = np.zeros((B, N, 2))  # raw vartheta_{k-1}
+        self.v = np.zeros((B, N, 2))  # raw v_k of the current observation (the law's arrays)
+        self.s = np.zeros((B, N, 2))
+        self.first = np.ones(B, dtype=bool)
+        self.k = np.zeros(B, dtype=np.int64)  # samples since the episode's start
+        self.action = np.zeros((B, N, self.act_dim))  # decide(): the held network action
+
+    # ------------------------------------------------------------- the wrapper's
+    def reset(self, batch_size: int) -> None:
+        """Every copy at an episode's start (the law's initial state, no held command)."""
+        self.batch_size = B = int(batch_size)
+        self._started = False
+        if self.law is not None:
+            self.law.reset(B)
+            self._alloc(B)
+
+    def restart(self, mask: np.ndarray) -> None:
+        """The copies ``mask`` start an episode: their law and hold restart (before their
+        new observation is evaluated)."""
+        self.law.reset(mask=mask)
+        self.held[mask] = 0.0
+        self.k[mask] = 0
+        self.first[mask] = True
+
+    def evaluate(self, obs: np.ndarray) -> None:
+        """``v_k, s_k = law(obs_k)`` on the plain observations ``(B, N, D)``."""
+        self.v, self.s = self.law(obs)
+
+    def extend(
+        self, obs: np.ndarray, v: np.ndarray | None = None, s: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The plain observations plus the extra entries (with ``v, s``, default the last
+        evaluated), float32 ``(B, N, D')``."""
+        v = self.v if v is None else v
+        s = self.s if s is None else s
+        B, N, D = obs.shape
+        out = np.empty((B, N, self.obs_dim), dtype=np.float32)
+        out[..., :D] = obs
+        ext = np.empty((B, N, self.obs_dim - D))
+        np.subtract(self.held, v, out=ext[..., 0:2])
+        ext[..., 2:4] = s
+        if self.mode == "residual":
+            ext[..., 4:6] = v
+        ext *= self._inv_extra_scale
+        if not np.isfinite(ext.sum()):
+            np.nan_to_num(ext, copy=False, nan=0.0)
+        np.clip(ext, -OBS_LIMIT, OBS_LIMIT, out=ext)
+        out[..., D:] = ext
+        return out
+
+    def step(
+        self, action: np.ndarray, first: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One sample's decision with the mode's action ``(B, N, A)``, then ``law.advance()``.
+
+        ``first`` ``(B,)`` bool: the copies at the first sample of an episode that starts
+        fresh (in ``threshold`` and ``residual`` each of their inputs transmits). Returns
+        the env action ``(B, N, 4)`` float32, the mode's command and the forced
+        transmissions (:func:`decide`); :attr:`held` is ``vartheta_k``.
+        """
+        force = first if self.mode in _RULE_MODES else None
+        act, self.held, cmd, forced = decide(
+            self.mode,
+            action,
+            self.v,
+            self.held,
+            self.bound,
+            self._residual_step,
+            self._inv_action_scale,
+            force,
+        )
+        self.first = np.zeros(self.batch_size, dtype=bool)
+        self.k += 1
+        self.law.advance()  # the adaptive laws over the sample
+        return act, cmd, forced
+
+    # ----------------------------------------------------------- an evaluator's
+    def observe(self, obs: np.ndarray) -> np.ndarray:
+        """The extended observation ``(B, N, D')`` float32 of the plain ``obs (B, N, D)``;
+        a copy whose ``time`` entry is 0 (after the first call) restarts first."""
+        if self.law is None:
+            self._started = True
+            return np.asarray(obs, dtype=np.float32)
+        if self._started:
+            restart = obs[:, 0, self._i_time] == 0.0  # a copy's first sample (autoreset)
+            if restart.any():
+                self.restart(restart)
+        self._started = True
+        self.evaluate(obs)
+        return self.extend(obs)
+
+    @property
+    def due(self) -> np.ndarray:
+        """``(B,)`` bool: copies whose network decides at this sample (every sample, but in
+        ``threshold``/``residual`` every ``decision_samples`` samples from the episode's
+        start)."""
+        if self.law is None or self.decision_samples == 1:
+            return np.ones(self.batch_size, dtype=bool)
+        return self.k % self.decision_samples == 0
+
+    def decide(self, action: np.ndarray | None) -> np.ndarray:
+        """The env action ``(B, N, 4)`` float32 for the network's action ``(B, N, A)``.
+
+        In ``threshold`` and ``residual`` the action of the copies :attr:`due` is taken and
+        held (the others' rows of ``action`` are ignored; it may be None when none is due),
+        and an episode's first sample transmits every input, as the tuned rule does.
+        """
+        if self.law is None:
+            return np.asarray(action).astype(np.float32)
+        if self.mode in _RULE_MODES:
+            due = self.due
+            if due.any():
+                self.action[due] = np.asarray(action)[due]
+            A = self.action
+        else:
+            A = np.asarray(action)
+        return self.step(A, self.first)[0]
+
+    @property
+    def law_command(self) -> np.ndarray:
+        """Raw ``v_k`` of the last observation ``(B, N, 2)`` (a copy)."""
+        return np.array(self.v)
+
+    @property
+    def held_command(self) -> np.ndarray:
+        """Raw held command ``vartheta_k`` after the last decision ``(B, N, 2)`` (a copy)."""
+        return self.held.copy()
+
+
 def _positive_float(name: str, value: Any, upper: float = math.inf) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"modes: {name} must be a number in (0, {upper:g}], got {value!r}")
@@ -322,8 +529,16 @@ def _positive_float(name: str, value: Any, upper: float = math.inf) -> float:
     return v
 
 
-class ModeVectorEnv:
+class ModeVectorEnv(BatchedFront):
     """A control mode over a vector env: the same array API, batched over ``(B, N)``.
+
+    The attributes it shares with the vector env (``config``, ``num_envs``, ``n_agents``,
+    ``sample_time``, ..., :data:`flexmas_env.fronts.WRAPPED_ATTRIBUTES`) are taken over from
+    it; ``engine``, ``simulator``, ``max_cycles``, ``horizon``, ``trigger_counts``,
+    ``times`` and ``termination_message`` are read from its engine
+    (:class:`flexmas_env.fronts.BatchedFront`); the decisions are a :class:`ModeLogic`'s
+    (:attr:`logic`), the autoreset of the law and the hold an
+    :class:`~flexmas_env.fronts.Autoreset`'s.
 
     Parameters
     ----------
@@ -361,7 +576,11 @@ class ModeVectorEnv:
     e_max : ndarray (N, 2) or None
     observation_names, observation_scale
         The env's, plus the extra entries (module docstring).
+    logic : ModeLogic
+        The decision logic (the law, the held command), driven at every sample.
     """
+
+    _front = "modes"
 
     def __init__(
         self,
@@ -411,20 +630,9 @@ class ModeVectorEnv:
         self.venv = venv
         self.mode = mode
         self.command_law = command_law
-        self.num_envs = B = venv.num_envs
-        self.n_agents = N = venv.n_agents
-        self.possible_agents = list(venv.possible_agents)
-        self.agents = list(venv.possible_agents)
-        self.autoreset_mode = venv.autoreset_mode
+        self._init_wrapper(venv)
+        B, N = self.num_envs, self.n_agents
         self.action_scale = np.asarray(venv.action_scale)  # (N, 2)
-        self.sample_time = venv.sample_time
-        self.dt = venv.dt
-        self.frame_skip = venv.frame_skip
-        self.scenario = venv.scenario
-        self.config = venv.config
-        self.terminal_penalty = venv.terminal_penalty
-        self.single_state_names = venv.single_state_names
-        self.single_state_space = venv.single_state_space
         self._D = D = len(venv.observation_names)
 
         base_names = tuple(venv.observation_names)
@@ -456,11 +664,9 @@ class ModeVectorEnv:
             if clash:
                 raise ValueError(f"modes: the env's observation has entries named {clash} already")
             self._n_act = 2 if mode in ("trigger", "safe-trigger", "threshold") else 4
-            self._residual_step = None
             if mode == "residual":
                 f = DEFAULT_RESIDUAL_FRACTION if residual_fraction is None else residual_fraction
                 self.residual_fraction = _positive_float("residual_fraction", f, 1.0)
-                self._residual_step = self.residual_fraction * self.action_scale  # (N, 2)
             if mode == "safe-trigger":
                 if e_max is not None:
                     self.e_max = self._check_e_max(e_max)
@@ -474,8 +680,6 @@ class ModeVectorEnv:
                 tuned = tuned_send_on_delta_params(N)
                 self.bound = (tuned.c * self.action_scale, np.array(tuned.r))
                 self._set_decision_interval(decision_interval)
-            self._inv_action_scale = 1.0 / self.action_scale
-            self._inv_extra_scale = 1.0 / extra_scale
         self.observation_names = base_names + extra_names
         self.observation_scale = np.concatenate([base_scale, extra_scale])
         self.observation_scale.flags.writeable = False
@@ -485,21 +689,30 @@ class ModeVectorEnv:
         lim = np.full(len(extra_names), OBS_LIMIT, dtype=np.float32)
         lo = np.concatenate([base_obs.low, -lim]).astype(np.float32)
         hi = np.concatenate([base_obs.high, lim]).astype(np.float32)
-        self._single_obs = gymnasium.spaces.Box(lo, hi, dtype=np.float32)
-        self._single_act = gymnasium.spaces.Box(-1.0, 1.0, shape=(self._n_act,), dtype=np.float32)
-        self._obs_space = gymnasium.spaces.Box(
-            np.broadcast_to(lo, (B, lo.size)), np.broadcast_to(hi, (B, hi.size)), dtype=np.float32
+        agents = self.possible_agents
+        single_act = gymnasium.spaces.Box(-1.0, 1.0, shape=(self._n_act,), dtype=np.float32)
+        self._single_observation_spaces = dict.fromkeys(
+            agents, gymnasium.spaces.Box(lo, hi, dtype=np.float32)
         )
-        self._act_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(B, self._n_act), dtype=np.float32)
+        self._single_action_spaces = dict.fromkeys(agents, single_act)
+        self._observation_spaces = dict.fromkeys(
+            agents,
+            gymnasium.spaces.Box(
+                np.broadcast_to(lo, (B, lo.size)),
+                np.broadcast_to(hi, (B, hi.size)),
+                dtype=np.float32,
+            ),
+        )
+        self._action_spaces = dict.fromkeys(
+            agents, gymnasium.spaces.Box(-1.0, 1.0, shape=(B, self._n_act), dtype=np.float32)
+        )
         self._i_time = idx["time"]
         self._time_scale = float(base_scale[idx["time"]])
-        zeros = np.zeros((B, N, 2))
-        self._held = zeros.copy()  # raw vartheta_{k-1}
-        self._v = zeros.copy()  # raw v_k of the current observation (the law's own arrays)
-        self._s = zeros.copy()
+        self.logic = ModeLogic(self, law=self.law)
+        self.logic._alloc(B)  # zeros before the first reset
         self._t = np.zeros(B)
         self._first = np.ones(B, dtype=bool)
-        self._pending = np.zeros(B, dtype=bool)  # next_step: copies the next step restarts
+        self._autoreset = Autoreset(self.autoreset_mode, B)  # the law's and the hold's
         self._t0_steps = np.zeros(B, dtype=np.int64)  # each episode's start t0 [samples]
         self._pool: StartPool | None = None
         self._started = False
@@ -580,10 +793,12 @@ class ModeVectorEnv:
     # ================================================================ properties
     @property
     def metadata(self) -> dict[str, Any]:
+        """The vector env's ``metadata``."""
         return self.venv.metadata
 
     @property
     def render_mode(self) -> str | None:
+        """The vector env's ``render_mode``."""
         return self.venv.render_mode
 
     @property
@@ -595,35 +810,6 @@ class ModeVectorEnv:
     def render_copy(self, value: int) -> None:
         self.venv.render_copy = value
 
-    @property
-    def max_cycles(self) -> int:
-        return self.venv.max_cycles
-
-    @max_cycles.setter
-    def max_cycles(self, value: int) -> None:
-        self.venv.max_cycles = value
-
-    @property
-    def horizon(self) -> float:
-        return self.venv.horizon
-
-    @property
-    def trigger_counts(self) -> np.ndarray:
-        """Events in each copy's current episode, ``(B, N, 2)`` int (the env's)."""
-        return self.venv.trigger_counts
-
-    @property
-    def times(self) -> np.ndarray:
-        return self.venv.times
-
-    @property
-    def engine(self):
-        return self.venv.engine
-
-    @property
-    def simulator(self):
-        return self.venv.simulator
-
     def _law_only(self, name: str) -> None:
         if self.law is None:
             raise AttributeError(f"modes: {name} has no meaning in mode 'full' (no command law)")
@@ -632,25 +818,25 @@ class ModeVectorEnv:
     def law_command(self) -> np.ndarray:
         """Raw ``v_k`` of the current observation, ``(B, N, 2)`` [N, N m] (a copy)."""
         self._law_only("law_command")
-        return np.array(self._v)
+        return np.array(self.logic.v)
 
     @property
     def sliding_variable(self) -> np.ndarray:
         """Raw ``s_k`` of the current observation, ``(B, N, 2)`` (a copy)."""
         self._law_only("sliding_variable")
-        return np.array(self._s)
+        return np.array(self.logic.s)
 
     @property
     def held_command(self) -> np.ndarray:
         """Raw held command ``vartheta_{k-1}`` before the next decision, ``(B, N, 2)`` (a copy)."""
         self._law_only("held_command")
-        return self._held.copy()
+        return self.logic.held.copy()
 
     @property
     def measurement_error(self) -> np.ndarray:
         """Raw ``e_k = vartheta_{k-1} - v_k``, ``(B, N, 2)``: what a trigger decides on."""
         self._law_only("measurement_error")
-        return self._held - self._v
+        return self.logic.held - self.logic.v
 
     @property
     def sample_times(self) -> np.ndarray:
@@ -664,30 +850,6 @@ class ModeVectorEnv:
         and hold have just restarted)."""
         return self._first.copy()
 
-    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The batched observation space ``(B, D')`` of ``agent``."""
-        self._check_agent(agent)
-        return self._obs_space
-
-    def single_observation_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The per-copy observation space ``(D',)`` (the env's and the extra entries)."""
-        self._check_agent(agent)
-        return self._single_obs
-
-    def action_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The batched action space ``(B, A)`` of ``agent``."""
-        self._check_agent(agent)
-        return self._act_space
-
-    def single_action_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The per-copy action space: ``Box(-1, 1, (2,))`` (trigger modes) or ``(4,)``."""
-        self._check_agent(agent)
-        return self._single_act
-
-    def _check_agent(self, agent: str) -> None:
-        if agent not in self.possible_agents:
-            raise ValueError(f"modes: unknown agent {agent!r}; agents are {self.possible_agents}")
-
     def unscale_observation(self, obs: np.ndarray) -> np.ndarray:
         """Raw float64 values of extended observations ``(..., D')``."""
         arr = np.asarray(obs, dtype=np.float64)
@@ -697,39 +859,15 @@ class ModeVectorEnv:
             )
         return arr * self.observation_scale
 
-    def termination_message(self, copy: int) -> str | None:
-        return self.venv.termination_message(copy)
-
     def state(self) -> np.ndarray:
+        """The vector env's global states ``(B, state_dim)``."""
         return self.venv.state()
 
     # ========================================================== the command law
     def _evaluate(self, obs: np.ndarray) -> None:
         """Steps 1-2 on ``obs (B, N, D)``: ``v``, ``s`` (the law's pending sample) and ``t``."""
-        self._v, self._s = self.law(obs)
+        self.logic.evaluate(obs)
         self._t = obs[:, 0, self._i_time].astype(np.float64) * self._time_scale
-
-    def _extend(self, obs: np.ndarray, v: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """The env's observation plus the extra entries, float32 ``(B, N, D')``."""
-        B, N, D = obs.shape
-        out = np.empty((B, N, self.single_obs_dim), dtype=np.float32)
-        out[..., :D] = obs
-        ext = np.empty((B, N, self.single_obs_dim - D))
-        np.subtract(self._held, v, out=ext[..., 0:2])
-        ext[..., 2:4] = s
-        if self.mode == "residual":
-            ext[..., 4:6] = v
-        ext *= self._inv_extra_scale
-        if not np.isfinite(ext.sum()):
-            np.nan_to_num(ext, copy=False, nan=0.0)
-        np.clip(ext, -OBS_LIMIT, OBS_LIMIT, out=ext)
-        out[..., D:] = ext
-        return out
-
-    def _restart(self, mask: np.ndarray) -> None:
-        """Masked reset of the law and the hold (before the new observation is evaluated)."""
-        self.law.reset(mask=mask)
-        self._held[mask] = 0.0
 
     def _mode_infos(self, v, cmd, held, forced) -> dict[str, np.ndarray]:
         return {"law_command": v, "mode_command": cmd, "held_command": held, "forced": forced}
@@ -771,18 +909,16 @@ class ModeVectorEnv:
         self._started = True
         B = self.num_envs
         self._first = np.ones(B, dtype=bool)
-        self._pending = np.zeros(B, dtype=bool)
+        self._autoreset.reset()
         self._t0_steps = np.zeros(B, dtype=np.int64)
-        if self.law is not None:
-            self.law.reset(B)
-            self._held = np.zeros((B, self.n_agents, 2))
+        self.logic.reset(B)
         if self.start_time_max > 0.0:
             obs = self._stagger(self._first, obs)
         if self.law is None:
             return obs, infos
         self._evaluate(obs)
         infos.update(self._zero_infos())
-        return self._extend(obs, self._v, self._s), infos
+        return self.logic.extend(obs), infos
 
     @property
     def start_steps(self) -> np.ndarray:
@@ -812,20 +948,15 @@ class ModeVectorEnv:
             )
         if self.law is None:  # full: the env itself
             obs, rew, term, trunc, infos = self.venv.step_arrays(A)
-            restarted = (
-                self._pending
-                if self.autoreset_mode == "next_step"
-                else infos["_final_observation"].copy()
-            )
+            restarted = self._autoreset.step(rew, term, trunc, infos)  # which copies, only
             self._first = restarted
-            self._pending = term | trunc
             if self.start_time_max > 0.0 and restarted.any():
                 obs = self._stagger(restarted, obs)
             return obs, rew, term, trunc, infos
         if A.dtype.kind == "f" and not np.isfinite(A.sum()):
             raise ValueError("modes: actions must be finite (NaN and inf are refused)")
         K = self.decision_samples
-        if K == 1 or self._pending.any():  # a restarting step is one sample (see above)
+        if K == 1 or self._autoreset.pending.any():  # a restarting step is one sample (above)
             out = self._sample(A, True)
             if self.mode in _RULE_MODES:
                 out[4]["samples"] = np.ones(B, dtype=np.int64)
@@ -836,9 +967,8 @@ class ModeVectorEnv:
             ext, rew, term, trunc, infos = self._sample(A, last)
             total += rew
             if not last and (term | trunc).any():  # a copy ended: the decision stops here
-                ext = self._extend(self._obs, self._v, self._s)
-                if self.autoreset_mode == "same_step" and infos["final_observation"] is None:
-                    infos["final_observation"] = ext.copy()
+                ext = self.logic.extend(self._obs)
+                self._autoreset.finish(infos, ext)
                 break
         infos["samples"] = np.full(B, j + 1, dtype=np.int64)
         return ext, total, term, trunc, infos
@@ -848,46 +978,17 @@ class ModeVectorEnv:
     ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One sample of a mode with a law: decide, advance the law, step the env, restart
         and stagger ended copies, evaluate the law on the new observation."""
-        v = self._v
-        force = self._first & (self._t0_steps == 0) if self.mode in _RULE_MODES else None
-        act, held, cmd, forced = decide(
-            self.mode,
-            A,
-            v,
-            self._held,
-            self.bound,
-            self._residual_step,
-            self._inv_action_scale,
-            force,
-        )
-        self._held = held
-        self.law.advance()  # the adaptive laws over the sample
+        logic = self.logic
+        v = logic.v
+        # a staggered episode's first sample is not a fresh start (nothing forced there)
+        act, cmd, forced = logic.step(A, self._first & (self._t0_steps == 0))
         obs, rew, term, trunc, infos = self.venv.step_arrays(act)
-        step_infos = self._mode_infos(np.array(v), np.array(cmd), held.copy(), forced)
+        infos.update(self._mode_infos(np.array(v), np.array(cmd), logic.held.copy(), forced))
 
         # 5. autoreset of the law and the hold; v, s of the new observation
-        if self.autoreset_mode == "next_step":
-            restarted = self._pending
-            if restarted.any():
-                self._restart(restarted)
-                for arr in step_infos.values():
-                    arr[restarted] = 0
-            self._pending = term | trunc
-            infos.update(step_infos)
-        else:
-            restarted = infos["_final_observation"]
-            final_info = infos["final_info"]
-            final_info.update({k: a.copy() for k, a in step_infos.items()})
-            if restarted.any():
-                final_obs = infos["final_observation"]
-                vf, sf = self.law(final_obs)
-                infos["final_observation"] = self._extend(final_obs, vf, sf)
-                self._restart(restarted)
-                for arr in step_infos.values():
-                    arr[restarted] = 0
-            else:
-                infos["final_observation"] = None  # set below (no copy ended: the observation)
-            infos.update(step_infos)
+        restarted = self._autoreset.step(
+            rew, term, trunc, infos, MODE_INFO_KEYS, self._restart, final=lambda: self._final(infos)
+        )
         self._first = restarted.copy()
         if self.start_time_max > 0.0 and restarted.any():
             obs = self._stagger(restarted, obs)
@@ -897,20 +998,29 @@ class ModeVectorEnv:
         self._evaluate(obs)
         if not extend:
             return None, rew, term, trunc, infos
-        ext = self._extend(obs, self._v, self._s)
-        if self.autoreset_mode == "same_step" and infos["final_observation"] is None:
-            infos["final_observation"] = ext.copy()
+        ext = logic.extend(obs)
+        self._autoreset.finish(infos, ext)
         return ext, rew, term, trunc, infos
 
-    # ======================================================= copy, render, close
-    def __copy__(self) -> ModeVectorEnv:
-        return _copy.deepcopy(self)
+    def _restart(self, mask: np.ndarray) -> tuple[None, dict[str, np.ndarray]]:
+        """The autoreset's ``restart``: the law and the hold of the copies ``mask`` (their
+        env copies restarted already) and their reset infos."""
+        self.logic.restart(mask)
+        return None, self._zero_infos()
 
+    def _final(self, infos: dict[str, Any]) -> np.ndarray:
+        """``same_step``: the env's final observation extended with the law's ``v, s`` of it
+        (the values the next decision would have used)."""
+        final_obs = infos["final_observation"]
+        return self.logic.extend(final_obs, *self.law(final_obs))
+
+    # ============================================================ render, close
     def render(self, *args: Any, **kwargs: Any) -> np.ndarray | None:
         """The vector env's ``render`` (copy :attr:`render_copy`)."""
         return self.venv.render(*args, **kwargs)
 
     def close(self) -> None:
+        """Close the vector env (its render window, if any)."""
         self.venv.close()
 
     def __repr__(self) -> str:

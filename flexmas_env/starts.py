@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from flexmas_env.reference.controller import PaperETCController
+
 __all__ = ["START_SPACING", "StartPool"]
 
 #: Spacing of the pool's snapshots in time [s].
@@ -76,8 +78,6 @@ class StartPool:
     """
 
     def __init__(self, venv: Any, obs: np.ndarray, start_time_max: float, command_law: str):
-        from flexmas_env.reference.controller import PaperETCController
-
         dt = venv.sample_time
         B = venv.num_envs
         every = max(1, round(START_SPACING / dt))
@@ -129,4 +129,4 @@ class StartPool:
             mask = np.zeros(env.num_envs, dtype=bool)
             mask[rows] = True
             env.law.set_rows(mask, state["law"])
-            env._held[rows] = state["held"]
+            env.logic.held[rows] = state["held"]

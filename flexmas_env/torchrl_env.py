@@ -70,6 +70,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from flexmas_env.config import check_seed
 from flexmas_env.engine import INFO_KEYS, TERMINATION_REASONS, NetworkEngine
 from flexmas_env.plain import ENV_OPTIONS, env_kwargs_from_data
 from flexmas_env.vector import FlexMASVectorEnv
@@ -85,8 +86,6 @@ _N_INPUTS = 2
 
 
 def _seed_value(seed: Any) -> int:
-    from flexmas_env.config import check_seed
-
     s = check_seed(seed)
     if s is None:
         raise ValueError("FlexMASTorchRLEnv: seed must be an integer >= 0")

@@ -64,9 +64,7 @@ The ``infos`` arrays are the caller's: none is a view of the engine's state.
 
 from __future__ import annotations
 
-import copy as _copy
 import inspect
-import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -76,7 +74,7 @@ from gymnasium.vector import AutoresetMode
 
 from flexmas_env.config import check_seed, make_config
 from flexmas_env.engine import INFO_KEYS, TERMINATION_REASONS, NetworkEngine
-from flexmas_env.flexmas_v0 import METADATA, _state_names_and_space
+from flexmas_env.fronts import METADATA, Autoreset, BatchedFront, state_names_and_space
 
 __all__ = [
     "FlexMASVectorEnv",
@@ -154,8 +152,14 @@ def check_vector_options(options: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-class FlexMASVectorEnv:
+class FlexMASVectorEnv(BatchedFront):
     """``B`` copies of ``flexmas_v0``; the module docstring documents it.
+
+    The attributes it shares with the other fronts (``engine``, ``simulator``,
+    ``max_cycles``, ``horizon``, ``trigger_counts``, ``times``, ``termination_message``, the
+    spaces, ``action_scale``, ``layout``, the observation names and scales,
+    ``sample_time``, ...) come from :class:`flexmas_env.fronts.BatchedFront`, as
+    ``(B, ...)`` arrays; the autoreset is :class:`flexmas_env.fronts.Autoreset`.
 
     Parameters
     ----------
@@ -171,6 +175,7 @@ class FlexMASVectorEnv:
     """
 
     metadata = {**METADATA, "autoreset_mode": AutoresetMode.NEXT_STEP}
+    _front = "vector_env"
 
     def __init__(
         self,
@@ -188,63 +193,30 @@ class FlexMASVectorEnv:
         num_envs = check_num_envs(num_envs)
         autoreset_mode = check_autoreset_mode(autoreset_mode)
         render_copy = _check_render_copy(render_copy, num_envs)
-        self.config = make_config(**kwargs)
-        self._engine = engine = NetworkEngine(self.config, num_envs)
+        engine = NetworkEngine(make_config(**kwargs), num_envs)
+        self._init_front(engine)
         self.num_envs = B = engine.num_envs
         self.autoreset_mode = autoreset_mode
         self.metadata = {**type(self).metadata, "autoreset_mode": _ENUMS[autoreset_mode]}
-        self.render_mode = self.config.render_mode
-        self.possible_agents = list(engine.agents)
         self.agents = list(engine.agents)
-        self.n_agents = engine.n_agents
-        self.action_scale = engine.action_scale
-        self.layout = engine.layout
-        self.observation_names = engine.layout.names
-        self.observation_scale = engine.layout.scale
-        self.observation_index = engine.layout.index
-        self.sample_time = self.config.sample_time
-        self.dt = self.config.dt
-        self.frame_skip = self.config.frame_skip
-        self.scenario = self.config.scenario
-        self.terminal_penalty = engine.terminal_penalty
-        self.step_penalty = engine.step_penalty
         lo, hi = engine.layout.low, engine.layout.high
-        self._single_obs = gymnasium.spaces.Box(lo, hi, dtype=np.float32)
-        self._single_act = gymnasium.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
-        self._obs_space = gymnasium.spaces.Box(
+        single_obs = gymnasium.spaces.Box(lo, hi, dtype=np.float32)
+        single_act = gymnasium.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+        obs_space = gymnasium.spaces.Box(
             np.broadcast_to(lo, (B, lo.size)), np.broadcast_to(hi, (B, hi.size)), dtype=np.float32
         )
-        self._act_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(B, 4), dtype=np.float32)
-        self.single_state_names, self.single_state_space = _state_names_and_space(engine)
+        act_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(B, 4), dtype=np.float32)
+        agents = self.possible_agents
+        self._single_observation_spaces = dict.fromkeys(agents, single_obs)
+        self._single_action_spaces = dict.fromkeys(agents, single_act)
+        self._observation_spaces = dict.fromkeys(agents, obs_space)
+        self._action_spaces = dict.fromkeys(agents, act_space)
+        self.single_state_names, self.single_state_space = state_names_and_space(engine)
         self._render_copy = render_copy
-        self._needs_reset = np.zeros(B, dtype=bool)
+        self._autoreset = Autoreset(autoreset_mode, B)
         self._obs = None
-        self._renderer = None
 
     # ================================================================ properties
-    @property
-    def engine(self) -> NetworkEngine:
-        """The batched engine."""
-        return self._engine
-
-    @property
-    def simulator(self):
-        """The physics of all copies (:class:`flexmas_env.simulator.NetworkSimulator`)."""
-        return self._engine.sim
-
-    @property
-    def max_cycles(self) -> int:
-        """Episode length in env steps (truncation)."""
-        return self._engine.max_cycles
-
-    @max_cycles.setter
-    def max_cycles(self, value: int) -> None:
-        self._engine.max_cycles = value
-
-    @property
-    def horizon(self) -> float:
-        return self._engine.horizon
-
     @property
     def render_copy(self) -> int:
         """The copy :meth:`render` draws, in ``[0, num_envs)``."""
@@ -253,50 +225,6 @@ class FlexMASVectorEnv:
     @render_copy.setter
     def render_copy(self, value: int) -> None:
         self._render_copy = _check_render_copy(value, self.num_envs)
-
-    @property
-    def trigger_counts(self) -> np.ndarray:
-        """Triggers in each copy's current episode, ``(B, N, 2)`` int (a copy)."""
-        return self._engine.counts.copy()
-
-    @property
-    def times(self) -> np.ndarray:
-        """Each copy's elapsed time [s], ``(B,)``."""
-        return self._engine.times
-
-    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The batched observation space ``(B, D)`` of ``agent``."""
-        self._check_agent(agent)
-        return self._obs_space
-
-    def single_observation_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The per-copy observation space ``(D,)`` of ``agent``."""
-        self._check_agent(agent)
-        return self._single_obs
-
-    def action_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The batched action space ``(B, 4)`` of ``agent``."""
-        self._check_agent(agent)
-        return self._act_space
-
-    def single_action_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The per-copy action space ``(4,)`` of ``agent``."""
-        self._check_agent(agent)
-        return self._single_act
-
-    def _check_agent(self, agent: str) -> None:
-        if agent not in self._engine.agents:
-            raise ValueError(
-                f"vector_env: unknown agent {agent!r}; agents are {self.possible_agents}"
-            )
-
-    def unscale_observation(self, obs: np.ndarray) -> np.ndarray:
-        """Raw float64 values (SI units) of observations ``(..., D)``."""
-        return self.layout.unscale(obs)
-
-    def termination_message(self, copy: int) -> str | None:
-        """A sentence on copy ``copy``'s last termination, or None."""
-        return self._engine.termination_message(copy)
 
     # ===================================================================== reset
     def _seeds(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
@@ -319,7 +247,7 @@ class FlexMASVectorEnv:
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"vector_env: options must be a dict or None, got {options!r}")
         obs, infos = self._engine.reset(self._seeds(seed))
-        self._needs_reset[:] = False
+        self._autoreset.reset()
         self._obs = obs
         return obs, infos
 
@@ -338,8 +266,7 @@ class FlexMASVectorEnv:
         terminated and truncated ``(B,)``, infos (arrays; see the module docstring)."""
         if self._obs is None:
             raise RuntimeError("vector_env: call reset() before step()")
-        eng = self._engine
-        pending = self._needs_reset
+        pending = self._autoreset.pending
         if self.autoreset_mode == "next_step" and pending.any():
             A = np.asarray(actions)
             if A.shape == (self.num_envs, self.n_agents, 4) and A.dtype.kind in "fiu":
@@ -347,31 +274,10 @@ class FlexMASVectorEnv:
                 A = A.astype(np.float64, copy=True)
                 A[pending] = 0.0
                 actions = A
-        obs, rew, term, trunc, infos = eng.step(actions)
+        obs, rew, term, trunc, infos = self._engine.step(actions)
         infos["triggered"] = infos["triggered"].copy()  # the engine keeps it (render draws it)
-        if self.autoreset_mode == "next_step":
-            if pending.any():  # restart the copies that ended at the previous step
-                robs, rinfo = eng.reset(None, mask=pending)
-                obs[pending] = robs[pending]
-                rew[pending] = 0.0
-                term[pending] = False
-                trunc[pending] = False
-                for k in INFO_KEYS:
-                    infos[k][pending] = rinfo[k][pending]
-            self._needs_reset = term | trunc
-        else:
-            done = term | trunc
-            final_obs = obs.copy()
-            final_info = {k: v.copy() for k, v in infos.items()}
-            if done.any():
-                robs, rinfo = eng.reset(None, mask=done)
-                obs[done] = robs[done]
-                for k in INFO_KEYS:
-                    infos[k][done] = rinfo[k][done]
-            infos["final_observation"] = final_obs
-            infos["_final_observation"] = done
-            infos["final_info"] = final_info
-            infos["_final_info"] = done.copy()
+        self._autoreset.step(rew, term, trunc, infos, INFO_KEYS, self._restart, obs)
+        self._autoreset.finish(infos, obs)
         self._obs = obs
         if self.render_mode == "human":
             self.render()
@@ -423,41 +329,14 @@ class FlexMASVectorEnv:
         """Global states ``(B, state_dim)`` float32 (per copy as ``parallel_env().state()``)."""
         return self._engine.state()
 
-    # =========================================================== copy, render
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state["_renderer"] = None
-        return state
+    def _restart(self, mask: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Reset the copies ``mask`` (the autoreset's ``restart``)."""
+        return self._engine.reset(None, mask=mask)
 
-    def __copy__(self) -> FlexMASVectorEnv:
-        return _copy.deepcopy(self)
-
+    # ==================================================================== render
     def render(self, *args: Any, **kwargs: Any) -> np.ndarray | None:
         """Draw copy :attr:`render_copy` (``rgb_array``: uint8 (H, W, 3)); arguments ignored."""
-        if self.render_mode is None:
-            warnings.warn(
-                "vector_env: render() called without a render_mode; pass render_mode='rgb_array'",
-                stacklevel=2,
-            )
-            return None
-        b = self.render_copy
-        eng = self._engine
-        if self._renderer is None:
-            from flexmas_env.render import BeamRenderer
-
-            c = eng.consts
-            self._renderer = BeamRenderer(
-                eng.agents, c.l, c.references[:, 0], mode=self.render_mode
-            )
-        return self._renderer.draw(
-            eng.profiles(b), eng.last_triggered[b], eng.counts[b], float(eng.times[b])
-        )
-
-    def close(self) -> None:
-        """Close the render window, if any."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        return self._draw(self.render_copy)
 
     def __repr__(self) -> str:
         return (

@@ -27,12 +27,8 @@ PENDING = {
     ("flexmas_env.memory", "flexmas_env.reward"),
     ("flexmas_env.memory", "flexmas_env.simulator"),
     ("flexmas_env.rollout", "flexmas_env.reward"),
-    ("flexmas_env.starts", "flexmas_env.reference.controller"),
     ("flexmas_env.reference.controller", "flexmas_env.graph"),
-    ("flexmas_env.torchrl_env", "flexmas_env.config"),
     ("flexmas_env.engine", "flexmas_env.config"),
-    ("flexmas_env.flexmas_v0", "flexmas_env.render"),
-    ("flexmas_env.vector", "flexmas_env.render"),
 }
 
 

@@ -349,3 +349,56 @@ def test_render_copy_is_checked_when_set():
     with pytest.raises(ValueError, match=r"^vector_env: render_copy must be an integer in"):
         v.render_copy = "1"
     assert v.render_copy == 0
+
+
+# ------------------------------------------------------------------ one base
+SHARED = (
+    "engine",
+    "simulator",
+    "max_cycles",
+    "horizon",
+    "trigger_counts",
+    "observation_space",
+    "action_space",
+    "close",
+    "__getstate__",
+    "__copy__",
+)
+BATCHED = ("times", "termination_message", "single_observation_space", "single_action_space")
+
+
+def test_the_fronts_share_one_base_and_autoreset():
+    """The attributes every front exposes are written once (flexmas_env.fronts): no front
+    class defines them again; vector.py imports nothing of flexmas_v0; the mode wrapper and
+    the trained-policy loader share one ModeLogic and the vector env's Autoreset class."""
+    import ast
+    from pathlib import Path
+
+    from flexmas_env import fronts
+    from flexmas_env.flexmas_v0 import FlexMASParallelEnv
+    from flexmas_env.modes import ModeVectorEnv, make_mode_env
+    from flexmas_env.vector import FlexMASVectorEnv
+
+    assert issubclass(FlexMASParallelEnv, fronts.Front)
+    for cls in (FlexMASVectorEnv, ModeVectorEnv):
+        assert issubclass(cls, fronts.BatchedFront)
+    for cls, names in (
+        (FlexMASParallelEnv, SHARED),
+        (FlexMASVectorEnv, SHARED + BATCHED),
+        (ModeVectorEnv, tuple(n for n in SHARED + BATCHED if n != "close")),  # the venv's
+    ):
+        again = sorted(n for n in names if n in vars(cls))
+        assert not again, f"{cls.__name__} defines {again} again"
+    tree = ast.parse(Path(fronts.__file__).with_name("vector.py").read_text())
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert "flexmas_env.flexmas_v0" not in imported
+    single = flexmas_env.parallel_env(horizon=0.01)
+    venv = flexmas_env.vector_env(2, horizon=0.01)
+    menv = make_mode_env("threshold", 2, "same_step", {}, horizon=0.01)
+    assert single.trigger_counts.shape == (6, 2) and venv.trigger_counts.shape == (2, 6, 2)
+    assert menv.engine is menv.venv.engine and menv.times is not None
+    assert type(venv._autoreset) is type(menv._autoreset) is fronts.Autoreset
+    assert menv.logic.law is menv.law
+    for env in (single, venv, menv):
+        with pytest.raises(ValueError, match=f"^{env._front}: unknown agent 'nobody'"):
+            env.action_space("nobody")

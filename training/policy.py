@@ -26,13 +26,16 @@ around the network:
 **How the mode logic is integrated.** :class:`flexmas_env.modes.ModeVectorEnv` owns
 the env it wraps (it steps it), while an evaluator such as
 :func:`flexmas_env.rollout.rollout_batch` steps the env itself and only asks the
-policy for actions. So the logic is re-stated here in :class:`ModeLogic` (one
-:class:`~flexmas_env.reference.CommandLaw` and the held command per copy), built from
-a ``ModeVectorEnv`` template of one copy so the options, scales, bounds and the law's
-gains and variant are the wrapper's own. ``tests/test_train_cli.py`` checks that
-the two agree bit for bit (extended observations and env actions) over episodes
-with autoresets. A copy restarts its law and hold when its observation's ``time``
-entry is 0 (the first sample of an episode), as the wrapper does on autoreset.
+policy for actions. Both drive the one implementation of a mode's decisions,
+:class:`flexmas_env.modes.ModeLogic` (one :class:`~flexmas_env.reference.CommandLaw`
+and the held command per copy; importable from here too): the wrapper at every
+sample of the env it steps, the policy through ``ModeLogic.observe`` and
+``ModeLogic.decide``, built from a ``ModeVectorEnv`` template of one copy so the
+options, scales, bounds and the law's gains and variant are the wrapper's own.
+``tests/test_train_cli.py`` checks that the two agree bit for bit (extended
+observations and env actions) over episodes with autoresets. A copy restarts its law
+and hold when its observation's ``time`` entry is 0 (the first sample of an episode),
+as the wrapper does on autoreset.
 
 **Sampling.** The policy decides once per env step of the env it was trained on:
 :attr:`TrainedPolicy.frame_skip` and :attr:`TrainedPolicy.sample_time` (the env
@@ -63,9 +66,7 @@ from typing import Any
 import numpy as np
 
 import flexmas_env
-from flexmas_env.modes import decide, make_mode_env
-from flexmas_env.observations import OBS_LIMIT
-from flexmas_env.reference.controller import CommandLaw
+from flexmas_env.modes import ModeLogic, make_mode_env
 from training.normalize import ObsNormalizer, load_stats, stats_path
 
 __all__ = ["TrainedPolicy", "ModeLogic", "load_trained", "load_model", "CONFIG_NAME"]
@@ -74,149 +75,9 @@ CONFIG_NAME = "config.json"
 _MAX_DATA_BYTES = 16 * 2**20
 
 
-def _clip_obs_limit() -> float:
-    return float(OBS_LIMIT)
-
-
 def make_template(mode: str, mode_options: Mapping[str, Any], env_kwargs: Mapping[str, Any]):
     """A one-copy :class:`flexmas_env.modes.ModeVectorEnv` of the run (spaces, scales, law)."""
     return make_mode_env(mode, 1, "next_step", dict(mode_options), **dict(env_kwargs))
-
-
-class ModeLogic:
-    """The decision logic of a :class:`~flexmas_env.modes.ModeVectorEnv`, fed by the plain env.
-
-    Per sample ``k`` (:meth:`observe` then :meth:`decide`): ``v_k, s_k = law(obs_k)``,
-    the extended observation ``[obs_k, e_k / scale, s_k / S_SCALE, (v_k / scale)]``
-    (clipped to ``+-OBS_LIMIT``); then, with the network's action, the flags (the
-    policy's ``> 0``; in ``safe-trigger`` or-ed with its bound; in ``threshold`` the tuned
-    rule with the held network action's thresholds), the hold
-    ``vartheta_k = where(flag, command_k, vartheta_{k-1})``, ``law.advance()`` and the env
-    action ``[clip(vartheta_k / action_scale, -1, 1), +-1]`` (float32). ``full``: the
-    observation as it is and the action as it is (float32).
-
-    Parameters
-    ----------
-    template : ModeVectorEnv
-        Of the run's mode, options and env kwargs (any batch size).
-    """
-
-    def __init__(self, template: Any) -> None:
-        self.mode = template.mode
-        self.n_agents = template.n_agents
-        self.D = len(template.venv.observation_names)
-        self.obs_dim = template.single_obs_dim
-        self.act_dim = template.single_action_space(template.possible_agents[0]).shape[0]
-        self.law = None
-        self.batch_size = 0
-        if template.law is None:
-            return
-        t = template.law
-        self.law = CommandLaw(t.spec, gains=t.gains, options=t.options)
-        self.action_scale = np.asarray(template.action_scale, dtype=np.float64)
-        self._inv_action_scale = 1.0 / self.action_scale
-        self._inv_extra_scale = 1.0 / np.asarray(template.observation_scale[self.D :])
-        self.bound = template.bound  # safe-trigger's and threshold's rule (c S, r), or None
-        self.decision_samples = int(template.decision_samples)
-        self.residual_fraction = template.residual_fraction
-        if self.mode == "residual":
-            self._residual_step = self.residual_fraction * self.action_scale
-        self._i_time = template.venv.observation_index["time"]
-        self._limit = _clip_obs_limit()
-
-    def reset(self, batch_size: int) -> None:
-        """Every copy at an episode's start (the law's initial state, no held command)."""
-        self.batch_size = B = int(batch_size)
-        self._started = False
-        if self.law is not None:
-            self.law.reset(B)
-            self._held = np.zeros((B, self.n_agents, 2))
-            self._v = np.zeros((B, self.n_agents, 2))
-            self._s = np.zeros((B, self.n_agents, 2))
-            self._k = np.zeros(B, dtype=np.int64)  # samples since the episode's start
-            self._first = np.ones(B, dtype=bool)
-            self._action = np.zeros((B, self.n_agents, self.act_dim))  # threshold: held
-
-    def observe(self, obs: np.ndarray) -> np.ndarray:
-        """The extended observation ``(B, N, D')`` float32 of the plain ``obs (B, N, D)``."""
-        if self.law is None:
-            self._started = True
-            return np.asarray(obs, dtype=np.float32)
-        if self._started:
-            restart = obs[:, 0, self._i_time] == 0.0  # a copy's first sample (autoreset)
-            if restart.any():
-                self.law.reset(mask=restart)
-                self._held[restart] = 0.0
-                self._k[restart] = 0
-                self._first[restart] = True
-        self._started = True
-        self._v, self._s = self.law(obs)
-        B, N, D = obs.shape
-        out = np.empty((B, N, self.obs_dim), dtype=np.float32)
-        out[..., :D] = obs
-        ext = np.empty((B, N, self.obs_dim - D))
-        np.subtract(self._held, self._v, out=ext[..., 0:2])
-        ext[..., 2:4] = self._s
-        if self.mode == "residual":
-            ext[..., 4:6] = self._v
-        ext *= self._inv_extra_scale
-        if not np.isfinite(ext.sum()):
-            np.nan_to_num(ext, copy=False, nan=0.0)
-        np.clip(ext, -self._limit, self._limit, out=ext)
-        out[..., D:] = ext
-        return out
-
-    @property
-    def due(self) -> np.ndarray:
-        """``(B,)`` bool: copies whose network decides at this sample (every sample, but in
-        ``threshold``/``residual`` every ``decision_samples`` samples from the episode's
-        start)."""
-        if self.law is None or self.decision_samples == 1:
-            return np.ones(self.batch_size, dtype=bool)
-        return self._k % self.decision_samples == 0
-
-    def decide(self, action: np.ndarray | None) -> np.ndarray:
-        """The env action ``(B, N, 4)`` float32 for the network's action ``(B, N, A)``.
-
-        In ``threshold`` and ``residual`` the action of the copies :attr:`due` is taken and
-        held (the others' rows of ``action`` are ignored; it may be None when none is due),
-        and an episode's first sample transmits every input, as the tuned rule does.
-        """
-        if self.law is None:
-            return np.asarray(action).astype(np.float32)
-        force = None
-        if self.mode in ("threshold", "residual"):
-            due = self.due
-            if due.any():
-                self._action[due] = np.asarray(action)[due]
-            A = self._action
-            force = self._first
-        else:
-            A = np.asarray(action)
-        act, self._held, _, _ = decide(
-            self.mode,
-            A,
-            self._v,
-            self._held,
-            self.bound,
-            getattr(self, "_residual_step", None),
-            self._inv_action_scale,
-            force,
-        )
-        self._first = np.zeros(self.batch_size, dtype=bool)
-        self._k += 1
-        self.law.advance()
-        return act
-
-    @property
-    def law_command(self) -> np.ndarray:
-        """Raw ``v_k`` of the last observation ``(B, N, 2)``."""
-        return np.array(self._v)
-
-    @property
-    def held_command(self) -> np.ndarray:
-        """Raw held command ``vartheta_k`` after the last decision ``(B, N, 2)``."""
-        return self._held.copy()
 
 
 # ------------------------------------------------------------------ loading the model
