@@ -137,9 +137,9 @@ def explain(by_n: list[dict], by_agents: list[dict]) -> str:
         f"Against the network size at n = 20 the cost per agent-step is {flat}, N^{b_env:.2f} "
         f"(env) and N^{b_core:.2f} (core) from N = {Ns[0]} to {Ns[-1]}: the physics is per "
         f"agent, and the protocol terms of the observation (beta = Hbar alpha and Hbar beta, "
-        f"per copy in the compiled pass) are O(N) per agent-step, O(N^2) per copy, while the env's fixed "
-        f"per-step Python cost is spread over B N agent-steps (small N pays more of it per "
-        f"agent-step)." + cache
+        f"per copy in the compiled pass) are O(N) per agent-step, O(N^2) per copy, while the "
+        f"env's fixed per-step Python cost is spread over B N agent-steps (small N pays more "
+        f"of it per agent-step)." + cache
     )
 
 
