@@ -165,7 +165,7 @@ def _trajectory(
 
 
 def _terms_getter(keys: Sequence[str]) -> Callable[[Mapping[str, Any]], tuple[Any, ...]]:
-    """``info -> (info[key] for key in keys)`` as a tuple, in one C call."""
+    """``mapping -> (mapping[key] for key in keys)`` as a tuple, in one C call."""
     get = operator.itemgetter(*keys)
     if len(keys) == 1:
         return lambda info: (get(info),)
@@ -260,6 +260,8 @@ class _EpisodeRecorder:
         self.steps = np.empty((T, N, 6 + n_terms + 1))
         self._flat = self.steps.reshape(T, -1)
         self._terms_of = _terms_getter(REWARD_TERMS)
+        self._per_agent = _terms_getter(agents)  # mapping -> its values in agent order
+        self._arrays_of = _terms_getter(("u", "command", "triggered"))
         self.cont = np.empty((T, N, 2)) if hasattr(policy, "continuous_command") else None
         self.held = np.empty((T, N, 2)) if hasattr(policy, "held_command") else None
 
@@ -282,7 +284,7 @@ class _EpisodeRecorder:
 
     def state(self, k: int, observations: Mapping[str, np.ndarray]) -> None:
         """The observation and the deflection at sample ``k``."""
-        self.obs[k] = [observations[a] for a in self.agents]
+        self.obs[k] = self._per_agent(observations)
         if self.sim is not None:
             self.y[k, :, 1:] = self.sim.z_nb[:, 0, 1 : self.n_nodes]  # (N, n): a view
         else:
@@ -299,15 +301,15 @@ class _EpisodeRecorder:
     def step(self, k: int, infos: Mapping[str, Any], rewards: Mapping[str, float]) -> None:
         """The infos and rewards of step ``k``."""
         vals: list[Any] = []
-        put = vals.extend
-        terms_of = self._terms_of
-        for a in self.agents:
-            inf = infos[a]
-            put(inf["u"])
-            put(inf["command"])
-            put(inf["triggered"])
-            put(terms_of(inf))
-            vals.append(rewards[a])
+        terms_of, arrays_of = self._terms_of, self._arrays_of
+        per_agent = self._per_agent
+        for inf, r in zip(per_agent(infos), per_agent(rewards), strict=True):
+            u, command, triggered = arrays_of(inf)
+            vals += u
+            vals += command
+            vals += triggered
+            vals += terms_of(inf)
+            vals.append(r)
         self._flat[k] = vals
 
     def trajectory(
