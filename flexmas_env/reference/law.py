@@ -12,6 +12,7 @@ agent-copies as rows, with NumPy's ``cos``, ``exp`` and ``expm1`` between them.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Mapping
 from typing import Any
 
@@ -215,6 +216,8 @@ class CommandLaw:
         self._v3 = self._v.reshape(shape3)
         self._s3 = self._s.reshape(shape3)
         self._kernel_args()
+        get = operator.itemgetter(*self.agents)  # a mapping's values in agent order
+        self._per_agent = get if len(self.agents) > 1 else (lambda obs: (get(obs),))
 
     def _rows(self, mask: Any) -> np.ndarray:
         """A copy mask (B,) as a row mask (M,)."""
@@ -328,7 +331,7 @@ class CommandLaw:
     def _stack(self, observations: Mapping[str, Any]) -> np.ndarray:
         """The agents' observation vectors as a new array (N, D), float32 or float64."""
         try:
-            obs = np.array([observations[a] for a in self.agents])
+            obs = np.array(self._per_agent(observations))
         except KeyError as exc:
             raise ValueError(
                 f"observations lack agent {exc.args[0]!r}; the controller needs every agent"
@@ -502,7 +505,7 @@ class CommandLaw:
     # --------------------------------------------------------------- pickling
     _VIEWS = (
         *("_phi_feat", "_W", "_D", "_Xs_rows", "_v3", "_s3"),
-        *("_front_args", "_finish_args", "_advance_args"),
+        *("_front_args", "_finish_args", "_advance_args", "_per_agent"),
     )
 
     def __getstate__(self) -> dict[str, Any]:
