@@ -38,7 +38,7 @@ import numpy as np
 from flexmas_env import kernels as _k
 from flexmas_env import observations as _obs
 from flexmas_env.actuator import Actuator
-from flexmas_env.config import SPREAD_FIELDS, EnvConfig
+from flexmas_env.config import SPREAD_FIELDS, EnvConfig, check_max_cycles
 from flexmas_env.observations import OBS_LIMIT, ObservationLayout, ProtocolConstants
 from flexmas_env.parameters import ManipulatorParams
 from flexmas_env.reward import (
@@ -310,8 +310,6 @@ class NetworkEngine:
 
     @max_cycles.setter
     def max_cycles(self, value: int) -> None:
-        from flexmas_env.config import check_max_cycles
-
         v = check_max_cycles(value)
         limit = int(OBS_LIMIT * self.time_scale / self.sample_time)
         if v > limit:

@@ -24,6 +24,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from flexmas_env.config import EnvConfig, make_config
+from flexmas_env.observations import N_BOUNDARY
+from flexmas_env.reward import REWARD_TERMS
+from flexmas_env.simulator import BLOCK_CHUNK, N_SIGNALS
+
 __all__ = ["MemoryEstimate", "estimate_memory", "available_memory", "check_memory", "format_bytes"]
 
 #: Bytes per float64 and float32 entry.
@@ -82,7 +87,6 @@ class MemoryEstimate:
 
 
 def _config(env_kwargs: Any) -> Any:
-    from flexmas_env.config import EnvConfig, make_config
 
     if isinstance(env_kwargs, EnvConfig):
         return env_kwargs
@@ -117,9 +121,6 @@ def estimate_memory(
         PPO's ``n_steps`` (per slot) or SAC's ``buffer_size`` (transitions); default
         SB3's (2048, 1 000 000).
     """
-    from flexmas_env.observations import N_BOUNDARY
-    from flexmas_env.reward import REWARD_TERMS
-    from flexmas_env.simulator import BLOCK_CHUNK, N_SIGNALS
 
     c = _config(env_kwargs)
     N = c.scenario.n_agents

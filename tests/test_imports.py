@@ -22,13 +22,8 @@ HEAVY = ("torch", "stable_baselines3", "ray", "torchrl", "benchmarl", "tensorboa
 #: In-function imports of light project modules that remain, (importer, imported): in
 #: modules outside this refactor's files (the engine, fronts and reference's owners).
 PENDING = {
-    ("flexmas_env.memory", "flexmas_env.config"),
-    ("flexmas_env.memory", "flexmas_env.observations"),
-    ("flexmas_env.memory", "flexmas_env.reward"),
-    ("flexmas_env.memory", "flexmas_env.simulator"),
     ("flexmas_env.rollout", "flexmas_env.reward"),
     ("flexmas_env.reference.controller", "flexmas_env.graph"),
-    ("flexmas_env.engine", "flexmas_env.config"),
 }
 
 
