@@ -38,6 +38,7 @@ import numpy as np
 from flexmas_env import kernels as _k
 from flexmas_env import observations as _obs
 from flexmas_env.actuator import Actuator
+from flexmas_env.arrays import fresh_arrays
 from flexmas_env.config import SPREAD_FIELDS, EnvConfig, check_max_cycles
 from flexmas_env.observations import OBS_LIMIT, ObservationLayout, ProtocolConstants
 from flexmas_env.parameters import ManipulatorParams
@@ -49,7 +50,7 @@ from flexmas_env.reward import (
     step_penalty,
     terminal_penalty,
 )
-from flexmas_env.simulator import PARAMETER_FIELDS, NetworkSimulator, fresh_arrays
+from flexmas_env.simulator import PARAMETER_FIELDS, NetworkSimulator
 
 __all__ = [
     "NetworkEngine",

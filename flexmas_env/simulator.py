@@ -51,31 +51,47 @@ stored; :meth:`NetworkSimulator.profiles` puts it back).
 from __future__ import annotations
 
 import dataclasses
-import functools
-import mmap
-from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm
 
 from flexmas_env import kernels as _k
 from flexmas_env.actuator import Actuator
+from flexmas_env.arrays import aligned, fresh_arrays, store_empty
 from flexmas_env.beam import (
     MIN_SEGMENTS,
     SIGNAL_NAMES,
-    BeamGeometry,
-    BeamModel,
-    assemble,
     beam_geometry,
     discretize,
 )
+from flexmas_env.energies import EnergyMixin
 from flexmas_env.parameters import ManipulatorParams, check_int, check_range
 from flexmas_env.scenario import NetworkScenario
+from flexmas_env.step_blocks import (
+    BLOCK_CHUNK,
+    N_SIGNALS,
+    PARAMETER_FIELDS,
+    STEP_CACHE,
+    augmented_matrices,
+    check_parameter_array,
+    continuous_system,
+    energy_basis,
+    parameter_array,
+    step_block,
+    step_blocks,
+    write_step_blocks,
+    zoh_step_matrices,
+)
+
+_SIG = {name: k for k, name in enumerate(SIGNAL_NAMES)}
 
 __all__ = [
     "NetworkSimulator",
+    "continuous_system",
+    "step_block",
+    "BLOCK_CHUNK",
+    "N_SIGNALS",
     "zoh_step_matrices",
     "step_blocks",
     "augmented_matrices",
@@ -92,340 +108,7 @@ DEFAULT_SEGMENTS = 20
 #: shows n = 160 resolving every quantity to 0.01 %.
 MAX_SEGMENTS = 500
 
-N_SIGNALS = len(SIGNAL_NAMES)
-#: Per-copy parameters (the energies and the matrices ``M, K, C`` are linear in them), in
-#: the order of a parameter array of :meth:`NetworkSimulator.set_parameters`.
-PARAMETER_FIELDS = ("rho", "m", "Ih", "EI", "T", "c")
-_COEF_FIELDS = PARAMETER_FIELDS
-_SIG = {name: k for k, name in enumerate(SIGNAL_NAMES)}
-
-
-def _first_order(
-    M: np.ndarray,
-    C: np.ndarray,
-    K: np.ndarray,
-    Bmap: np.ndarray,
-    signals: np.ndarray,
-    linear_gain: np.ndarray | None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The lower rows of ``(A, Bz)`` of a stack of second-order models, without a loop.
-
-    ``A = [[0, I], lower]`` and ``Bz = [[0], lower_B]`` (the upper rows are the same for
-    every model): ``lower = -M^-1 [K, C] + M^-1 B linear_gain signals``, ``lower_B = M^-1 B``.
-
-    Parameters
-    ----------
-    M, C, K : ndarray, shape (k, n + 1, n + 1)
-    Bmap : ndarray, shape (n + 1, 2) or (k, n + 1, 2)
-    signals : ndarray, shape (n_signals, 2 n + 2)
-    linear_gain : ndarray, shape (2, n_signals) or (k, 2, n_signals), or None
-
-    Returns
-    -------
-    lower : ndarray, shape (k, n + 1, 2 n + 2)
-    lower_B : ndarray, shape (k, n + 1, 2)
-    """
-    k, nq = M.shape[0], M.shape[-1]
-    rhs = np.empty((k, nq, 2 * nq + 2))
-    rhs[:, :, :nq] = K
-    rhs[:, :, nq : 2 * nq] = C
-    rhs[:, :, 2 * nq :] = Bmap
-    X = np.linalg.solve(M, rhs)  # [M^-1 K, M^-1 C, M^-1 B]: one factorization per model
-    lower_B = X[:, :, 2 * nq :]
-    lower = np.negative(X[:, :, : 2 * nq])
-    if linear_gain is not None:
-        lower += lower_B @ (np.asarray(linear_gain) @ signals)
-    return lower, lower_B
-
-
-def continuous_system(
-    model: BeamModel, linear_gain: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """First-order matrices ``(A, Bz)`` of one agent, ``zd = A z + Bz F``.
-
-    Parameters
-    ----------
-    model : BeamModel
-        Semi-discrete matrices.
-    linear_gain : ndarray, shape (2, n_signals), optional
-        Linear state feedback ``F += linear_gain @ (signals @ z)`` folded into ``A``.
-
-    Returns
-    -------
-    A : ndarray, shape (2 n + 2, 2 n + 2)
-    Bz : ndarray, shape (2 n + 2, 2)
-    """
-    lower, lower_B = _first_order(
-        model.M[None], model.C[None], model.K[None], model.B, model.signals, linear_gain
-    )
-    nq = model.n_dof
-    A = np.zeros((2 * nq, 2 * nq))
-    A[:nq, nq:] = np.eye(nq)
-    A[nq:] = lower[0]
-    Bz = np.zeros((2 * nq, 2))
-    Bz[nq:] = lower_B[0]
-    return A, Bz
-
-
-def _coef_array(manipulators: Sequence[ManipulatorParams]) -> np.ndarray:
-    """The :data:`PARAMETER_FIELDS` of parameter sets, shape ``(k, 6)``."""
-    return np.array([[getattr(p, f) for f in _COEF_FIELDS] for p in manipulators], dtype=float)
-
-
-def _augmented(geo: BeamGeometry, coef: np.ndarray, dt: float, gain: np.ndarray) -> np.ndarray:
-    """``[[A, Bz], [0, 0]] dt`` of ``k`` parameter sets on one grid, ``(k, S + 2, S + 2)``.
-
-    ``coef`` ``(k, 6)``: :data:`PARAMETER_FIELDS`; ``gain`` ``(2, n_signals)``. The
-    matrices of all sets are assembled at once (:func:`flexmas_env.beam.assemble`,
-    :func:`_first_order`): the same numbers, bit for bit, as
-    ``continuous_system(discretize(p, n), gain)`` one set at a time.
-    """
-    rho, m, Ih, EI, T, c = np.asarray(coef, float).T
-    gain = np.asarray(gain, float)
-    lower, lower_B = _first_order(
-        *assemble(geo, rho, m, Ih, EI, T, c),
-        geo.B,
-        geo.signals,
-        gain if np.any(gain) else None,
-    )
-    k, nq = lower.shape[:2]
-    S = 2 * nq
-    aug = np.zeros((k, S + 2, S + 2))
-    aug[:, :nq, nq:S] = np.eye(nq) * dt
-    np.multiply(lower, dt, out=aug[:, nq:S, :S])
-    np.multiply(lower_B, dt, out=aug[:, nq:S, S:])
-    return aug
-
-
-def _one_length(manipulators: Sequence[ManipulatorParams]) -> float:
-    lengths = {p.l for p in manipulators}
-    if len(lengths) != 1:
-        raise ValueError(f"simulator: the parameter sets must share one link length, got {lengths}")
-    return lengths.pop()
-
-
-def augmented_matrices(
-    manipulators: Sequence[ManipulatorParams], n: int, dt: float, linear_gain: np.ndarray
-) -> np.ndarray:
-    """The augmented matrices ``[[A, Bz], [0, 0]] dt`` whose exponentials :func:`step_blocks`
-    takes, shape ``(k, S + 2, S + 2)`` (one agent's parameter sets: one link length)."""
-    geo = beam_geometry(_one_length(manipulators), n)
-    return _augmented(geo, _coef_array(manipulators), dt, linear_gain)
-
-
-@functools.lru_cache(maxsize=128)
-def _cached_step(
-    phys: tuple[float, ...], n: int, dt: float, gain: tuple[float, ...]
-) -> tuple[np.ndarray, np.ndarray]:
-    p = ManipulatorParams(*phys)
-    aug = augmented_matrices([p], n, dt, np.array(gain).reshape(2, N_SIGNALS))
-    ns = aug.shape[-1] - 2
-    E = expm(aug)[0]
-    Phi, Gamma = E[:ns, :ns].copy(), E[:ns, ns:].copy()
-    Phi.flags.writeable = False
-    Gamma.flags.writeable = False
-    return Phi, Gamma
-
-
-def _phys(p: ManipulatorParams) -> tuple[float, ...]:
-    return (p.l, p.EI, p.T, p.Ih, p.m, p.rho, p.c)
-
-
-def zoh_step_matrices(
-    p: ManipulatorParams, n: int, dt: float, linear_gain: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Exact ZOH matrices ``(Phi, Gamma)`` of one agent (cached by value).
-
-    ``z(t + dt) = Phi z(t) + Gamma F`` for ``F`` held over the step.
-    """
-    gain = np.zeros((2, N_SIGNALS)) if linear_gain is None else np.asarray(linear_gain, float)
-    return _cached_step(_phys(p), int(n), float(dt), tuple(gain.ravel().tolist()))
-
-
-#: Parameter sets per batch of :func:`step_blocks`: its temporaries are about
-#: ``14 x BLOCK_CHUNK`` augmented matrices (0.2 MB each at n = 20), so that building
-#: the blocks of many copies adds little to the memory of the blocks themselves.
-BLOCK_CHUNK = 32
-
-
-def step_blocks(
-    manipulators: Sequence[ManipulatorParams],
-    n: int,
-    dt: float,
-    linear_gain: np.ndarray,
-    out: np.ndarray | None = None,
-) -> np.ndarray:
-    """Step blocks ``G`` of one agent's parameter sets: the one construction of the blocks.
-
-    The row ``[z, F] @ G`` is ``[z+, 0, 0, signals(z+)]``: the exact ZOH step and
-    the boundary signals of the new state in one product (``S = 2 n + 2``). The
-    simulator's shared blocks (:func:`step_block`) and every copy's own blocks
-    (:meth:`NetworkSimulator.set_parameters`) come from here.
-
-    Parameters
-    ----------
-    manipulators : sequence of k ManipulatorParams
-        Parameter sets of one agent (one link length).
-    n : int
-        Segments.
-    dt : float
-        Step [s].
-    linear_gain : ndarray, shape (2, n_signals)
-        The agent's linear uncertainty gain (folded into ``A``).
-    out : ndarray, shape (k, S + 2, S + 2 + n_signals), optional
-        Where to write the blocks (C order); a new array if None.
-
-    Returns
-    -------
-    ndarray, shape (k, S + 2, S + 2 + n_signals)
-        ``out``.
-
-    Notes
-    -----
-    The matrices ``M, K, C`` of all sets are assembled at once (they are linear in the
-    parameters) and ``A`` with stacked solves, in batches of :data:`BLOCK_CHUNK`; the
-    exponential of each augmented matrix is ``scipy.linalg.expm``'s (called on the
-    stack: the same computation per matrix as one call each). The blocks are the same
-    numbers, bit for bit, as those of one set at a time, and as the matrix
-    exponentials of ``continuous_system(discretize(p, n), linear_gain)``.
-    """
-    geo = beam_geometry(_one_length(manipulators), n)
-    return _step_blocks(geo, _coef_array(manipulators), dt, linear_gain, out)
-
-
-def _step_blocks(
-    geo: BeamGeometry,
-    coef: np.ndarray,
-    dt: float,
-    gain: np.ndarray,
-    out: np.ndarray | None = None,
-) -> np.ndarray:
-    """:func:`step_blocks` of the sets ``coef`` ``(k, 6)`` (:data:`PARAMETER_FIELDS`) on ``geo``."""
-    k = coef.shape[0]
-    S = 2 * (geo.n + 1)
-    shape = (k, S + 2, S + 2 + N_SIGNALS)
-    if out is None:
-        out = np.empty(shape)
-    elif out.shape != shape or not out.flags.c_contiguous:
-        raise ValueError(f"simulator: out must be a C-ordered array of shape {shape}")
-    for c0 in range(0, k, BLOCK_CHUNK):
-        c1 = min(c0 + BLOCK_CHUNK, k)
-        step = expm(_augmented(geo, coef[c0:c1], dt, gain))[:, :S, :]  # [Phi, Gamma]
-        G = out[c0:c1]
-        G[:, :, :S] = step.transpose(0, 2, 1)
-        G[:, :, S : S + 2] = 0.0
-        G[:, :, S + 2 :] = (geo.signals @ step).transpose(0, 2, 1)
-    return out
-
-
-_PARAMETER_RANGES = {"rho": ">0", "m": ">=0", "Ih": ">0", "EI": ">0", "T": ">=0", "c": ">=0"}
-
-
-def _check_parameter_array(coef: np.ndarray, manipulators: Sequence[ManipulatorParams]) -> None:
-    """Raise ``ValueError`` unless ``coef`` ``(M, N, 6)`` holds valid :data:`PARAMETER_FIELDS`
-    (the ranges of :class:`~flexmas_env.parameters.ManipulatorParams`)."""
-    for k, field in enumerate(PARAMETER_FIELDS):
-        v = coef[..., k]
-        bad = ~np.isfinite(v) | ((v <= 0) if _PARAMETER_RANGES[field] == ">0" else (v < 0))
-        if bad.any():
-            j, i = (int(x[0]) for x in np.nonzero(bad))
-            words = "> 0" if _PARAMETER_RANGES[field] == ">0" else ">= 0"
-            raise ValueError(
-                f"{manipulators[i].name}: field {field!r} must be finite and {words}, "
-                f"got {v[j, i]} (copy {j} of the call)"
-            )
-
-
-class StepBlockCache:
-    """LRU cache of one agent's step block (see :func:`step_block`), keyed by value.
-
-    It holds the blocks a simulator shares among its copies (one per agent and
-    distinct scenario); the blocks of copies with their own parameters live only in
-    the simulator's per-copy store (:meth:`NetworkSimulator.set_parameters`), never
-    here. ``capacity`` grows (never shrinks) with :meth:`reserve`. An entry of
-    ``n = 20`` is 19 kB.
-    """
-
-    def __init__(self, capacity: int = 256) -> None:
-        self.capacity = int(capacity)
-        self._data: OrderedDict[tuple, np.ndarray] = OrderedDict()
-        self.hits = 0
-        self.misses = 0
-
-    def reserve(self, capacity: int) -> None:
-        """Make room for at least ``capacity`` entries."""
-        self.capacity = max(self.capacity, int(capacity))
-
-    def get(self, key: tuple, build) -> np.ndarray:
-        """The entry of ``key``, built by ``build()`` on a miss."""
-        try:
-            value = self._data[key]
-        except KeyError:
-            self.misses += 1
-            value = build()
-            self._data[key] = value
-            while len(self._data) > self.capacity:
-                self._data.popitem(last=False)
-            return value
-        self.hits += 1
-        self._data.move_to_end(key)
-        return value
-
-    def __len__(self) -> int:
-        return len(self._data)
-
-    def clear(self) -> None:
-        """Drop every entry."""
-        self._data.clear()
-
-
-#: The process-wide cache of the shared per-agent step blocks.
-STEP_CACHE = StepBlockCache()
-
-
-def step_block(
-    p: ManipulatorParams, n: int, dt: float, linear_gain: np.ndarray
-) -> np.ndarray:
-    """One agent's shared step block ``G`` (read-only, cached in :data:`STEP_CACHE`).
-
-    Shape ``(S + 2, S + 2 + n_signals)``; :func:`step_blocks` of the one set.
-    """
-    gain = np.asarray(linear_gain, float)
-    key = (_phys(p), int(n), float(dt), tuple(gain.ravel().tolist()))
-
-    def build() -> np.ndarray:
-        G = step_blocks([p], n, dt, gain)[0]
-        G.flags.writeable = False
-        return G
-
-    return STEP_CACHE.get(key, build)
-
-
-def _energy_basis(p: ManipulatorParams, n: int) -> dict[str, np.ndarray]:
-    """Matrices of one agent's energies per unit parameter (they are linear in them).
-
-    ``M = rho M_rho + m M_m + Ih M_Ih``, ``K = EI K_EI + T K_T``, ``C = c C_c``,
-    kinetic vibration matrix ``rho Kv_rho``; the grid depends on ``l`` only.
-    """
-    unit = dataclasses.replace(p, EI=1.0, T=0.0, Ih=1.0, m=0.0, rho=1.0, c=1.0)
-    m0 = discretize(unit, n)
-    m_t = discretize(dataclasses.replace(unit, T=1.0), n)
-    m_m = discretize(dataclasses.replace(unit, m=1.0), n)
-    m_ih = discretize(dataclasses.replace(unit, Ih=2.0), n)
-    M_Ih = m_ih.M - m0.M
-    M_m = m_m.M - m0.M
-    return {
-        "M_rho": m0.M - M_Ih,
-        "M_m": M_m,
-        "M_Ih": M_Ih,
-        "K_EI": m0.K,
-        "K_T": m_t.K - m0.K,
-        "C_c": m0.C,
-        "Kv_rho": m0.kinetic_vib,
-    }
-
-
-class NetworkSimulator:
+class NetworkSimulator(EnergyMixin):
     """``B`` independent copies of an ``N``-agent network, stepped exactly.
 
     Parameters
@@ -799,7 +482,7 @@ class NetworkSimulator:
                     f"simulator: a parameter array must have shape "
                     f"{(rows.size, N, len(PARAMETER_FIELDS))}, got {coef.shape}"
                 )
-            _check_parameter_array(coef, self.scenario.manipulators)
+            check_parameter_array(coef, self.scenario.manipulators)
         else:
             base = [list(ps) for ps in manipulators]
             if len(base) != rows.size or any(len(ps) != N for ps in base):
@@ -846,7 +529,7 @@ class NetworkSimulator:
         """Allocate the per-copy block store; the copies outside ``rows`` get the shared
         blocks (those of ``rows`` are written next), so no full-size temporary is made."""
         N, B = self.n_agents, self.batch_size
-        self._Gc = _store_empty((N, B, *self._G.shape[1:]))
+        self._Gc = store_empty((N, B, *self._G.shape[1:]))
         others = np.setdiff1d(np.arange(B), rows)
         for i in range(N):  # one agent at a time: no (N, B, ...) broadcast temporary
             self._Gc[i, others] = self._G[i]
@@ -888,9 +571,10 @@ class NetworkSimulator:
                 c1 = min(c0 + BLOCK_CHUNK, len(sets))
                 b = slots[c0:c1]
                 if b[-1] - b[0] == c1 - c0 - 1:  # consecutive copies: a slice of the store
-                    _step_blocks(geo, sets[c0:c1], self.dt, self._gains[i], G[i, b[0] : b[-1] + 1])
+                    out = G[i, b[0] : b[-1] + 1]
+                    write_step_blocks(geo, sets[c0:c1], self.dt, self._gains[i], out)
                 else:
-                    G[i, b] = _step_blocks(geo, sets[c0:c1], self.dt, self._gains[i])
+                    G[i, b] = write_step_blocks(geo, sets[c0:c1], self.dt, self._gains[i])
             if len(sets) < targets.size:  # copies given a set another copy of the call has
                 rank = np.empty(len(order), dtype=np.int64)
                 rank[order] = np.arange(len(order))
@@ -901,10 +585,10 @@ class NetworkSimulator:
 
     @staticmethod
     def _coef_rows(manipulators: Sequence[ManipulatorParams]) -> np.ndarray:
-        return _coef_array(manipulators)
+        return parameter_array(manipulators)
 
     def _build_basis(self) -> dict[str, np.ndarray]:
-        per_agent = [_energy_basis(p, self.n_segments) for p in self.scenario.manipulators]
+        per_agent = [energy_basis(p, self.n_segments) for p in self.scenario.manipulators]
         return {k: np.stack([b[k] for b in per_agent]) for k in per_agent[0]}
 
     def copy_parameters(self, copy: int) -> tuple[ManipulatorParams, ...]:
@@ -1074,116 +758,6 @@ class NetworkSimulator:
         """Per copy, whether the state is finite, shape ``(B,)``."""
         return np.all(np.isfinite(self._buf[..., : self.n_state]), axis=(0, 2))
 
-    # --------------------------------------------------------------- energies
-    def _split(self) -> tuple[np.ndarray, np.ndarray]:
-        nq = self.n_segments + 1
-        z = self._buf[..., : self.n_state]
-        return z[..., :nq], z[..., nq:]
-
-    def _quad(self, x: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-        """``x' A x`` per agent and copy, ``(N, B)``, for one matrix per agent ``(N, m, m)``.
-
-        Two two-operand ``einsum`` s (2.5 times faster than one three-operand ``einsum`` at
-        ``B = 64``; the same value to rounding). Not a BLAS product: each copy's value
-        must not depend on the batch size (batched and single runs agree bit for bit)."""
-        return np.einsum("nbj,nbj->nb", np.einsum("nbi,nij->nbj", x, matrix), x)
-
-    def _per_copy(self, x: np.ndarray, terms: Sequence[tuple[str, str]]) -> np.ndarray:
-        """``sum_f coef_f x' A_f x`` with per-copy coefficients (energies are linear in them)."""
-        total = np.zeros(x.shape[:2])
-        for basis, field in terms:
-            total += self._coef[..., _COEF_FIELDS.index(field)] * self._quad(x, self._basis[basis])
-        return total
-
-    def energy(self) -> np.ndarray:
-        """Discrete total energy per agent [J], ``(B, N)``.
-
-        ``1/2 qd' M qd + 1/2 q' K q``: the discrete form of docs/model.md section 1's E.
-        """
-        q, qd = self._split()
-        if self._coef is None:
-            kin, pot = self._quad(qd, self._M), self._quad(q, self._K)
-        else:
-            kin = self._per_copy(qd, (("M_rho", "rho"), ("M_m", "m"), ("M_Ih", "Ih")))
-            pot = self._per_copy(q, (("K_EI", "EI"), ("K_T", "T")))
-        return (0.5 * (kin + pot)).T
-
-    def vibration_energy(self) -> np.ndarray:
-        """Elastic plus vibrational kinetic energy per agent [J], ``(B, N)``.
-
-        ``1/2 int (T y'^2 + EI y''^2) + 1/2 int rho yd^2`` (discrete).
-        """
-        return self.vibration_energy_nb().T
-
-    def vibration_energy_nb(self, out: np.ndarray | None = None) -> np.ndarray:
-        """:meth:`vibration_energy` in the internal ``(N, B)`` layout."""
-        pot, kin = self.vibration_energy_parts_nb()
-        return np.add(pot, kin, out=pot if out is None else out)
-
-    def vibration_energy_parts_nb(self) -> tuple[np.ndarray, np.ndarray]:
-        """The elastic ``1/2 q' K q`` and the vibrational kinetic ``1/2 sum kv_j yd_j^2`` parts
-        of :meth:`vibration_energy`, each ``(N, B)`` [J] (new arrays).
-
-        One compiled pass (:func:`flexmas_env.kernels.vibration_energy`, the one the
-        engine's cost rates use): ``K`` is banded (:func:`flexmas_env.kernels.to_band`), so
-        each value costs ``O(n)``; with per-copy parameters ``K = EI K_EI + T K_T`` and
-        ``kv = rho kv_rho`` per copy.
-        """
-        pot = np.empty((self.n_agents, self.batch_size))
-        kin = np.empty_like(pot)
-        _k.vibration_energy(self._buf, self.n_segments + 1, *self.vibration_operands(), pot, kin)
-        return pot, kin
-
-    def vibration_operands(
-        self,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The vibration energy's operands of the compiled passes.
-
-        Returns
-        -------
-        k_band : ndarray, shape (N, n_f, n + 1, w + 1)
-            Stiffness matrices in band storage: ``K`` (``n_f = 1``), or with per-copy
-            parameters the basis ``K_EI, K_T`` (``n_f = 2``).
-        k_coef : ndarray, shape (N, 1 or B, n_f)
-            Their coefficients: 1, or ``EI, T`` per copy.
-        kv : ndarray, shape (N, n + 1)
-            The diagonal of the vibrational kinetic matrix (per unit ``rho`` with
-            per-copy parameters).
-        kv_coef : ndarray, shape (N, 1 or B)
-            1, or ``rho`` per copy.
-        """
-        if self._coef is None:
-            if self._vib_shared is None:
-                N = self.n_agents
-                self._vib_shared = (
-                    _k.to_band(self._K)[:, None],
-                    np.ones((N, 1, 1)),
-                    np.ascontiguousarray(self._kv_diag[:, 0, :]),
-                    np.ones((N, 1)),
-                )
-            return self._vib_shared
-        if self._vib_basis is None:
-            basis = self._basis
-            self._vib_basis = (
-                _k.to_band(np.stack([basis["K_EI"], basis["K_T"]], axis=1)),
-                np.ascontiguousarray(np.diagonal(basis["Kv_rho"], axis1=-2, axis2=-1)),
-            )
-        band, kv = self._vib_basis
-        c = _COEF_FIELDS.index
-        return band, self._coef[..., c("EI") : c("T") + 1], kv, self._coef[..., c("rho")]
-
-    def dissipation_rate(self) -> np.ndarray:
-        """``c int xd^2`` per agent [W], ``(B, N)``."""
-        _, qd = self._split()
-        if self._coef is None:
-            return self._quad(qd, self._C).T
-        return self._per_copy(qd, (("C_c", "c"),)).T
-
-    def input_power(self, force: np.ndarray) -> np.ndarray:
-        """``xd(l) F1 + thetad F2`` per agent [W] for a force ``(B, N, 2)``."""
-        sig = self.signals
-        return sig[..., _SIG["xd_tip"]] * force[..., 0] + sig[..., _SIG["thetad"]] * force[..., 1]
-
     def profiles(self) -> tuple[np.ndarray, np.ndarray]:
         """Deflection and velocity on the grid, clamp node included, each ``(B, N, n + 1)``."""
         q, qd = self._split()
@@ -1200,55 +774,3 @@ class NetworkSimulator:
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(fresh_arrays(state))
-
-
-#: Alignment [bytes] of the arrays that hold an episode's state and the step matrices.
-ALIGNMENT = 4096
-
-
-def aligned(a: np.ndarray) -> np.ndarray:
-    """A copy of ``a`` (C order) whose data starts on an :data:`ALIGNMENT`-byte boundary.
-
-    BLAS kernels split their sums by the address of the data: the same product on
-    the same numbers at another address can differ in the last bits. Keeping the
-    state and the step matrices on a fixed boundary makes a pickled or copied
-    simulator continue bit for bit.
-    """
-    a = np.asarray(a)
-    raw = np.empty(a.nbytes + ALIGNMENT, dtype=np.uint8)
-    start = -raw.ctypes.data % ALIGNMENT
-    out = raw[start : start + a.nbytes].view(a.dtype).reshape(a.shape)
-    out[...] = a
-    return out
-
-
-def aligned_empty(shape: tuple[int, ...]) -> np.ndarray:
-    """An uninitialized float64 array of ``shape`` (C order) on an :data:`ALIGNMENT`-byte
-    boundary (see :func:`aligned`), without the copy :func:`aligned` makes."""
-    nbytes = int(np.prod(shape)) * 8
-    raw = np.empty(nbytes + ALIGNMENT, dtype=np.uint8)
-    start = -raw.ctypes.data % ALIGNMENT
-    return raw[start : start + nbytes].view(np.float64).reshape(shape)
-
-
-def _store_empty(shape: tuple[int, ...]) -> np.ndarray:
-    """An uninitialized, :data:`ALIGNMENT`-aligned float64 array of ``shape`` for the
-    per-copy block store, its pages touched once in one sequential pass.
-
-    Faulting the store in while its blocks are written, one block at a time, cost more
-    than building them (about 1 s for the 450 MB of B = 4096, N = 6, n = 20 on a machine
-    with transparent huge pages on ``madvise``, which NumPy requests for large arrays;
-    about 0.1 s touched in one pass). The huge pages stay: the per-copy step reads the
-    whole store and runs about 12 % slower on 4 kB pages.
-    """
-    out = aligned_empty(shape)
-    out.reshape(-1)[:: max(mmap.PAGESIZE // 8, 1)] = 0.0
-    return out
-
-
-def fresh_arrays(state: dict) -> dict:
-    """``state`` with every ndarray value in a fresh, :func:`aligned` allocation.
-
-    Unpickled arrays sit at any address of the pickle's buffer; see :func:`aligned`.
-    """
-    return {k: aligned(v) if isinstance(v, np.ndarray) else v for k, v in state.items()}

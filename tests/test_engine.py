@@ -224,16 +224,16 @@ def test_the_state_bound_check_catches_one_interior_node_in_a_batch():
 
 def _expm_counter(monkeypatch):
     """Count the matrices whose exponential the simulator computes."""
-    from flexmas_env import simulator
+    from flexmas_env import step_blocks
 
     count = [0]
-    real = simulator.expm
+    real = step_blocks.expm
 
     def counting(a):
         count[0] += 1 if np.ndim(a) == 2 else len(a)
         return real(a)
 
-    monkeypatch.setattr(simulator, "expm", counting)
+    monkeypatch.setattr(step_blocks, "expm", counting)
     return count
 
 
