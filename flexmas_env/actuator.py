@@ -24,7 +24,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from flexmas_env import kernels as _kernels
+from flexmas_env import kernel_math as _kernels
 from flexmas_env.parameters import ActuatorParams
 
 __all__ = ["backlash", "saturate", "Actuator"]

@@ -23,7 +23,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from flexmas_env import kernels as _kernels
+from flexmas_env import kernel_math as _kernels
 from flexmas_env.beam import SIGNAL_NAMES
 
 __all__ = [

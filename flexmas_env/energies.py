@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from flexmas_env import kernels as _k
+from flexmas_env import kernel_math as _k
 from flexmas_env.beam import SIGNAL_NAMES
 from flexmas_env.step_blocks import PARAMETER_FIELDS
 
