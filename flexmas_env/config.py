@@ -6,7 +6,7 @@ options are checked in one place. A bad value raises a ``ValueError`` that
 names the option and the allowed range; nothing is converted leniently (a
 string is not a number, a number is not a bool). What the options imply
 together is checked when the engine is built
-(``NetworkEngine._check_initial_observations``): the episode's initial
+(:func:`flexmas_env.episodes.check_initial_states`): the episode's initial
 observation must lie inside the observation bounds for every seed (so that a
 reset can never fail on some seeds only), naming the scenario field or the
 randomization option at fault.

@@ -30,7 +30,6 @@ engine copies it, and the copy continues bit for bit.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -39,9 +38,9 @@ from flexmas_env import kernels as _k
 from flexmas_env import observations as _obs
 from flexmas_env.actuator import Actuator
 from flexmas_env.arrays import fresh_arrays
-from flexmas_env.config import SPREAD_FIELDS, EnvConfig, check_max_cycles
+from flexmas_env.config import EnvConfig, check_max_cycles
+from flexmas_env.episodes import EpisodeDraw, check_initial_states, draw_episode, initial_states
 from flexmas_env.observations import OBS_LIMIT, ObservationLayout, ProtocolConstants
-from flexmas_env.parameters import ManipulatorParams
 from flexmas_env.reward import (
     REWARD_TERMS,
     VIBRATION_RATE_BOUND,
@@ -50,7 +49,7 @@ from flexmas_env.reward import (
     step_penalty,
     terminal_penalty,
 )
-from flexmas_env.simulator import PARAMETER_FIELDS, NetworkSimulator
+from flexmas_env.simulator import NetworkSimulator
 
 __all__ = [
     "NetworkEngine",
@@ -90,88 +89,6 @@ _SIG = {name: k for k, name in enumerate(_obs.SIGNAL_NAMES)}
 _THETA, _THETAD, _YTIP, _YDTIP, _XTIP = (
     _SIG[k] for k in ("theta", "thetad", "y_tip", "yd_tip", "x_tip")
 )
-
-
-@dataclass(frozen=True)
-class EpisodeDraw:
-    """The randomized start of one episode (None where that randomization is off).
-
-    Attributes
-    ----------
-    parameters : ndarray (N, 6) or None
-        Spread parameters per agent, the values of
-        :data:`flexmas_env.simulator.PARAMETER_FIELDS` (what
-        :meth:`~flexmas_env.simulator.NetworkSimulator.set_parameters` takes).
-    phase : ndarray (N, 2, K) or None
-        Disturbance phases [rad].
-    theta : ndarray (N,) or None
-        Initial hub angles [rad].
-    amplitude : ndarray (N,) or None
-        Initial tip deflections [m] (times the static tip-load shape).
-    base : tuple of ManipulatorParams or None
-        The scenario's parameters the spread multiplies (names and link lengths).
-    """
-
-    parameters: np.ndarray | None
-    phase: np.ndarray | None
-    theta: np.ndarray | None
-    amplitude: np.ndarray | None
-    base: tuple[ManipulatorParams, ...] | None = None
-
-    @property
-    def manipulators(self) -> tuple[ManipulatorParams, ...] | None:
-        """The spread parameters as ManipulatorParams per agent (None without a spread)."""
-        if self.parameters is None:
-            return None
-        return tuple(
-            replace(p, **{f: float(v) for f, v in zip(PARAMETER_FIELDS, row, strict=True)})
-            for p, row in zip(self.base, self.parameters, strict=True)
-        )
-
-
-#: Column of each of PARAMETER_FIELDS among the drawn factors (drawn in SPREAD_FIELDS order).
-_SPREAD_ORDER = [SPREAD_FIELDS.index(f) for f in PARAMETER_FIELDS]
-
-
-def _spread_base(manipulators: Sequence[ManipulatorParams]) -> np.ndarray:
-    """The scenario's PARAMETER_FIELDS values ``(N, 6)`` that the spread factors multiply."""
-    return np.array([[getattr(p, f) for f in PARAMETER_FIELDS] for p in manipulators])
-
-
-def draw_episode(rng: np.random.Generator, config: EnvConfig) -> EpisodeDraw:
-    """Draw one episode's randomized start from ``rng``, in a fixed order.
-
-    Parameters, then phases, then angles and deflections (each only if its
-    option is on), so the draws are a pure function of the generator's state.
-    """
-    sc = config.scenario
-    N = sc.n_agents
-    params = phase = theta = amp = None
-    if config.param_spread > 0.0:
-        s = config.param_spread / 100.0
-        f = rng.uniform(1.0 - s, 1.0 + s, size=(N, len(SPREAD_FIELDS)))
-        params = _spread_base(sc.manipulators) * f[:, _SPREAD_ORDER]
-    if config.randomize_disturbance_phase:
-        phase = rng.uniform(0.0, 2.0 * np.pi, size=sc.disturbance.amplitude.shape)
-    if config.init_angle > 0.0 or config.init_deflection > 0.0:
-        theta = rng.uniform(-config.init_angle, config.init_angle, size=N)
-        amp = rng.uniform(-config.init_deflection, config.init_deflection, size=N)
-    return EpisodeDraw(params, phase, theta, amp, tuple(sc.manipulators))
-
-
-def _initial_states(
-    grid: np.ndarray, theta: np.ndarray, amplitude: np.ndarray, n_state: int
-) -> np.ndarray:
-    """States ``(M, N, S)`` at rest: angles ``theta (M, N)``, tip deflections ``amplitude (M, N)``
-    times the static tip-load shape ``(3 (s/l)^2 - (s/l)^3) / 2`` (it satisfies (1b))."""
-    xi = grid / grid[:, -1:]
-    shape = 0.5 * (3.0 * xi**2 - xi**3)  # (N, n + 1)
-    M, N = theta.shape
-    n = grid.shape[1] - 1
-    z = np.zeros((M, N, n_state))
-    z[..., 0] = theta
-    z[..., 1 : n + 1] = amplitude[..., None] * shape[None, :, 1:]
-    return z
 
 
 class NetworkEngine:
@@ -231,9 +148,8 @@ class NetworkEngine:
         self._ref = consts.references  # (N, 2)
         self.h_lo = np.array(sc.h_lo, dtype=np.float64)
         self.h_hi = np.array(sc.h_hi, dtype=np.float64)
-        self._neg_w = -c.reward_weights.as_array()
 
-        self.sim = sim = NetworkSimulator(
+        self.sim = NetworkSimulator(
             sc,
             c.n_segments,
             c.dt,
@@ -242,6 +158,25 @@ class NetworkEngine:
             disturbances=c.disturbances,
             uncertainties=c.uncertainties,
         )
+        self._init_bounds()
+        self._init_operands()
+
+        # ------------------------------------------------------------ episode state
+        self.held = np.zeros((B, N, 2))
+        self.last_trigger = np.zeros((B, N, 2))
+        self.counts = np.zeros((B, N, 2), dtype=np.int64)
+        self.last_triggered = np.zeros((B, N, 2), dtype=bool)
+        self.cycles = np.zeros(B, dtype=np.int64)
+        self._prev_rate = np.zeros((N, B, 3))
+        self._rngs: list[np.random.Generator | None] = [None] * B
+        self._final: dict[int, tuple] = {}
+        self.started = False
+        check_initial_states(self)
+
+    def _init_bounds(self) -> None:
+        """The state bounds ``zlim``, the cost bounds and step penalties, and the energy
+        levels below which no state entry can be out of bounds."""
+        c, sc, sim, layout = self.config, self.config.scenario, self.sim, self.layout
         S = sim.n_state
         nq = S // 2
         idx = layout.index
@@ -268,6 +203,10 @@ class NetworkEngine:
         self._pot_limit = (0.5 * shrink * lam * zlim[1] ** 2)[:, None]  # (N, 1)
         self._kin_limit = (0.5 * shrink * kv_min * zlim[nq + 1] ** 2)[:, None]
 
+
+    def _init_operands(self) -> None:
+        """The operands of the compiled passes and their scratch arrays."""
+        c, consts, N, B = self.config, self.consts, self.n_agents, self.num_envs
         # operands of the compiled passes (flexmas_env.kernels): private, writeable, C-order
         # copies (numba types a read-only array apart, and checks it more slowly per call)
         def own(x: np.ndarray) -> np.ndarray:
@@ -285,23 +224,11 @@ class NetworkEngine:
         self._kin_limit_n = own(self._kin_limit[:, 0])
         self._Hbar_k = own(consts.Hbar)
         self._bounds_k = own(self.cost_bounds)
-        self._action_scale_k = own(action_scale)
+        self._action_scale_k = own(self.action_scale)
         self._rate = np.empty((N, B, 3))
         self._acc = np.empty((N, B, 3))
         self._pot = np.zeros((N, B))
         self._kin = np.zeros((N, B))
-
-        # ------------------------------------------------------------ episode state
-        self.held = np.zeros((B, N, 2))
-        self.last_trigger = np.zeros((B, N, 2))
-        self.counts = np.zeros((B, N, 2), dtype=np.int64)
-        self.last_triggered = np.zeros((B, N, 2), dtype=bool)
-        self.cycles = np.zeros(B, dtype=np.int64)
-        self._prev_rate = np.zeros((N, B, 3))
-        self._rngs: list[np.random.Generator | None] = [None] * B
-        self._final: dict[int, tuple] = {}
-        self.started = False
-        self._check_initial_observations()
 
     # ================================================================ properties
     @property
@@ -382,7 +309,7 @@ class NetworkEngine:
             if draws[0].theta is not None:
                 theta = np.stack([d.theta for d in draws])
                 amp = np.stack([d.amplitude for d in draws])
-                z0 = _initial_states(sim.grid, theta, amp, sim.n_state)
+                z0 = initial_states(sim.grid, theta, amp, sim.n_state)
         sim.reset(z0, mask)
         sel = slice(None) if mask is None else rows
         self.held[sel] = 0.0
@@ -491,58 +418,17 @@ class NetworkEngine:
         """
         if not self.started:
             raise RuntimeError("flexmas_v0: call reset() before step()")
-        B, N = self.num_envs, self.n_agents
-        A = np.asarray(actions)
-        if A.shape != (B, N, 4) or A.dtype.kind not in "fiu":
-            raise ValueError(
-                f"flexmas_v0: actions must be a real array of shape ({B}, {N}, 4), got "
-                f"{A.dtype} {A.shape}"
-            )
+        trig, ntrig = self._take_actions(actions)
         sim = self.sim
-        if A.dtype.kind == "f" and A.dtype != np.float64:
-            A = A.astype(np.float64)  # one compiled signature for float actions
-        trig = np.empty((B, N, 2), dtype=bool)
-        ntrig = np.empty((B, N), dtype=np.int64)
-        bad = _k.take_actions(
-            A, self._action_scale_k, sim.clocks, self.dt, self.held, self.last_trigger,
-            self.counts, trig, ntrig,
-        )
-        if bad >= 0:  # NaN or inf: refused before anything changed
-            b, i = divmod(bad, N)
-            raise ValueError(
-                f"flexmas_v0: copy {b}, {self.agents[i]}: action must be finite (NaN "
-                f"and inf are refused; finite values are clipped to [-1, 1]), got "
-                f"{np.asarray(actions)[b, i].tolist()}"
-            )
-        self.last_triggered = trig
-
         with np.errstate(over="ignore", invalid="ignore"):
             acc = self._acc
             acc[...] = self._prev_rate  # (N, B, 3): the trapezoid sums
             for _ in range(self.frame_skip - 1):  # the inner physics steps: rates twice
-                u = sim.step(self.held)
+                sim.step(self.held)
                 self._rates(acc, twice=True)
             u = sim.step(self.held)
-            # the last step's rates, the observations and the scores in one pass
-            obs32 = np.empty((B, N, self.n_obs), dtype=np.float32)
-            alpha = np.empty((B, N, 2))
-            beta = np.empty((B, N, 2))
-            costs = np.empty((B, N, 4))
-            rewards = np.empty((B, N))
-            margin = np.empty((B, N, 2))
-            viol = np.empty((B, N, 2), dtype=bool)
-            ok = np.empty(B, dtype=bool)
-            k_band, k_coef, kv, kv_coef = sim.vibration_operands()
-            flags = _k.finish(
-                sim.rows, sim.n_state // 2, sim.signal_slot, _XTIP, _THETA, self._ref_tip_n,
-                self._ref_theta_n, k_band, k_coef, kv, kv_coef, acc, self._prev_rate,
-                self._pot, self._kin, self._sig_idx, self._length, self._ref_nb, self._Hbar_k,
-                self.held, self.last_trigger, sim.clocks, self.dt, self.layout.n_profile,
-                self._inv_scale, OBS_LIMIT, obs32, alpha, beta, 0.5 * self.dt,
-                self._bounds_k, ntrig, self._weights, self._h_hi_n, self._h_lo_n,
-                self._pot_limit_n, self._kin_limit_n, self._inv_zlim, costs, rewards, margin,
-                viol, ok, self.cycles,
-            )
+            obs32, alpha, beta, costs, rewards, margin, viol, ok, flags = self._finish(ntrig)
+            B, N = self.num_envs, self.n_agents
             reason = np.zeros(B, dtype=np.int64)
             culprits = np.zeros((B, N), dtype=bool)
             abnormal = np.zeros(B, dtype=bool)
@@ -572,6 +458,67 @@ class NetworkEngine:
             "observation_clipped": abnormal,
         }
         return obs32, rewards, terminated, truncated, infos
+
+    def _take_actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Check the actions, clip them, trigger and hold (:func:`kernels.take_actions`).
+
+        Returns the triggers ``(B, N, 2)`` and their count per agent ``(B, N)``; refuses a
+        wrong shape or dtype and NaN or inf before anything changed.
+        """
+        B, N = self.num_envs, self.n_agents
+        A = np.asarray(actions)
+        if A.shape != (B, N, 4) or A.dtype.kind not in "fiu":
+            raise ValueError(
+                f"flexmas_v0: actions must be a real array of shape ({B}, {N}, 4), got "
+                f"{A.dtype} {A.shape}"
+            )
+        if A.dtype.kind == "f" and A.dtype != np.float64:
+            A = A.astype(np.float64)  # one compiled signature for float actions
+        trig = np.empty((B, N, 2), dtype=bool)
+        ntrig = np.empty((B, N), dtype=np.int64)
+        bad = _k.take_actions(
+            A, self._action_scale_k, self.sim.clocks, self.dt, self.held, self.last_trigger,
+            self.counts, trig, ntrig,
+        )
+        if bad >= 0:  # NaN or inf: refused before anything changed
+            b, i = divmod(bad, N)
+            raise ValueError(
+                f"flexmas_v0: copy {b}, {self.agents[i]}: action must be finite (NaN "
+                f"and inf are refused; finite values are clipped to [-1, 1]), got "
+                f"{np.asarray(actions)[b, i].tolist()}"
+            )
+        self.last_triggered = trig
+        return trig, ntrig
+
+    def _finish(self, ntrig: np.ndarray) -> tuple:
+        """The end of the step in one pass (:func:`kernels.finish`): the last physics step's
+        cost rates into the trapezoid sums, the observations, the bounded costs, the
+        rewards, the margins and the bound checks (``cycles`` advance).
+
+        Returns ``obs32, alpha, beta, costs, rewards, margin, violation, ok`` and the
+        kernel's flags (bit 0: a copy out of bounds, bit 1: a violation).
+        """
+        sim = self.sim
+        B, N = self.num_envs, self.n_agents
+        obs32 = np.empty((B, N, self.n_obs), dtype=np.float32)
+        alpha = np.empty((B, N, 2))
+        beta = np.empty((B, N, 2))
+        costs = np.empty((B, N, 4))
+        rewards = np.empty((B, N))
+        margin = np.empty((B, N, 2))
+        viol = np.empty((B, N, 2), dtype=bool)
+        ok = np.empty(B, dtype=bool)
+        k_band, k_coef, kv, kv_coef = sim.vibration_operands()
+        flags = _k.finish(
+            sim.rows, sim.n_state // 2, sim.signal_slot, _XTIP, _THETA, self._ref_tip_n,
+            self._ref_theta_n, k_band, k_coef, kv, kv_coef, self._acc, self._prev_rate,
+            self._pot, self._kin, self._sig_idx, self._length, self._ref_nb, self._Hbar_k,
+            self.held, self.last_trigger, sim.clocks, self.dt, self.layout.n_profile,
+            self._inv_scale, OBS_LIMIT, obs32, alpha, beta, 0.5 * self.dt, self._bounds_k,
+            ntrig, self._weights, self._h_hi_n, self._h_lo_n, self._pot_limit_n,
+            self._kin_limit_n, self._inv_zlim, costs, rewards, margin, viol, ok, self.cycles,
+        )
+        return obs32, alpha, beta, costs, rewards, margin, viol, ok, flags
 
     def _endings(
         self,
@@ -744,76 +691,6 @@ class NetworkEngine:
         return f"{names[i]}: state entry {k} = {z[i, k]:.6g} outside +-{self.zlim[k]:g}"
 
     # ============================================================= construction
-    def _check_initial_observations(self) -> None:
-        """Refuse, at construction, options whose initial observation can leave its bounds.
-
-        The initial state (at rest, angles in ``+-init_angle``, tip deflections in
-        ``+-init_deflection``) enters the observation affinely, so the largest
-        ``|obs|`` over all seeds is ``|obs(0)| + sum_j |d obs / d x_j| r_j``. The
-        check uses the scenario's parameters (the spread does not change the
-        observation of a state at rest).
-        """
-        c = self.config
-        sim = self.sim
-        N, S = self.n_agents, sim.n_state
-        r = np.concatenate([np.full(N, c.init_angle), np.full(N, c.init_deflection)])
-        M = 2 * N + 1
-        theta = np.zeros((M, N))
-        amp = np.zeros((M, N))
-        theta[np.arange(1, N + 1), np.arange(N)] = 1.0
-        amp[np.arange(N + 1, M), np.arange(N)] = 1.0
-        z = _initial_states(sim.grid, theta, amp, S)
-        sig = np.einsum("nks,bns->bnk", sim.signal_maps, z)
-        consts = self.consts
-        raw = np.stack(
-            [
-                _obs.raw_observations(
-                    sig[m],
-                    np.zeros((N, 2)),
-                    np.zeros((N, 2)),
-                    0.0,
-                    consts,
-                    z[m][:, 1 : c.n_segments + 1] if self.layout.n_profile else None,
-                )
-                for m in range(M)
-            ]
-        )
-        scaled = raw / self._scale
-        base = scaled[0]
-        worst = np.abs(base) + np.einsum("mnd,m->nd", np.abs(scaled[1:] - base), r)
-        zworst = np.abs(z[0]) + np.einsum("mns,m->ns", np.abs(z[1:] - z[0]), r)
-        names = self.layout.names
-        sc = c.scenario
-        if not (np.abs(base) <= OBS_LIMIT).all():
-            i, k = (int(v) for v in np.argwhere(~(np.abs(base) <= OBS_LIMIT))[0])
-            entry = names[k]
-            cause = f"the scenario's theta_d ({sc.theta_d:g} rad)"
-            if entry.startswith(("beta", "hbeta")):
-                cause += (
-                    f" with its output bounds h_lo = {sc.h_lo}, h_hi = {sc.h_hi} "
-                    "(beta is scaled by h)"
-                )
-            raise ValueError(
-                f"flexmas_v0: {self.agents[i]}: the initial observation entry {entry!r} = "
-                f"{raw[0, i, k]:.6g} is outside its bounds (+-{OBS_LIMIT:g} x scale "
-                f"{self._scale[k]:.4g}); it is set by {cause}"
-            )
-        if not ((worst <= OBS_LIMIT).all() and (zworst <= self.zlim).all()):
-            bad = np.argwhere(~(worst <= OBS_LIMIT))
-            if bad.size:
-                i, k = (int(v) for v in bad[0])
-                what = f"observation entry {names[k]!r} at {worst[i, k] * self._scale[k]:.6g}"
-                bound = f"bound +-{OBS_LIMIT * self._scale[k]:.6g}"
-            else:
-                i, k = (int(v) for v in np.argwhere(~(zworst <= self.zlim))[0])
-                what = f"state entry {k} at {zworst[i, k]:.6g}"
-                bound = f"bound +-{self.zlim[k]:.6g}"
-            raise ValueError(
-                f"flexmas_v0: init_angle ({c.init_angle:g} rad) and init_deflection "
-                f"({c.init_deflection:g} m) can put {self.agents[i]}'s {what} ({bound}) at "
-                "reset; reduce them"
-            )
-
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(fresh_arrays(state))
 
