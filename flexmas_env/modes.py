@@ -283,6 +283,57 @@ class ModeVectorEnv(BatchedFront):
         decision_interval: float | None = None,
         start_time_max: float | None = None,
     ) -> None:
+        command_law = self._check_mode_options(
+            venv, mode, command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval
+        )
+        self.venv = venv
+        self.mode = mode
+        self.command_law = command_law
+        self._init_wrapper(venv)
+        B = self.num_envs
+        self.action_scale = np.asarray(venv.action_scale)  # (N, 2)
+        self._D = len(venv.observation_names)
+
+        base_names = tuple(venv.observation_names)
+        base_scale = np.asarray(venv.observation_scale, dtype=np.float64)
+        base_obs = venv.single_observation_space(self.possible_agents[0])
+        idx = {n: k for k, n in enumerate(base_names)}
+        self.residual_fraction: float | None = None
+        self.e_max: np.ndarray | None = None
+        self.bound: tuple[np.ndarray, np.ndarray] | None = None
+        self.decision_samples = 1
+        self.decision_interval: float | None = None
+        self.law: CommandLaw | None = None
+        self.start_time_max = self._check_start_time(start_time_max)
+        extra_names, extra_scale = self._init_law(
+            venv, command_law, base_names, base_scale, idx, residual_fraction, e_max, safe_c,
+            safe_r, decision_interval,
+        )
+        self._init_spaces(base_names, base_scale, base_obs, extra_names, extra_scale)
+        self._i_time = idx["time"]
+        self._time_scale = float(base_scale[idx["time"]])
+        self.logic = ModeLogic(self, law=self.law)
+        self.logic._alloc(B)  # zeros before the first reset
+        self._t = np.zeros(B)
+        self._first = np.ones(B, dtype=bool)
+        self._autoreset = Autoreset(self.autoreset_mode, B)  # the law's and the hold's
+        self._t0_steps = np.zeros(B, dtype=np.int64)  # each episode's start t0 [samples]
+        self._pool: StartPool | None = None
+        self._started = False
+
+    @staticmethod
+    def _check_mode_options(
+        venv: Any,
+        mode: str,
+        command_law: str | None,
+        residual_fraction: float | None,
+        e_max: Any,
+        safe_c: Any,
+        safe_r: Any,
+        decision_interval: float | None,
+    ) -> str | None:
+        """Refuse a bad env, mode or an option the mode does not take; the command law
+        (``"practical"`` by default, None in ``full``)."""
         if isinstance(venv, ModeVectorEnv):
             raise ValueError("modes: venv is a ModeVectorEnv already; wrap the vector env itself")
         for attr in ("reset_arrays", "step_arrays", "num_envs", "possible_agents"):
@@ -316,25 +367,24 @@ class ModeVectorEnv(BatchedFront):
                 f"modes: command_law must be one of {COMMAND_LAWS}, got {command_law!r}"
             )
 
-        self.venv = venv
-        self.mode = mode
-        self.command_law = command_law
-        self._init_wrapper(venv)
-        B, N = self.num_envs, self.n_agents
-        self.action_scale = np.asarray(venv.action_scale)  # (N, 2)
-        self._D = D = len(venv.observation_names)
+        return command_law
 
-        base_names = tuple(venv.observation_names)
-        base_scale = np.asarray(venv.observation_scale, dtype=np.float64)
-        base_obs = venv.single_observation_space(self.possible_agents[0])
-        idx = {n: k for k, n in enumerate(base_names)}
-        self.residual_fraction: float | None = None
-        self.e_max: np.ndarray | None = None
-        self.bound: tuple[np.ndarray, np.ndarray] | None = None
-        self.decision_samples = 1
-        self.decision_interval: float | None = None
-        self.law: CommandLaw | None = None
-        self.start_time_max = self._check_start_time(start_time_max)
+    def _init_law(
+        self,
+        venv: Any,
+        command_law: str | None,
+        base_names: tuple[str, ...],
+        base_scale: np.ndarray,
+        idx: dict[str, int],
+        residual_fraction: float | None,
+        e_max: Any,
+        safe_c: Any,
+        safe_r: Any,
+        decision_interval: float | None,
+    ) -> tuple[tuple[str, ...], np.ndarray]:
+        """The command law, the mode's bound or rule and decision interval; returns the
+        extra observation entries' names and scales."""
+        mode, N = self.mode, self.n_agents
         if mode == "full":
             extra_names: tuple[str, ...] = ()
             extra_scale = np.zeros(0)
@@ -369,6 +419,18 @@ class ModeVectorEnv(BatchedFront):
                 tuned = tuned_send_on_delta_params(N)
                 self.bound = (tuned.c * self.action_scale, np.array(tuned.r))
                 self._set_decision_interval(decision_interval)
+        return extra_names, extra_scale
+
+    def _init_spaces(
+        self,
+        base_names: tuple[str, ...],
+        base_scale: np.ndarray,
+        base_obs: gymnasium.spaces.Box,
+        extra_names: tuple[str, ...],
+        extra_scale: np.ndarray,
+    ) -> None:
+        """The observation names, scales and index, and the per-copy and batched spaces."""
+        B, D = self.num_envs, self._D
         self.observation_names = base_names + extra_names
         self.observation_scale = np.concatenate([base_scale, extra_scale])
         self.observation_scale.flags.writeable = False
@@ -395,16 +457,6 @@ class ModeVectorEnv(BatchedFront):
         self._action_spaces = dict.fromkeys(
             agents, gymnasium.spaces.Box(-1.0, 1.0, shape=(B, self._n_act), dtype=np.float32)
         )
-        self._i_time = idx["time"]
-        self._time_scale = float(base_scale[idx["time"]])
-        self.logic = ModeLogic(self, law=self.law)
-        self.logic._alloc(B)  # zeros before the first reset
-        self._t = np.zeros(B)
-        self._first = np.ones(B, dtype=bool)
-        self._autoreset = Autoreset(self.autoreset_mode, B)  # the law's and the hold's
-        self._t0_steps = np.zeros(B, dtype=np.int64)  # each episode's start t0 [samples]
-        self._pool: StartPool | None = None
-        self._started = False
 
     def _check_rule(self, name: str, value: Any, default: np.ndarray, strict: bool) -> np.ndarray:
         """``safe_c`` / ``safe_r``: a number or an array (2,) or (N, 2), in (0, 10] / [0, 10]."""
