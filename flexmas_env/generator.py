@@ -444,6 +444,8 @@ def random_scenario(
     >>> from flexmas_env.generator import random_scenario
     >>> sc = random_scenario(12, seed=3)
     >>> env = flexmas_env.parallel_env(scenario=sc)
+
+    Long for its docstring (every option and the order of the draws); the code is under 30 lines.
     """
     n = _check_integer("n_agents", n_agents, 1)
     seed_ = _check_integer("seed", seed, 0)

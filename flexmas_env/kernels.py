@@ -715,6 +715,9 @@ def finish(
     -------
     int
         Bit 0: some copy is not ``ok``; bit 1: some constraint is violated.
+
+    Long for its argument list (the operands of its three parts, one per line: numba takes arrays,
+    not objects); the code is about 30 lines.
     """
     N, B = buf.shape[0], buf.shape[1]
     n_sig = sig[4]

@@ -120,6 +120,8 @@ def estimate_memory(
     learner_size : int, optional
         PPO's ``n_steps`` (per slot) or SAC's ``buffer_size`` (transitions); default
         SB3's (2048, 1 000 000).
+
+    Long for its memory model: one term per part of a run, each with the reason for its size.
     """
 
     c = _config(env_kwargs)

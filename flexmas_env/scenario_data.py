@@ -548,6 +548,8 @@ def scenario_from_data(data: Any, where: str = "scenario") -> NetworkScenario:
     ------
     ValueError
         Naming the field at fault.
+
+    Long for its field checks: one per scenario field, each naming the field in its error.
     """
     if isinstance(data, NetworkScenario):
         return data

@@ -145,6 +145,8 @@ class NetworkSimulator(EnergyMixin):
         disturbances: bool = True,
         uncertainties: bool = True,
     ) -> None:
+        """Long for what a simulator holds: the models, the step blocks, the actuators, the buffers
+        and the forces, each set up once."""
         n_segments = check_int("simulator", "n_segments", n_segments, MIN_SEGMENTS)
         if n_segments > MAX_SEGMENTS:
             raise ValueError(

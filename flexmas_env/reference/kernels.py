@@ -332,6 +332,9 @@ def law_front(
         Out: each copy's time [s].
     phi_row : ndarray, shape (M,)
         Out: ``phi(t)`` of each row's copy.
+
+    Long for its argument list and its docstring (the law's equations it evaluates, numba takes
+    arrays, not objects); the code is about 40 lines.
     """
     D = obs.shape[1]
     P = CsT.shape[2]

@@ -387,6 +387,9 @@ def check_theorem1(
     >>> check_theorem1(agents, Hbar, paper_gains(), paper_trigger_params(),
     ...                varsigma=best.varsigma).xi  # doctest: +SKIP
     0.7268...
+
+    Long for its docstring and its report: one line per condition of Theorem 1, each with its
+    equation number.
     """
     a = _agent_arrays(manipulators)
     n = a["m"].size
@@ -523,6 +526,8 @@ def per_agent_varsigma(
     Returns
     -------
     VarsigmaChoice
+
+    Long for its docstring: the terms of varsigma, each with its equation number.
     """
     a = _agent_arrays(manipulators)
     n = a["m"].size
