@@ -64,7 +64,7 @@ sys.path.insert(0, str(ROOT))
 import scipy  # noqa: E402
 
 import flexmas_env  # noqa: E402
-from benchmarks import bench_compile, bench_param_spread  # noqa: E402
+from benchmarks import bench_compile, bench_controller, bench_param_spread  # noqa: E402
 from benchmarks.bench_core import (  # noqa: E402
     BATCH_SIZES,
     TARGET_CORE_OVER_BARE,
@@ -329,6 +329,20 @@ def print_spread(r: dict) -> None:
     )
 
 
+def print_controller(r: dict) -> None:
+    pr, ct = r["paper_run"], r["controller"]
+    print("\n2. The paper run and the controller's own cost (benchmarks/bench_controller.py)")
+    print(
+        f"   paper run {pr['paper_run_s']:.2f} s against its simulator's {pr['steps']} steps "
+        f"{pr['simulator_s']:.2f} s: {pr['ratio']:.2f} (target <= {pr['target_ratio']:g}: "
+        f"{_met(pr['meets_target']).replace('*', '')})"
+    )
+    print(
+        f"   controller per copy-step: B = 1 {ct['b1_dict_us']:.1f} µs (dict call), "
+        f"{ct['b1_act_us']:.1f} µs (act); B = {ct['batch']} {ct['bB_us_per_copy']:.2f} µs"
+    )
+
+
 def print_compile(r: dict) -> None:
     print("\n7. The compiled passes' first call (benchmarks/bench_compile.py, fresh processes)")
     for name in ("cold", "warm"):
@@ -402,21 +416,23 @@ def target_rows(results: dict) -> list[tuple[str, str, str, bool | None]]:
     )
     c = results.get("controller")
     if c:
+        pr, ct = c["paper_run"], c["controller"]
         rows.append(
             (
                 "paper run (`rollout(parallel_env(), PaperETCController(env), seed=0)`, 20 s) / "
-                "that simulator's 20,000 steps",
-                f"{c['paper_run_s']:.2f} s / {c['simulator_20000_s']:.2f} s = "
-                f"{c['paper_run_over_simulator']:.2f}",
-                f"<= {c['paper_run_target']:g}",
-                c["paper_run_met"],
+                "that env's simulator's 20,000 steps",
+                f"{pr['paper_run_s']:.2f} s / {pr['simulator_s']:.2f} s = {pr['ratio']:.2f} "
+                f"({pr['paper_run_us_per_step']:.0f} µs / {pr['simulator_us_per_step']:.1f} µs "
+                "per step)",
+                f"<= {pr['target_ratio']:g}",
+                pr["meets_target"],
             )
         )
         rows.append(
             (
-                "the reference controller's own cost per copy-step, B = 1 and B = 64",
-                f"{c['controller_us_per_step_b1']:.1f} µs; "
-                f"{c['controller_us_per_copy_step_b64']:.2f} µs",
+                "the reference controller's own cost per copy-step (`bench_controller.py`)",
+                f"B = 1: {ct['b1_dict_us']:.1f} µs (dict call), {ct['b1_act_us']:.1f} µs "
+                f"(`act`); B = {ct['batch']}: {ct['bB_us_per_copy']:.2f} µs",
                 "",
                 None,
             )
@@ -647,6 +663,15 @@ def main(argv: list[str] | None = None) -> int:
 
     results["reference"] = bench_reference(horizon=1.0 if args.quick else None)
     print_reference(results["reference"])
+    results["controller"] = {
+        "controller": bench_controller.controller_cost(
+            n_steps=300 if args.quick else 2000, repeats=3 if args.quick else 5
+        ),
+        "paper_run": bench_controller.paper_run(
+            horizon=2.0 if args.quick else None, repeats=1 if args.quick else 3
+        ),
+    }
+    print_controller(results["controller"])
 
     if not args.quick:
         results["param_spread"] = bench_param_spread.run()
