@@ -7,7 +7,7 @@ in-function import is still a cycle. ``if TYPE_CHECKING:`` blocks are not import
 in-function import of a project module is allowed when that module's module-level
 imports reach torch, stable-baselines3, Ray, TorchRL, BenchMARL, tensorboard or
 matplotlib (it keeps them optional, or out of a light import); :data:`PENDING` lists
-the other ones still there, in modules of the engine and fronts (refactored apart).
+any other one still there (none now; an entry that is gone fails the test too).
 """
 
 import ast
@@ -19,12 +19,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("flexmas_env", "baselines", "training")
 HEAVY = ("torch", "stable_baselines3", "ray", "torchrl", "benchmarl", "tensorboard", "matplotlib")
-#: In-function imports of light project modules that remain, (importer, imported): in
-#: modules outside this refactor's files (the engine, fronts and reference's owners).
-PENDING = {
-    ("flexmas_env.rollout", "flexmas_env.reward"),
-    ("flexmas_env.reference.controller", "flexmas_env.graph"),
-}
+#: In-function imports of light project modules that remain, (importer, imported).
+PENDING: set[tuple[str, str]] = set()
 
 
 def _modules() -> dict[str, Path]:
@@ -127,6 +123,8 @@ def test_in_function_imports_only_keep_heavy_dependencies_optional():
         if not _heavy(n) and (m, n) not in PENDING
     )
     assert not bad, f"in-function imports of light project modules: {bad}"
+    stale = sorted(p for p in PENDING if p[1] not in GRAPH.get(p[0], ((), (), ()))[1])
+    assert not stale, f"PENDING lists imports that are gone: {stale}"
 
 
 def _light(name: str) -> bool:
