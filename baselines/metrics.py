@@ -186,6 +186,8 @@ def episode_metrics(
     dict
         :data:`baselines.schema.EPISODE_FIELDS`, ``agents`` (agent -> the
         :data:`baselines.schema.AGENT_FIELDS`) and ``aggregate``.
+
+    Long for its docstring (every metric it returns, with its unit); the code is about 60 lines.
     """
     t = np.asarray(traj.t, dtype=float)
     T = int(traj.n_steps)
