@@ -185,8 +185,9 @@ class PaperUncertainty:
 
     @property
     def kernel_coef(self) -> np.ndarray:
-        """``(N, 2)`` coefficients ``[0.2, 0.1 i]`` of :func:`flexmas_env.kernels.paper_nonlinear`
-        (the simulator evaluates the nonlinear part inside its step's pass)."""
+        """``(N, 2)`` coefficients ``[0.2, 0.1 i]`` of
+        :func:`flexmas_env.kernel_math.paper_nonlinear` (the simulator evaluates the
+        nonlinear part inside its step's pass)."""
         return self._coef
 
     @staticmethod

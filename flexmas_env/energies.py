@@ -2,7 +2,7 @@
 
 :class:`EnergyMixin` is a base of :class:`flexmas_env.simulator.NetworkSimulator`: the
 discrete total energy (docs/model.md section 1), the vibration energy the reward
-integrates (through the compiled pass :func:`flexmas_env.kernels.vibration_energy`, the
+integrates (through the compiled pass :func:`flexmas_env.kernel_math.vibration_energy`, the
 one the engine's cost rates use), the dissipation and the input power. It reads the
 simulator's rows ``_buf`` ``(N, B, S + 2 + n_signals)``, its matrices ``_M, _K, _C``
 (shared) or, with per-copy parameters, the energy basis ``_basis`` and the coefficients
@@ -66,19 +66,15 @@ class EnergyMixin:
 
         ``1/2 int (T y'^2 + EI y''^2) + 1/2 int rho yd^2`` (discrete).
         """
-        return self.vibration_energy_nb().T
-
-    def vibration_energy_nb(self, out: np.ndarray | None = None) -> np.ndarray:
-        """:meth:`vibration_energy` in the internal ``(N, B)`` layout."""
         pot, kin = self.vibration_energy_parts_nb()
-        return np.add(pot, kin, out=pot if out is None else out)
+        return (pot + kin).T
 
     def vibration_energy_parts_nb(self) -> tuple[np.ndarray, np.ndarray]:
         """The elastic ``1/2 q' K q`` and the vibrational kinetic ``1/2 sum kv_j yd_j^2`` parts
         of :meth:`vibration_energy`, each ``(N, B)`` [J] (new arrays).
 
-        One compiled pass (:func:`flexmas_env.kernels.vibration_energy`, the one the
-        engine's cost rates use): ``K`` is banded (:func:`flexmas_env.kernels.to_band`), so
+        One compiled pass (:func:`flexmas_env.kernel_math.vibration_energy`, the one the
+        engine's cost rates use): ``K`` is banded (:func:`flexmas_env.kernel_math.to_band`), so
         each value costs ``O(n)``; with per-copy parameters ``K = EI K_EI + T K_T`` and
         ``kv = rho kv_rho`` per copy.
         """

@@ -195,7 +195,7 @@ class NetworkEngine:
         )
         self.step_penalty = step_penalty(self.cost_bounds, c.reward_weights)
 
-        # energy levels below which no node's y or yd can leave its bound (see kernels.score);
+        # energy levels below which no node's y or yd can leave its bound (see kernels._score_copy);
         # with a parameter spread the smallest stiffness and density factors are 1 - spread
         shrink = 1.0 - c.param_spread / 100.0
         lam = np.array([np.linalg.eigvalsh(m.K[1:, 1:])[0] for m in sim.models])
@@ -366,7 +366,7 @@ class NetworkEngine:
 
     def observe(self) -> np.ndarray:
         """The scaled observations of every copy's current state, float32 ``(B, N, D)``."""
-        return self._scaled(self._observe())
+        return self._observe_all()[0]
 
     def generator(self, copy: int) -> np.random.Generator:
         """Copy ``copy``'s random generator (seeded at its reset; drawn on by the modes)."""
@@ -578,7 +578,7 @@ class NetworkEngine:
 
         ``alpha1 = x(l) - a l theta_d`` and ``alpha2 = theta - a theta_d`` (6), from the
         boundary signals the step already computed; the energy's parts go to ``_pot``
-        and ``_kin`` (they bound the state cheaply, see :func:`flexmas_env.kernels.score`).
+        and ``_kin`` (they bound the state cheaply, see :func:`flexmas_env.kernels._score_copy`).
         """
         sim = self.sim
         if acc is None:
@@ -616,7 +616,7 @@ class NetworkEngine:
     def _copies_ok(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The observations ``obs32``, ``raw`` and, per copy, whether every observation
         and state entry is finite and inside its bounds ``(B,)`` (after :meth:`_rates`:
-        the state check uses the energy's parts, see :func:`flexmas_env.kernels.score`).
+        the state check uses the energy's parts, see :func:`flexmas_env.kernels._score_copy`).
         """
         sim = self.sim
         obs32, raw, _, _, ok = self._observe_all(want_raw=True)
@@ -626,14 +626,28 @@ class NetworkEngine:
         )
         return obs32, raw, ok
 
+    def observe_states(self, z: np.ndarray) -> np.ndarray:
+        """Raw observations ``(M, N, D)`` of states ``z`` ``(M, N, S)`` at ``t = 0`` with
+        nothing held or triggered, through the step's own pass (:func:`kernels.observe`);
+        the engine's copies are not touched (the construction check of the starts)."""
+        sim = self.sim
+        M, N, S = z.shape
+        sig = np.einsum("nks,mns->nmk", sim.signal_maps, z)
+        rows = np.concatenate([z.transpose(1, 0, 2), np.zeros((N, M, 2)), sig], axis=2)
+        obs = np.empty((M, N, self.n_obs), dtype=np.float32)
+        raw = np.empty((M, N, self.n_obs))
+        zeros = np.zeros((M, N, 2))
+        _k.observe(
+            np.ascontiguousarray(rows), S // 2, sim.signal_slot, self._sig_idx, self._length,
+            self._ref_nb, self._Hbar_k, zeros, zeros.copy(), np.zeros(M, dtype=np.int64),
+            self.dt, self.layout.n_profile, self._inv_scale, OBS_LIMIT, obs, raw,
+            np.empty((M, N, 2)), np.empty((M, N, 2)), np.empty(M, dtype=bool),
+        )
+        return raw
+
     def _observe(self) -> np.ndarray:
         """Raw observations of every copy, a fresh float64 ``(B, N, D)`` array."""
         return self._observe_all(want_raw=True)[1]
-
-    def _scaled(self, raw: np.ndarray) -> np.ndarray:
-        out = np.empty(raw.shape, dtype=np.float32)
-        np.divide(raw, self._scale, out=out, casting="same_kind")
-        return out
 
     def _culprits(
         self, reason: np.ndarray, raw: np.ndarray, obs32: np.ndarray, viol: np.ndarray
@@ -698,7 +712,7 @@ class NetworkEngine:
     def state(self) -> np.ndarray:
         """Global states of every copy for centralized critics, float32 ``(B, N * (26 + 2 n + 2))``.
 
-        Per agent: the 26 boundary observation entries, ``y`` and ``yd`` at nodes
+        Per agent: the 26 boundary observation entries (as observed), ``y`` and ``yd`` at nodes
         1..n (scaled by the ``y_tip`` and ``yd_tip`` scales) and the backlash
         states ``tau`` (scaled by the command scales).
         """
@@ -706,10 +720,10 @@ class NetworkEngine:
         nb = _obs.N_BOUNDARY
         n = self.config.n_segments
         idx = self.layout.index
-        raw = self._observe()
+        obs = self._observe_all()[0]
         z = sim.z
         parts = [
-            raw[..., :nb] / self._scale[:nb],
+            obs[..., :nb],
             z[..., 1 : n + 1] / self._scale[idx["y_tip"]],
             z[..., n + 2 :] / self._scale[idx["yd_tip"]],
             sim.actuator.tau / self._scale[_obs.SL_CMD],

@@ -15,7 +15,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from flexmas_env import observations as _obs
 from flexmas_env.config import SPREAD_FIELDS, EnvConfig
 from flexmas_env.observations import OBS_LIMIT
 from flexmas_env.parameters import ManipulatorParams
@@ -128,22 +127,8 @@ def check_initial_states(engine: NetworkEngine) -> None:
     theta[np.arange(1, N + 1), np.arange(N)] = 1.0
     amp[np.arange(N + 1, M), np.arange(N)] = 1.0
     z = initial_states(sim.grid, theta, amp, S)
-    sig = np.einsum("nks,bns->bnk", sim.signal_maps, z)
-    consts = engine.consts
-    raw = np.stack(
-        [
-            _obs.raw_observations(
-                sig[m],
-                np.zeros((N, 2)),
-                np.zeros((N, 2)),
-                0.0,
-                consts,
-                z[m][:, 1 : c.n_segments + 1] if engine.layout.n_profile else None,
-            )
-            for m in range(M)
-        ]
-    )
-    scaled = raw / engine._scale
+    raw = engine.observe_states(z)  # the step's own observation pass
+    scaled = raw * engine._inv_scale
     base = scaled[0]
     worst = np.abs(base) + np.einsum("mnd,m->nd", np.abs(scaled[1:] - base), r)
     zworst = np.abs(z[0]) + np.einsum("mns,m->ns", np.abs(z[1:] - z[0]), r)

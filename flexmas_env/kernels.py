@@ -13,15 +13,16 @@ phase of the step is one compiled loop over copies and agents:
 :func:`cost_rates`       the cost rates ``[alpha1^2, alpha2^2, E_vib]`` and their
                          trapezoid sums (engine, after each product)
 :func:`observe`          the observations ``(B, N, D)`` float32, ``alpha``, ``beta``
-:func:`score`            the bounded costs, rewards, margins (8) and the bound checks
-:func:`finish`           the last three fused, one copy at a time (the env step's end)
+:func:`finish`           the env step's end: the last physics step's cost rates, the
+                         observations, the bounded costs, rewards, margins (8) and
+                         bound checks (:func:`_score_copy`), copy by copy
 =======================  ============================================================
 
 The scalar pieces (:func:`~flexmas_env.kernel_math.backlash`,
 :func:`~flexmas_env.kernel_math.paper_nonlinear`, :func:`~flexmas_env.kernel_math.band_quad`)
 live in :mod:`flexmas_env.kernel_math`, which the modules of their concepts call too
 (:mod:`flexmas_env.actuator`, :mod:`flexmas_env.disturbances`,
-:mod:`flexmas_env.energies`): one implementation; this module re-exports them.
+:mod:`flexmas_env.energies`): one implementation.
 
 Arithmetic is plain IEEE double precision in the order written (no ``fastmath``): a
 copy's values do not depend on ``B`` or on the other copies, so batched and single
@@ -35,34 +36,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from flexmas_env.kernel_math import (
-    _min,
-    _vibration_parts,
-    actuate,
-    backlash,
-    band_quad,
-    paper_nonlinear,
-    paper_nonlinear_rows,
-    to_band,
-    vibration_energy,
-)
+from flexmas_env.kernel_math import _min, _vibration_parts, backlash, paper_nonlinear
 
 __all__ = [
-    "backlash",
-    "paper_nonlinear",
-    "paper_nonlinear_rows",
-    "actuate",
-    "band_quad",
-    "vibration_energy",
     "take_actions",
     "drive",
     "cost_rates",
     "observe",
-    "score",
     "finish",
     "margins",
     "states_inside",
-    "to_band",
 ]
 
 
@@ -485,8 +468,9 @@ def _observe_copy(
     inside[b] = ok
 
 
-@njit(cache=True)
-def score(
+@njit(cache=True, inline="always")
+def _score_copy(
+    b: int,
     acc: np.ndarray,
     half_dt: float,
     bounds: np.ndarray,
@@ -508,7 +492,7 @@ def score(
     violation: np.ndarray,
     ok: np.ndarray,
 ) -> None:
-    """Bounded costs, rewards, constraint margins (8) and the state bound check.
+    """Copy ``b``'s bounded costs, rewards, constraint margins (8) and state bound check.
 
     Parameters
     ----------
@@ -544,38 +528,6 @@ def score(
     ok : ndarray bool, shape (B,)
         In: the observations inside their bounds; out: and the state too.
     """
-    for b in range(acc.shape[1]):
-        _score_copy(
-            b, acc, half_dt, bounds, ntrig, weights, beta, h_hi, h_lo, pot, kin, pot_limit,
-            kin_limit, buf, n_state, inv_zlim, costs, rewards, margin, violation, ok,
-        )
-
-
-@njit(cache=True, inline="always")
-def _score_copy(
-    b: int,
-    acc: np.ndarray,
-    half_dt: float,
-    bounds: np.ndarray,
-    ntrig: np.ndarray,
-    weights: np.ndarray,
-    beta: np.ndarray,
-    h_hi: np.ndarray,
-    h_lo: np.ndarray,
-    pot: np.ndarray,
-    kin: np.ndarray,
-    pot_limit: np.ndarray,
-    kin_limit: np.ndarray,
-    buf: np.ndarray,
-    n_state: int,
-    inv_zlim: np.ndarray,
-    costs: np.ndarray,
-    rewards: np.ndarray,
-    margin: np.ndarray,
-    violation: np.ndarray,
-    ok: np.ndarray,
-) -> None:
-    """:func:`score` of copy ``b``."""
     for i in range(acc.shape[0]):
         for c in range(3):
             x = acc[i, b, c] * half_dt
@@ -705,7 +657,7 @@ def finish(
     cycles: np.ndarray,
 ) -> int:
     """The end of an env step: :func:`cost_rates` of the last physics step (added once),
-    :func:`observe` (no raw observations) and :func:`score`, whose arguments these are;
+    :func:`observe` (no raw observations) and :func:`_score_copy`, whose arguments these are;
     ``cycles`` ``(B,)`` (the env steps of each copy's episode) is incremented.
 
     The rows are read agent by agent (their order in memory), then the observations and

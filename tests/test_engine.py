@@ -149,9 +149,10 @@ def test_cost_bounds_follow_from_the_constraints_and_clip_states_beyond_them():
 
 
 def test_rewards_inside_the_bounds_are_unchanged():
-    """The return of a controlled run, pinned before the bounds existed (bit for bit then;
-    to rounding since the step's compiled pass sums the vibration energy over the band of
-    K, in another order than the dense product it replaced)."""
+    """The return of a controlled run, pinned bit for bit. It was pinned before the bounds
+    existed (-4.609684667530689); the step's compiled pass, which sums the vibration energy
+    over the band of K instead of a dense product, moved it in the 15th digit (issue 16),
+    and it is pinned again at that value."""
     from flexmas_env.reference import PaperETCController
 
     env = flexmas_env.vector_env(2, horizon=0.5, **{**RANDOMIZED, "param_spread": 0.0})
@@ -162,7 +163,7 @@ def test_rewards_inside_the_bounds_are_unchanged():
     for _ in range(500):
         obs, r, _, _, _ = env.step_arrays(ctl.act(obs))
         R += r
-    assert R.sum() == pytest.approx(-4.609684667530689, rel=1e-13, abs=0.0)
+    assert R.sum() == -4.6096846675306615
 
 
 def test_a_broken_constraint_ends_with_the_penalty_of_the_remaining_steps():

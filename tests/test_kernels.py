@@ -1,4 +1,5 @@
-"""The compiled passes of the step (flexmas_env/kernels.py) against their formulas."""
+"""The compiled passes of the step (flexmas_env/kernels.py, kernel_math.py) against their
+formulas."""
 
 from __future__ import annotations
 
@@ -6,8 +7,10 @@ import numpy as np
 import pytest
 
 import flexmas_env
+from flexmas_env import kernel_math as KM
 from flexmas_env import kernels as K
 from flexmas_env.beam import discretize
+from flexmas_env.reward import weighted_reward
 from flexmas_env.scenario import paper_scenario
 
 
@@ -17,11 +20,11 @@ def test_backlash_is_the_hysteresis_formula_and_keeps_nans():
         tau, v = rng.normal(scale=5.0, size=2)
         p, br, bl = 1.2, 0.3, -0.2
         ul, ur = -4.0, 5.0
-        t, u = K.backlash(tau, v, p, br, bl, ul, ur)
+        t, u = KM.backlash(tau, v, p, br, bl, ul, ur)
         expect_t = min(max(tau, p * (v - br)), p * (v - bl))
         assert t == expect_t
         assert u == min(max(expect_t, ul), ur)
-    t, u = K.backlash(np.nan, 1.0, 1.0, 0.1, -0.1, -1.0, 1.0)
+    t, u = KM.backlash(np.nan, 1.0, 1.0, 0.1, -0.1, -1.0, 1.0)
     assert np.isnan(t) and np.isnan(u)  # NaN propagates like np.maximum, never hidden
 
 
@@ -29,10 +32,10 @@ def test_band_quad_equals_the_dense_quadratic_form_of_beam_stiffness():
     p = paper_scenario().manipulators[0]
     for n in (4, 20, 60):
         Kmat = discretize(p, n).K
-        band = K.to_band(Kmat[None, None])
+        band = KM.to_band(Kmat[None, None])
         rng = np.random.default_rng(n)
         x = rng.normal(size=(1, 1, n + 1))
-        got = K.band_quad(x, 0, 0, n + 1, band, 0)
+        got = KM.band_quad(x, 0, 0, n + 1, band, 0)
         want = x[0, 0] @ Kmat @ x[0, 0]
         assert got == pytest.approx(want, rel=1e-12, abs=1e-12 * np.abs(Kmat).max())
 
@@ -44,12 +47,12 @@ def test_band_quad_general_width_and_to_band_checks():
     for k in range(5):  # bandwidth 4: the general loop
         d = rng.normal(size=m - k)
         A += np.diag(d, k) + (np.diag(d, -k) if k else 0)
-    band = K.to_band(A[None, None])
+    band = KM.to_band(A[None, None])
     assert band.shape == (1, 1, m, 5)
     x = rng.normal(size=(1, 1, m))
-    assert K.band_quad(x, 0, 0, m, band, 0) == pytest.approx(x[0, 0] @ A @ x[0, 0], rel=1e-12)
+    assert KM.band_quad(x, 0, 0, m, band, 0) == pytest.approx(x[0, 0] @ A @ x[0, 0], rel=1e-12)
     with pytest.raises(ValueError, match="symmetric"):
-        K.to_band(np.triu(np.ones((3, 3))))
+        KM.to_band(np.triu(np.ones((3, 3))))
 
 
 def test_take_actions_refuses_a_non_finite_action_before_writing_anything():
@@ -73,8 +76,8 @@ def test_take_actions_refuses_a_non_finite_action_before_writing_anything():
 
 
 def test_the_end_of_step_pass_equals_its_three_parts():
-    """:func:`kernels.finish` is :func:`cost_rates`, :func:`observe` and :func:`score`
-    fused: the same values, bit for bit."""
+    """:func:`kernels.finish` is :func:`cost_rates` and :func:`observe` fused (the same
+    values, bit for bit) with the scores of their formulas (NumPy and flexmas_env.reward)."""
     B, N = 5, 6
     env = flexmas_env.vector_env(B, init_angle=0.2, init_deflection=0.01)
     env.reset_arrays(seed=0)
@@ -122,19 +125,24 @@ def test_the_end_of_step_pass_equals_its_three_parts():
         eng._Hbar_k, eng.held, eng.last_trigger, k, eng.dt, 0, eng._inv_scale, 1000.0, s["obs"],
         np.empty((0, N, D)), s["alpha"], s["beta"], s["ok"],
     )
-    K.score(
-        s["acc"], 0.5 * eng.dt, eng._bounds_k, ntrig, eng._weights, s["beta"], eng._h_hi_n,
-        eng._h_lo_n, s["pot"], s["kin"], eng._pot_limit_n, eng._kin_limit_n, sim.rows,
-        sim.n_state, eng._inv_zlim, s["costs"], s["rewards"], s["margin"], s["viol"], s["ok"],
+    # the scores against their formulas: costs min(integral, bound) with the trigger count,
+    # rewards -(costs . weights) (flexmas_env.reward), margins (8), the state check
+    K.states_inside(
+        sim.rows, sim.n_state, eng._inv_zlim, s["pot"], s["kin"], eng._pot_limit_n,
+        eng._kin_limit_n, s["ok"],
     )
+    s["costs"][..., :3] = np.fmin(0.5 * eng.dt * s["acc"].transpose(1, 0, 2), eng.cost_bounds)
+    s["costs"][..., 3] = ntrig
+    s["rewards"] = weighted_reward(s["costs"], eng._weights)
+    s["margin"] = np.minimum(eng.h_hi - s["beta"], s["beta"] + eng.h_lo)
+    s["viol"] = s["margin"] <= 0.0
     for key in a:
-        np.testing.assert_array_equal(a[key], s[key], err_msg=key)
+        if key in ("rewards",):  # a sum of four products: to rounding
+            np.testing.assert_allclose(a[key], s[key], rtol=1e-15, atol=0, err_msg=key)
+        else:
+            np.testing.assert_array_equal(a[key], s[key], err_msg=key)
     assert np.all(cycles == 1)
     assert flags == int(not a["ok"].all()) | (2 * int(a["viol"].any()))
-    # the rewards are the weighted costs of flexmas_env.reward
-    from flexmas_env.reward import weighted_reward
-
-    np.testing.assert_allclose(a["rewards"], weighted_reward(a["costs"], eng._weights), rtol=1e-15)
 
 
 def test_a_copys_observations_do_not_depend_on_the_batch():
