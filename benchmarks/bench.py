@@ -409,7 +409,7 @@ def target_rows(results: dict) -> list[tuple[str, str, str, bool | None]]:
         (
             "single env dict step / `NetworkSimulator(batch_size=1).step`",
             f"{e['us_per_step']:.1f} µs / {e['physics_us_per_step']:.1f} µs = "
-            f"{e['over_simulator']:.2f}",
+            f"{e['over_simulator']:.2f} ({e['calls_per_step']:.0f} Python calls a step)",
             f"<= {e['target_over_simulator']:g}",
             e["meets_target"],
         )

@@ -15,7 +15,9 @@ Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_env.py``.
 
 from __future__ import annotations
 
+import cProfile
 import json
+import pstats
 import sys
 import time
 from pathlib import Path
@@ -49,6 +51,7 @@ def bench_env(n_steps: int = 250, repeats: int = 40, seed: int = 0) -> dict:
         ``env_steps_per_s``, ``agent_steps_per_s``, ``us_per_step`` (best repeat),
         ``us_per_step_median``, ``cpu_us_per_step`` (CPU time of the best repeat),
         ``physics_us_per_step`` (the env's own simulator stepped alone, best repeat),
+        ``calls_per_step`` (Python function calls per dict step, cProfile's count),
         ``over_simulator`` (their ratio), ``n_agents``, ``n_steps``, ``repeats``,
         ``target_over_simulator`` and ``meets_target``.
     """
@@ -76,6 +79,17 @@ def bench_env(n_steps: int = 250, repeats: int = 40, seed: int = 0) -> dict:
     k_best = int(np.argmin(times))
     best = times[k_best]
 
+    # Python function calls per dict step (cProfile's count, builtins included)
+    prof = cProfile.Profile()
+    env.reset(seed=seed)
+    prof.enable()
+    for a in actions:
+        if not env.agents:
+            env.reset()
+        step(a)
+    prof.disable()
+    calls = pstats.Stats(prof).total_calls / n_steps
+
     sim = env.simulator
     held = [np.ascontiguousarray(s[None, :, :2] * env.engine.action_scale, float) for s in samples]
     physics = np.inf
@@ -95,6 +109,7 @@ def bench_env(n_steps: int = 250, repeats: int = 40, seed: int = 0) -> dict:
         "us_per_step_median": 1e6 * float(np.median(times)) / n_steps,
         "cpu_us_per_step": 1e6 * cpus[k_best] / n_steps,
         "physics_us_per_step": 1e6 * physics / n_steps,
+        "calls_per_step": calls,
         "n_agents": len(agents),
         "n_steps": n_steps,
         "repeats": repeats,
