@@ -103,14 +103,39 @@ def critical() -> Any:
             raise Interrupted(signum)
 
 
+#: Seconds after which a signal swallowed by a finalizer is sent again.
+REDELIVERY_DELAY = 0.05
+
+
+def _redeliver_interrupts(previous: Callable[[Any], None]) -> Callable[[Any], None]:
+    """A ``sys.unraisablehook`` that re-sends a signal whose :class:`Interrupted` was raised
+    inside a finalizer (``__del__``, e.g. llvmlite's while numba compiles), where Python
+    ignores exceptions: the handler then runs again once the finalizer is done, so the
+    signal is not lost. Every other unraisable exception goes to ``previous``."""
+
+    def hook(unraisable: Any) -> None:
+        exc = getattr(unraisable, "exc_value", None)
+        if isinstance(exc, Interrupted):
+            # sent again shortly, from a timer thread: the main thread's handler then runs
+            # after the finalizer (raised here, it would run inside this hook, where it is
+            # ignored too)
+            threading.Timer(REDELIVERY_DELAY, os.kill, (os.getpid(), exc.signum)).start()
+            return
+        previous(unraisable)
+
+    return hook
+
+
 @contextlib.contextmanager
 def handle_signals(handler: Callable[[int, Any], None] | None = None) -> Iterator[Any]:
     """Handle SIGINT, SIGTERM and SIGHUP while the block runs (main thread only).
 
     The default handler raises :class:`Interrupted` (held back inside :func:`critical`
-    sections): ``flexmas-eval``'s. ``flexmas-train`` gives a :class:`StopFlag`. A signal
-    that is ignored when we start (``nohup``, a background job) stays ignored; the
-    previous handlers are restored at the end.
+    sections): ``flexmas-eval``'s; one raised inside a finalizer, where Python would
+    ignore it, is raised again after it (:func:`_redeliver_interrupts`).
+    ``flexmas-train`` gives a :class:`StopFlag`. A signal that is ignored when we start
+    (``nohup``, a background job) stays ignored; the previous handlers are restored at
+    the end.
     """
     global _PENDING
     installed: dict[int, Any] = {}
@@ -126,9 +151,13 @@ def handle_signals(handler: Callable[[int, Any], None] | None = None) -> Iterato
             except (ValueError, OSError):  # pragma: no cover - not settable here
                 continue
     _PENDING = None
+    hook = sys.unraisablehook
+    if installed and handler is None:  # the raising handler: keep what a finalizer swallows
+        sys.unraisablehook = _redeliver_interrupts(hook)
     try:
         yield handler
     finally:
+        sys.unraisablehook = hook
         for sig, old in installed.items():
             signal.signal(sig, signal.SIG_DFL if old is None else old)
 

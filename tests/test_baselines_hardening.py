@@ -124,6 +124,29 @@ def no_episodes(monkeypatch):
 
 
 # ------------------------------------------------- item 1: SIGTERM and SIGHUP
+def test_a_signal_raised_inside_a_finalizer_is_not_lost():
+    """Python ignores an exception raised in ``__del__``: a signal whose handler runs inside
+    a finalizer (llvmlite's, while numba compiles) must still interrupt the run (it was
+    lost once in a fresh clone's CI run: the SIGHUP test's run went on to exit 0)."""
+    from baselines.cli import Interrupted, handle_signals
+
+    class Finalized:
+        def __del__(self):
+            signal.raise_signal(signal.SIGTERM)  # the handler runs inside this finalizer
+            sum(range(1000))
+
+    before = sys.unraisablehook
+    with pytest.raises(Interrupted) as info:
+        with handle_signals():
+            obj = Finalized()
+            del obj
+            t_end = time.monotonic() + 5.0
+            while time.monotonic() < t_end:  # the re-sent signal interrupts here
+                pass
+    assert info.value.signum == signal.SIGTERM
+    assert sys.unraisablehook is before  # restored after the block
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
 def test_sigterm_and_sighup_clean_up_like_sigint(tmp_path, sig):
     out = tmp_path / "new" / "deeper" / "out"
