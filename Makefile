@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 test: $(STAMP)
-	$(PY) -m ruff check flexmas_env baselines training benchmarks tests
+	$(PY) -m ruff check flexmas_env baselines training benchmarks tests tools
 	$(PY) -m pytest -q
 
 # The paper scenario without control (Case 1) and with the paper's controller (Case 2),
@@ -39,7 +39,7 @@ bench: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) benchmarks/bench.py $(BENCH_ARGS)
 
 lint: $(STAMP)
-	$(PY) -m ruff check flexmas_env baselines training benchmarks tests
+	$(PY) -m ruff check flexmas_env baselines training benchmarks tests tools
 
 # Ray (RLlib, Tune) pins its own gymnasium: its own virtualenv, tests/ray on a local Ray with
 # 2 CPUs. torch 2.13.0 (CPU build) first, as above; the [ray] extra then keeps it.
@@ -70,7 +70,7 @@ $(BENCHMARL_STAMP): pyproject.toml
 	touch $(BENCHMARL_STAMP)
 
 test-benchmarl: $(BENCHMARL_STAMP)
-	$(BENCHMARL_PY) -m pytest -q -p no:cacheprovider tests/benchmarl tests/test_torchrl_env.py
+	$(BENCHMARL_PY) -m pytest -q -p no:cacheprovider tests/benchmarl tests/envs/test_torchrl_env.py
 
 clean:
 	rm -rf $(VENV) .venv-ray .venv-benchmarl .pytest_cache build *.egg-info

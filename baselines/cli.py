@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from baselines.metrics import json_safe
-from flexmas_env.options import OPTION, REWARD_WEIGHT_KEYS, Option
+from flexmas_env.core.options import OPTION, REWARD_WEIGHT_KEYS, Option
 
 __all__ = [
     "UsageError",
@@ -332,7 +332,7 @@ def add_env_arguments(
     The flag is the option's name with dashes (``--frame-skip``), its type follows the
     option's kind (integers: at least the lower bound; numbers: inside both bounds;
     bools: ``--x/--no-x``; choices; reward weights ``alpha1=W,...``), its help is the
-    declaration's (:meth:`flexmas_env.options.Option.cli_help`). A flag's default is None
+    declaration's (:meth:`flexmas_env.core.options.Option.cli_help`). A flag's default is None
     (not given: the env's, or the caller's, default applies).
 
     Parameters

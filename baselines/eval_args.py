@@ -10,9 +10,7 @@ from baselines.cli import Parser, add_env_arguments, int_at_least, nonneg_float
 from baselines.metrics import (
     DEFLECTION_AFTER,
 )
-from baselines.policies import (
-    policy_names_help,
-)
+from baselines.policy_builtins import policy_names_help
 from baselines.settings import (
     BACKENDS,
     DEFAULT_BATCH,
@@ -22,7 +20,7 @@ from baselines.settings import (
     PROG,
     SAMPLING_MODES,
 )
-from flexmas_env.options import OPTIONS
+from flexmas_env.core.options import OPTIONS
 
 
 def seeds_arg(text: str) -> tuple[range, ...]:
@@ -48,7 +46,7 @@ def n_seeds(ranges: Sequence[range]) -> int:
 
 
 #: The env options that are flags of ``flexmas-eval`` (their dest is the env kwarg), in the
-#: order of their declarations (:mod:`flexmas_env.options`).
+#: order of their declarations (:mod:`flexmas_env.core.options`).
 SCENARIO_DESTS: tuple[str, ...] = tuple(o.name for o in OPTIONS if o.cli)
 #: What ``flexmas-eval`` adds to the help of some env options.
 _NOTES = {

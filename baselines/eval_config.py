@@ -26,18 +26,9 @@ from baselines.metrics import (
     json_safe,
     scenario_info,
 )
-from baselines.policies import (
-    REFERENCE_FRAME_SKIP,
-    REFERENCE_POLICIES,
-    PolicyError,
-    PolicySpec,
-    acts_on_batches,
-    check_policy,
-    native_frame_skip,
-    parse_policy,
-    policy_names_help,
-    unique_labels,
-)
+from baselines.policies import acts_on_batches, check_policy, native_frame_skip
+from baselines.policy_builtins import REFERENCE_FRAME_SKIP, REFERENCE_POLICIES, policy_names_help
+from baselines.policy_specs import PolicyError, PolicySpec, parse_policy, unique_labels
 from baselines.ray_backend import MISSING, available
 from baselines.reports import sample_text
 from baselines.settings import (
@@ -49,8 +40,8 @@ from baselines.settings import (
 )
 from baselines.table1 import TABLE1_TRIGGERS, policy_for, table1_tasks
 from baselines.tasks import Task, make_env
-from flexmas_env.config import make_config
-from flexmas_env.memory import check_memory, estimate_memory
+from flexmas_env.analysis.memory import check_memory, estimate_memory
+from flexmas_env.core.env_config import make_config
 
 
 @dataclass
@@ -162,7 +153,7 @@ def _env_defaults() -> dict[str, Any]:
     return {k: p.default for k, p in params.items() if p.default is not inspect.Parameter.empty}
 
 
-#: The env's defaults (``flexmas_env.config.make_config``): what a run that did not set
+#: The env's defaults (``flexmas_env.core.env_config.make_config``): what a run that did not set
 #: an option was trained with.
 _ENV_DEFAULTS = _env_defaults()
 
@@ -523,7 +514,7 @@ def _policy_sampling(
 
 def _check_memory(cfg: Config) -> None:
     """Refuse a run whose largest chunk (times the ``--jobs`` running at once) cannot fit
-    in the available memory (:func:`flexmas_env.memory.check_memory`), before any work."""
+    in the available memory (:func:`flexmas_env.analysis.memory.check_memory`), before any work."""
     tasks, _ = plan(cfg)
     worst = None
     for t in tasks:

@@ -12,7 +12,7 @@ Usage (``python -m baselines.evaluate`` is the same command)::
 
 A sweep over seeds runs, per policy that acts on a batch (the built-ins, SB3
 models), as chunks of ``--batch`` seeds on one vector env each
-(:func:`flexmas_env.rollout.rollout_batch`); ``--jobs`` spreads the chunks over
+(:func:`flexmas_env.analysis.rollout.rollout_batch`); ``--jobs`` spreads the chunks over
 processes, ``--backend ray`` over Ray tasks (:mod:`baselines.ray_backend`, the same
 chunks and results); other policies run one episode at a time. Each policy runs at its
 own sampling (``--sampling native``, the default) on the same physics ``dt``.
@@ -59,7 +59,6 @@ from baselines import runner
 from baselines.cli import (
     EXIT_BROKEN_PIPE,
     AtomicOutputDir,
-    Interrupted,
     StdoutError,
     UsageError,
     handle_signals,
@@ -67,10 +66,10 @@ from baselines.cli import (
     write_json,
     write_stdout,
 )
-from baselines.eval_args import build_parser, build_table1_parser
+from baselines.eval_args import build_parser
 from baselines.eval_config import Config, configure, plan
 from baselines.metrics import metrics_document, summarize
-from baselines.policies import PolicyError, one_prefix
+from baselines.policy_specs import PolicyError, one_prefix
 from baselines.reports import (
     list_policies,
     metrics_csv,
@@ -81,21 +80,12 @@ from baselines.reports import (
 from baselines.schema import METRICS_SCHEMA, TABLE1_SCHEMA
 from baselines.settings import MANIFEST, PROG
 from baselines.table1 import table1_csv, table1_document, table1_markdown
-from baselines.tasks import PolicyRuntimeError, Task, TaskResult, run_task, schema_kind
+from baselines.tasks import PolicyRuntimeError, Task, TaskResult, schema_kind
 from flexmas_env import __version__
 
 __all__ = [
     "main",
     "execute",
-    "UsageError",
-    "Interrupted",
-    "AtomicOutputDir",
-    "build_parser",
-    "build_table1_parser",
-    "configure",
-    "Task",
-    "run_task",
-    "EXIT_BROKEN_PIPE",
 ]
 
 

@@ -39,7 +39,7 @@ from matplotlib.colors import SymLogNorm  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from baselines.metrics import inter_event_times  # noqa: E402
+from flexmas_env.analysis.trajectory import inter_event_times  # noqa: E402
 
 __all__ = [
     "FIGURE_KINDS",
@@ -331,7 +331,7 @@ def policy_figures(
 
     Parameters
     ----------
-    traj : flexmas_env.rollout.Trajectory
+    traj : flexmas_env.analysis.rollout.Trajectory
         The recorded episode.
     label : str
         File-name prefix (``<label>_<kind>.png``).

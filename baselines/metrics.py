@@ -1,6 +1,6 @@
 """Per-agent and aggregated metrics of recorded episodes, and the ``metrics.json`` document.
 
-:func:`episode_metrics` turns one :class:`flexmas_env.rollout.Trajectory` into
+:func:`episode_metrics` turns one :class:`flexmas_env.analysis.rollout.Trajectory` into
 the JSON-ready dict of one episode (``agents`` and ``aggregate``), with the
 fields and definitions of :data:`baselines.schema.AGENT_FIELDS`;
 :func:`summarize` gives the statistics over episodes; :func:`metrics_document`
@@ -34,15 +34,14 @@ from baselines.schema import (
     METRICS_SCHEMA_VERSION,
     validate,
 )
-from flexmas_env.rollout import inter_event_times
-from flexmas_env.rollout import settling_time as _settling_time
+from flexmas_env.analysis.trajectory import inter_event_times
+from flexmas_env.analysis.trajectory import settling_time as _settling_time
 
 __all__ = [
     "SETTLING_TOLERANCES",
     "DEFLECTION_AFTER",
     "max_deflection_after",
     "settling_time",
-    "inter_event_times",
     "episode_metrics",
     "aggregate",
     "summarize",
@@ -78,7 +77,8 @@ def json_safe(x: Any) -> Any:
 
 
 def settling_time(t: np.ndarray, error: np.ndarray, tol: float | np.ndarray) -> np.ndarray:
-    """:func:`flexmas_env.rollout.settling_time` with NaN (JSON null) for "never settles"."""
+    """:func:`~flexmas_env.analysis.trajectory.settling_time` with NaN (JSON null) for "never
+    settles"."""
     st = _settling_time(t, error, tol)
     return np.where(np.isinf(st), np.nan, st)
 
@@ -172,7 +172,7 @@ def episode_metrics(
 
     Parameters
     ----------
-    traj : flexmas_env.rollout.Trajectory
+    traj : flexmas_env.analysis.rollout.Trajectory
         The episode.
     seed : int, optional
         Recorded in the result.

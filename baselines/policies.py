@@ -2,7 +2,7 @@
 
 A policy is a callable ``observations (dict agent -> obs) -> actions (dict agent
 -> action)``, optionally with ``reset(seed)`` (the protocol of
-:func:`flexmas_env.rollout.rollout`). :func:`parse_policy` checks a ``--policy``
+:func:`flexmas_env.analysis.rollout.rollout`). :func:`parse_policy` checks a ``--policy``
 value without running anything (it raises :class:`PolicyError`, a one-line
 message, for an unknown name, a missing or non-SB3 model file, an import
 failure); :func:`check_policy` checks it against the env (an SB3 model's
@@ -38,7 +38,7 @@ Batches and sampling
 --------------------
 Every built-in policy and :class:`SB3Policy` also acts on a batch of copies
 (``reset_batch(B)``, ``act(obs (B, N, D)) -> (B, N, 4)``; the protocol of
-:func:`flexmas_env.rollout.rollout_batch`); ``flexmas-eval`` runs them batched.
+:func:`flexmas_env.analysis.rollout.rollout_batch`); ``flexmas-eval`` runs them batched.
 :func:`native_frame_skip` gives the sampling a policy was designed or trained
 for: ``frame_skip`` 1 (the physics ``dt``, 1 kHz on the paper scenario) for the
 reference controllers, an SB3 model's training ``frame_skip`` (its
@@ -101,62 +101,29 @@ from baselines.policy_builtins import (
     BUILTIN_POLICIES,
     REFERENCE_FRAME_SKIP,
     REFERENCE_POLICIES,
-    REFERENCE_TRIGGERS,
-    REFERENCE_VARIANTS,
-    RandomPolicy,
-    ZeroPolicy,
-    policy_names_help,
-    reference_policy_name,
 )
 from baselines.policy_loaders import (
-    LOADER_GROUP,
     SB3Policy,
     _same_box,
     _space_text,
     load_rllib,
     load_sb3_model,
     load_trained_policy,
-    policy_loader,
 )
 from baselines.policy_specs import (
-    MAX_SB3_DATA_BYTES,
     PolicyError,
     PolicySpec,
     _describe,
     _module_target,
-    one_prefix,
-    parse_policy,
-    unique_labels,
 )
-from flexmas_env.rollout import _reset_batch
+from flexmas_env.analysis.rollout import _reset_batch
 
 __all__ = [
-    "BUILTIN_POLICIES",
-    "PolicyError",
-    "PolicySpec",
-    "ZeroPolicy",
-    "RandomPolicy",
-    "SB3Policy",
     "BatchOfOne",
-    "REFERENCE_POLICIES",
-    "REFERENCE_TRIGGERS",
-    "REFERENCE_VARIANTS",
-    "REFERENCE_FRAME_SKIP",
-    "LOADER_GROUP",
-    "MAX_SB3_DATA_BYTES",
-    "reference_policy_name",
     "native_frame_skip",
     "acts_on_batches",
-    "parse_policy",
     "check_policy",
     "make_policy",
-    "policy_names_help",
-    "policy_loader",
-    "load_sb3_model",
-    "load_trained_policy",
-    "load_rllib",
-    "one_prefix",
-    "unique_labels",
 ]
 
 

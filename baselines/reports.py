@@ -12,9 +12,7 @@ from typing import Any
 from baselines.metrics import (
     events_markdown,
 )
-from baselines.policies import (
-    BUILTIN_POLICIES,
-)
+from baselines.policy_builtins import BUILTIN_POLICIES
 from baselines.schema import AGENT_FIELDS
 from baselines.settings import (
     PROG,

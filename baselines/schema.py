@@ -186,7 +186,7 @@ EPISODE_FIELDS: dict[str, tuple[dict[str, Any], str, str]] = {
     "termination_reason": (
         {"type": ["string", "null"]},
         "-",
-        "Name of the env's termination_reason code (flexmas_env.engine.TERMINATION_REASONS: "
+        "Name of the env's termination_reason code (flexmas_env.core.engine.TERMINATION_REASONS: "
         "constraint_violation, non_finite_state, out_of_bounds); null if not terminated.",
     ),
     "termination_detail": (

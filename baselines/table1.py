@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from baselines.metrics import json_safe
-from baselines.policies import reference_policy_name
+from baselines.policy_builtins import reference_policy_name
 from baselines.schema import TABLE1_SCHEMA, TABLE1_SCHEMA_ID, TABLE1_SCHEMA_VERSION, validate
 from flexmas_env.reference.gains import PAPER_N_SAMPLES, PAPER_TABLE1
 
@@ -57,7 +57,7 @@ def table1_cell(traj: Any) -> dict[str, Any]:
 
     Parameters
     ----------
-    traj : flexmas_env.rollout.Trajectory
+    traj : flexmas_env.analysis.rollout.Trajectory
 
     Returns
     -------

@@ -17,15 +17,12 @@ from baselines.metrics import (
     DEFLECTION_AFTER,
     episode_metrics,
 )
-from baselines.policies import (
-    PolicyError,
-    PolicySpec,
-    make_policy,
-)
+from baselines.policies import make_policy
+from baselines.policy_specs import PolicyError, PolicySpec
 from baselines.schema import METRICS_SCHEMA
 from baselines.table1 import table1_cell
+from flexmas_env.analysis.rollout import is_batched_policy, rollout, rollout_batch_iter
 from flexmas_env.reference.controller import PaperETCController
-from flexmas_env.rollout import is_batched_policy, rollout, rollout_batch_iter
 
 
 def make_env(env_kwargs: Mapping[str, Any]) -> Any:

@@ -1,4 +1,4 @@
-"""The first-call cost of the engine's compiled passes (:mod:`flexmas_env.kernels`, numba).
+"""The first-call cost of the engine's compiled passes (:mod:`flexmas_env.core.passes`, numba).
 
 numba compiles each pass for the argument types it first sees and caches the
 machine code on disk (``cache=True``, in the package's ``__pycache__``, or

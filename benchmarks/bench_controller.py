@@ -9,9 +9,9 @@ Three measurements, each a ratio or a cost measured within this run:
 * **controller per copy-step** (``controller``): :class:`PaperETCController`
   (``trigger="paper"``, ``variant="faithful"``) replaying recorded observations,
   the env not stepped: at ``B = 1`` through the dict call ``ctl(obs)`` (what
-  :func:`flexmas_env.rollout.rollout` calls) and through ``ctl.act(obs (1, N, D))``,
+  :func:`flexmas_env.analysis.rollout.rollout` calls) and through ``ctl.act(obs (1, N, D))``,
   at ``B = 64`` through ``ctl.act(obs (64, N, D))`` on the randomized vector env's
-  observations (:data:`flexmas_env.config.RANDOMIZED` starts; ``B = 64`` is the
+  observations (:data:`flexmas_env.core.env_config.RANDOMIZED` starts; ``B = 64`` is the
   per-call time divided by 64). The observations are those of a closed-loop run of
   the same controller, so the replay takes the decisions of that run. Best of
   several repeats (a shared machine disturbs some).
@@ -42,8 +42,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import flexmas_env  # noqa: E402
 from benchmarks.bench_reference import RANDOMIZED, TARGET_RATIO, bench_reference  # noqa: E402
+from flexmas_env.analysis.rollout import rollout  # noqa: E402
 from flexmas_env.reference import PaperETCController  # noqa: E402
-from flexmas_env.rollout import rollout  # noqa: E402
 
 #: Targets of issue 16 (ratios measured in the same run).
 TARGET_PAPER_RUN_RATIO = 3.0

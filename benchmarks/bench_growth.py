@@ -5,7 +5,7 @@ build included, takes under about 2 s on one core):
 
 * ``n_segments`` in 10, 20, 40, 80, 160 on the paper network (6 agents);
 * ``N`` in 6, 12, 24, 48, 96 agents on generated graphs
-  (:func:`flexmas_env.generator.random_scenario` with seed 0, the paper's manipulators
+  (:func:`flexmas_env.network.generator.random_scenario` with seed 0, the paper's manipulators
   cycled over the agents), n = 20.
 
 Each point times the vector env (``step_arrays``, random actions sampled before the
@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import flexmas_env  # noqa: E402
 from benchmarks.bench_core import random_actions, steps_for, time_core_and_env  # noqa: E402
 from flexmas_env import NetworkSimulator, paper_scenario  # noqa: E402
-from flexmas_env.generator import random_scenario  # noqa: E402
+from flexmas_env.network.generator import random_scenario  # noqa: E402
 
 SEGMENTS = (10, 20, 40, 80, 160)
 AGENTS = (6, 12, 24, 48, 96)

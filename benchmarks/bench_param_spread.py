@@ -2,7 +2,7 @@
 
 With ``param_spread=10`` every copy-agent of ``vector_env(num_envs=B)`` gets its own
 step block (one exact ZOH matrix exponential of a ``(S + 2) x (S + 2)`` augmented
-matrix, :func:`flexmas_env.simulator.step_blocks`). In a fresh subprocess (so that
+matrix, :func:`flexmas_env.core.simulator.step_blocks`). In a fresh subprocess (so that
 its peak memory is its own; :func:`benchmarks.bench_core.maxrss_mb`) this measures:
 
 * ``construct_reset_s``: ``vector_env(num_envs=B, param_spread=10)`` plus its first
@@ -54,7 +54,7 @@ from scipy.linalg import expm  # noqa: E402
 
 import flexmas_env  # noqa: E402
 from benchmarks.bench_core import maxrss_mb  # noqa: E402
-from flexmas_env.simulator import N_SIGNALS, augmented_matrices  # noqa: E402
+from flexmas_env.physics.step_blocks import N_SIGNALS, augmented_matrices  # noqa: E402
 
 #: Copies of the full measurement and of ``--quick``.
 BATCH = 4096
@@ -84,7 +84,7 @@ def _blocks_from_expm(params, n: int, dt: float, gain: np.ndarray) -> np.ndarray
         step = E[:S]
         G = np.zeros((S + 2, S + 2 + N_SIGNALS))
         G[:, :S] = step.T
-        G[:, S + 2 :] = (flexmas_env.beam.beam_geometry(p.l, n).signals @ step).T
+        G[:, S + 2 :] = (flexmas_env.physics.beam.beam_geometry(p.l, n).signals @ step).T
         out.append(G)
     return np.array(out)
 

@@ -106,7 +106,7 @@ def make_null_vec_env(num_envs: int, observation_space, action_space):
 
 def make_envs(horizon: float) -> dict:
     import flexmas_env
-    from flexmas_env.modes import make_mode_env
+    from flexmas_env.learning.modes import make_mode_env
     from training.sb3_vec import ParallelEnvVecEnv, VectorEnvVecEnv
 
     kw = {"frame_skip": 1, "horizon": horizon}

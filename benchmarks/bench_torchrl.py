@@ -5,7 +5,7 @@ Two parts, each printing a markdown table and then its JSON (or writing it with 
 **Collector** (the default; any venv with torchrl, 0.10-0.14): TorchRL's collector
 (``Collector``, ``SyncDataCollector`` before torchrl 0.12) on
 
-``batched``      :class:`flexmas_env.torchrl_env.FlexMASTorchRLEnv` at ``B`` copies
+``batched``      :class:`flexmas_env.envs.torchrl_env.FlexMASTorchRLEnv` at ``B`` copies
                  (``--batches``, default 1, 64, 1024);
 ``pettingzoo``   TorchRL's ``PettingZooWrapper`` over one ``parallel_env`` (one copy,
                  as a user without the batched env has it);
@@ -123,7 +123,7 @@ def _collector_class():
 def make_env(kind: str, B: int, options: dict):
     """The TorchRL env of ``kind`` (``batched`` with ``B`` copies, or ``pettingzoo``)."""
     if kind == "batched":
-        from flexmas_env.torchrl_env import FlexMASTorchRLEnv
+        from flexmas_env.envs.torchrl_env import FlexMASTorchRLEnv
 
         return FlexMASTorchRLEnv(B, seed=0, **options)
     from torchrl.envs import PettingZooWrapper
@@ -317,7 +317,7 @@ def bench_benchmarl(kind: str, n_envs: int, args) -> dict:
     from benchmarl.models.mlp import MlpConfig
 
     from benchmarks.benchmarl_parts import Clock, FlexMASPettingZooClass
-    from flexmas_env.benchmarl_task import FlexMASTask
+    from flexmas_env.envs.benchmarl_task import FlexMASTask
 
     task = FlexMASTask.PAPER.get_from_yaml()
     task.config["max_steps"] = args.max_steps

@@ -17,7 +17,7 @@ from benchmarl.experiment import Callback
 from torchrl.envs import PettingZooWrapper
 
 import flexmas_env
-from flexmas_env.benchmarl_task import check_task_config
+from flexmas_env.envs.benchmarl_task import check_task_config
 
 
 class FlexMASPettingZooClass(PettingZooClass):

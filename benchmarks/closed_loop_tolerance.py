@@ -12,7 +12,7 @@ moves
   of seed s + k,
 
 and prints both as relative differences (the largest over seeds). The README
-quotes the result; ``tests/test_reference_batched_closed_loop.py`` asserts the
+quotes the result; ``tests/reference/test_batched_closed_loop.py`` asserts the
 batched run within these tolerances.
 
 Usage: ``python benchmarks/closed_loop_tolerance.py [--seeds 8] [--horizon 5] [--json PATH]``
@@ -31,7 +31,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
-from flexmas_env.config import RANDOMIZED  # noqa: E402
+from flexmas_env.core.env_config import RANDOMIZED  # noqa: E402
 from flexmas_env.reference import PaperETCController  # noqa: E402
 
 #: The one-ulp perturbation is applied before this env step.

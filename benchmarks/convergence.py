@@ -3,7 +3,7 @@
 For agent 1 of the paper scenario: relative errors of the first three locked-hub
 natural frequencies (T = 0 so that the textbook tip-mass formula applies) and of
 the static tip response to a tip force (T = 10.02 N, closed form in
-:func:`flexmas_env.beam.static_tip_deflection`), and the cost of one network step.
+:func:`flexmas_env.physics.beam.static_tip_deflection`), and the cost of one network step.
 
 Run: ``python benchmarks/convergence.py``.
 """
@@ -20,7 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from flexmas_env import NetworkSimulator, paper_scenario  # noqa: E402
-from flexmas_env.beam import (  # noqa: E402
+from flexmas_env.physics.beam import (  # noqa: E402
     SIGNAL_NAMES,
     cantilever_beta_l,
     clamped_frequencies,

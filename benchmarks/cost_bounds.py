@@ -4,7 +4,7 @@ Prints the per-agent bounds of ``|alpha|`` that the constraints (8) imply, the v
 bound, each agent's largest step cost (``env.step_penalty``), the largest terminal
 penalty at the horizon, and the ``zero`` policy's largest cost rates and mean return per
 agent on the randomized scenario (seeds from ``--seeds``, 20 s at 1 ms): the numbers
-behind ``flexmas_env.reward.VIBRATION_RATE_BOUND`` and docs/learning.md.
+behind ``flexmas_env.core.reward.VIBRATION_RATE_BOUND`` and docs/learning.md.
 
 Usage::
 
@@ -21,8 +21,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
-from flexmas_env.config import RANDOMIZED  # noqa: E402
-from flexmas_env.reward import VIBRATION_RATE_BOUND  # noqa: E402
+from flexmas_env.core.env_config import RANDOMIZED  # noqa: E402
+from flexmas_env.core.reward import VIBRATION_RATE_BOUND  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -33,6 +33,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from flexmas_env.analysis.rollout import rollout  # noqa: E402
+from flexmas_env.analysis.trajectory import Trajectory  # noqa: E402
 from flexmas_env.flexmas_v0 import parallel_env  # noqa: E402
 from flexmas_env.reference import (  # noqa: E402
     PAPER_EVENT_COUNTS,
@@ -46,7 +48,6 @@ from flexmas_env.reference import (  # noqa: E402
     paper_trigger_params,
     per_agent_varsigma,
 )
-from flexmas_env.rollout import Trajectory, rollout  # noqa: E402
 
 SECTIONS = ("table1", "counts", "tracking", "variants", "theorem", "robustness", "speed")
 

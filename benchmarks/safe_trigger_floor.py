@@ -23,8 +23,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
-from flexmas_env.config import RANDOMIZED  # noqa: E402
-from flexmas_env.modes import DEFAULT_E_MAX_FRACTION, ModeVectorEnv  # noqa: E402
+from flexmas_env.core.env_config import RANDOMIZED  # noqa: E402
+from flexmas_env.learning.decisions import DEFAULT_E_MAX_FRACTION  # noqa: E402
+from flexmas_env.learning.modes import ModeVectorEnv  # noqa: E402
 from flexmas_env.reference import PaperETCController  # noqa: E402
 
 

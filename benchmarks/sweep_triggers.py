@@ -128,11 +128,11 @@ def run_trial(config: Mapping[str, Any]) -> dict[str, Any]:
     """One trial without Ray: the reference controller on one vector env of ``len(seeds)`` copies.
 
     ``config``: ``trigger``, ``param``, ``value``, ``mode`` (``"factor"`` or ``"value"``),
-    ``seeds`` (list of int), ``env`` (plain data of :mod:`flexmas_env.plain`),
+    ``seeds`` (list of int), ``env`` (plain data of :mod:`flexmas_env.core.plain_data`),
     ``variant`` (``"faithful"`` or ``"practical"``). Returns the metrics (module docstring).
     """
     import flexmas_env
-    from flexmas_env.plain import env_kwargs_from_data
+    from flexmas_env.core.plain_data import env_kwargs_from_data
     from flexmas_env.reference import PaperETCController
 
     seeds = [int(s) for s in config["seeds"]]
@@ -239,7 +239,7 @@ def run_sweep(
         "variant": variant,
     }
     _make_trigger(trigger, param, values[0], mode, 1)  # check the names before starting Ray
-    from flexmas_env.plain import env_kwargs_from_data
+    from flexmas_env.core.plain_data import env_kwargs_from_data
 
     env_kwargs_from_data(env)
     started = False

@@ -23,7 +23,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
-from flexmas_env.config import RANDOMIZED  # noqa: E402
+from flexmas_env.core.env_config import RANDOMIZED  # noqa: E402
 from flexmas_env.reference import PaperETCController  # noqa: E402
 from flexmas_env.reference.gains import TUNED_SEND_ON_DELTA  # noqa: E402
 

@@ -38,7 +38,7 @@ import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
 from baselines.metrics import DEFLECTION_AFTER  # noqa: E402
-from flexmas_env.config import RANDOMIZED  # noqa: E402
+from flexmas_env.core.env_config import RANDOMIZED  # noqa: E402
 from flexmas_env.reference import PaperETCController  # noqa: E402
 
 STAGE1_C = (0.01, 0.02, 0.03, 0.05, 0.08)

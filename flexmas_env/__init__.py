@@ -17,14 +17,14 @@ here is ``env()``.
 ``import flexmas_env`` imports neither torch nor stable-baselines3.
 """
 
+from flexmas_env.core.reward import RewardWeights
+from flexmas_env.core.simulator import DEFAULT_SEGMENTS, NetworkSimulator
+from flexmas_env.envs.vector import FlexMASVectorEnv, vector_env
 from flexmas_env.flexmas_v0 import env, parallel_env, raw_env
-from flexmas_env.generator import SCENARIO_GENERATORS, make_scenario, random_scenario
-from flexmas_env.graph import SignedDigraph, paper_graph
-from flexmas_env.parameters import ActuatorParams, ManipulatorParams
-from flexmas_env.reward import RewardWeights
-from flexmas_env.scenario import NetworkScenario, agent_name, paper_scenario
-from flexmas_env.simulator import DEFAULT_SEGMENTS, NetworkSimulator
-from flexmas_env.vector import FlexMASVectorEnv, vector_env
+from flexmas_env.network.generator import SCENARIO_GENERATORS, make_scenario, random_scenario
+from flexmas_env.network.graph import SignedDigraph, agent_name, paper_graph
+from flexmas_env.network.scenario import NetworkScenario, paper_scenario
+from flexmas_env.physics.parameters import ActuatorParams, ManipulatorParams
 
 __version__ = "0.1.0"
 

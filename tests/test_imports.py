@@ -153,3 +153,196 @@ def test_baselines_never_imports_training():
         if n.split(".")[0] == "training"
     )
     assert not bad, f"baselines imports training: {bad}"
+
+
+#: The layers of ``flexmas_env``, lowest first (docs/architecture.md). A module imports
+#: only modules of its own layer or of a lower one; ``reference`` and ``core`` share a
+#: rank and may not import each other; ``reference`` sees only physics and network.
+LAYERS = {
+    "flexmas_env.validation": 0,
+    "flexmas_env.physics": 1,
+    "flexmas_env.network": 2,
+    "flexmas_env.reference": 3,
+    "flexmas_env.core": 3,
+    "flexmas_env.envs": 4,
+    "flexmas_env.analysis": 5,
+    "flexmas_env.learning": 6,
+    "flexmas_env.flexmas_v0": 7,
+    "flexmas_env": 8,
+}
+
+
+def _layer(mod: str) -> str:
+    parts = mod.split(".")
+    for k in range(len(parts), 0, -1):
+        if ".".join(parts[:k]) in LAYERS:
+            return ".".join(parts[:k])
+    raise KeyError(mod)
+
+
+def test_every_module_of_the_package_belongs_to_a_layer():
+    for m in MODULES:
+        if m.split(".")[0] == "flexmas_env":
+            assert _layer(m) in LAYERS
+
+
+def test_the_package_imports_downward_by_layer():
+    bad = []
+    for m, (top, inner, _) in GRAPH.items():
+        if m.split(".")[0] != "flexmas_env":
+            continue
+        lm = _layer(m)
+        for n in top | inner:
+            if n.split(".")[0] != "flexmas_env":
+                bad.append((m, n, "imports baselines/training"))
+                continue
+            ln = _layer(n)
+            if ln == lm:
+                continue
+            if LAYERS[ln] >= LAYERS[lm]:
+                bad.append((m, n, f"{lm} (rank {LAYERS[lm]}) imports {ln} (rank {LAYERS[ln]})"))
+    assert not bad, "imports against the layer order:\n" + "\n".join(map(str, bad))
+
+
+def test_the_reference_controller_sees_only_physics_and_network():
+    allowed = {"flexmas_env.validation", "flexmas_env.physics", "flexmas_env.network"}
+    bad = sorted(
+        (m, n)
+        for m, (top, inner, _) in GRAPH.items()
+        if m.startswith("flexmas_env.reference")
+        for n in top | inner
+        if _layer(n) not in allowed | {"flexmas_env.reference"}
+    )
+    assert not bad, f"reference imports above physics and network: {bad}"
+
+
+# --- no re-exports ----------------------------------------------------------------------
+
+SCANNED = ("flexmas_env", "baselines", "training", "tests", "benchmarks", "tools")
+
+
+def _bound_here(tree: ast.Module) -> tuple[set[str], set[str], list[str] | None]:
+    """(names a module defines itself, names it binds by import, its ``__all__``)."""
+    own, imported, exported = set(), set(), None
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            own.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign, ast.AugAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for t in targets:
+                for n in ast.walk(t):
+                    if isinstance(n, ast.Name):
+                        own.add(n.id)
+                        if n.id == "__all__":
+                            exported = list(ast.literal_eval(node.value))
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            imported |= {(a.asname or a.name).split(".")[0] for a in node.names}
+        elif isinstance(node, (ast.If, ast.Try)):
+            sub = ast.Module(body=list(ast.iter_child_nodes(node)), type_ignores=[])
+            sub.body = [s for s in sub.body if isinstance(s, ast.stmt)]
+            o, i, _ = _bound_here(sub)
+            own |= o
+            imported |= i
+    return own, imported, exported
+
+
+def _package_tree(mod: str) -> tuple[set[str], set[str], list[str] | None]:
+    return _bound_here(ast.parse(MODULES[mod].read_text()))
+
+
+PKG_BINDINGS = {m: _package_tree(m) for m in MODULES}
+
+
+def _is_package(mod: str) -> bool:
+    return MODULES[mod].name == "__init__.py"
+
+
+def test_no_module_reexports_a_name_it_does_not_define():
+    """A module's ``__all__`` lists only what it defines; a package ``__init__`` lists the
+    public names of its layer (imported from where they live)."""
+    bad = []
+    for m, (own, imported, exported) in PKG_BINDINGS.items():
+        if exported is None or _is_package(m):
+            continue
+        bad += [(m, n) for n in exported if n not in own]
+    assert not bad, f"__all__ names not defined in the module: {bad}"
+
+
+def _project_files() -> list[Path]:
+    files = []
+    for d in SCANNED:
+        files += sorted((ROOT / d).rglob("*.py"))
+    return files
+
+
+def test_every_import_of_a_package_name_reaches_its_home():
+    """``from flexmas_env.X import n`` (or ``baselines.X``, ``training.X``) names the module
+    that defines ``n`` (or a package that exports ``n`` in its ``__all__``, or a submodule
+    ``X.n``): no name is reached through a module that only imported it."""
+    bad = []
+    for path in _project_files():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.ImportFrom) or node.level:
+                continue
+            mod = node.module or ""
+            if mod.split(".")[0] not in PACKAGES:
+                continue
+            assert mod in PKG_BINDINGS, f"{path.relative_to(ROOT)}: no module {mod}"
+            own, _, exported = PKG_BINDINGS[mod]
+            for a in node.names:
+                if f"{mod}.{a.name}" in MODULES or a.name in own:
+                    continue
+                if _is_package(mod) and exported is not None and a.name in exported:
+                    continue
+                bad.append(f"{path.relative_to(ROOT)}: from {mod} import {a.name}")
+    assert not bad, "names imported from a module that does not define them:\n" + "\n".join(bad)
+
+
+def _module_aliases(tree: ast.Module) -> dict[str, str]:
+    """Local names bound to project modules: ``import a.b as m``, ``from a import b``."""
+    out = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.asname and a.name in MODULES:
+                    out[a.asname] = a.name
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            for a in node.names:
+                if f"{node.module}.{a.name}" in MODULES:
+                    out[a.asname or a.name] = f"{node.module}.{a.name}"
+    return out
+
+
+def _project_imports(mod: str) -> set[str]:
+    """Names ``mod`` binds at module level by importing them from a project module."""
+    out = set()
+    for node in ast.parse(MODULES[mod].read_text()).body:
+        if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").split(".")[0]
+                                                 in PACKAGES):
+            out |= {a.asname or a.name for a in node.names}
+    return out
+
+
+def test_attributes_of_project_modules_are_read_where_they_are_defined():
+    """``m.n`` on a project module ``m`` (``from baselines import evaluate``;
+    ``evaluate.Task``) reads a name ``m`` defines, not one it imported from another project
+    module (a name it imported from a library, patched in a test, is its own business)."""
+    bad = []
+    for path in _project_files():
+        tree = ast.parse(path.read_text())
+        aliases = _module_aliases(tree)
+        for node in ast.walk(tree):
+            if not (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)):
+                continue
+            mod = aliases.get(node.value.id)
+            if mod is None or f"{mod}.{node.attr}" in MODULES:
+                continue
+            own, _, exported = PKG_BINDINGS[mod]
+            if node.attr in own or node.attr not in _project_imports(mod):
+                continue
+            if _is_package(mod) and exported is not None and node.attr in exported:
+                continue
+            bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: {node.value.id}.{node.attr}")
+    assert not bad, "attributes read through a module that only imported them:\n" + "\n".join(
+        sorted(set(bad))
+    )

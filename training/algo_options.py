@@ -1,7 +1,7 @@
 """The options of SB3's algorithms that a ``flexmas-train`` config may set: every one
 declared with its type and range (:data:`ALGO_OPTIONS`), one value checked
 (:func:`check_algo_option`), learning-rate schedules (:func:`make_schedule`) and
-``policy_kwargs`` (:data:`ACTIVATIONS`). Re-exported by :mod:`training.config`."""
+``policy_kwargs`` (:data:`ACTIVATIONS`). Re-exported by :mod:`training.run_config`."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import math
 from collections.abc import Mapping
 from typing import Any, NamedTuple
 
-from training.settings import ConfigError
+from training.errors import ConfigError
 
 __all__ = ["ALGO_OPTIONS", "ACTIVATIONS", "check_algo_option", "make_schedule"]
 

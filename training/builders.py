@@ -6,9 +6,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from flexmas_env.modes import make_mode_env
-from training.config import DEFAULT_N_ENVS, ConfigError, make_schedule
+from flexmas_env.learning.modes import make_mode_env
+from training.algo_options import make_schedule
+from training.errors import ConfigError
 from training.policy import translate_policy_kwargs
+from training.run_config import DEFAULT_N_ENVS
 
 
 def make_vec_env(

@@ -5,7 +5,7 @@
   and the normalization outside the training VecEnv): returns, event rates and
   terminations. The evaluation callback uses it during training.
 * :func:`final_evaluation` -- the document of ``evaluation.json``: the episodes of
-  :func:`flexmas_env.rollout.rollout_batch` measured with
+  :func:`flexmas_env.analysis.rollout.rollout_batch` measured with
   :func:`baselines.metrics.episode_metrics` (the fields of ``flexmas-eval``'s
   ``metrics.json``, :data:`baselines.schema.AGENT_FIELDS`) and their
   :func:`baselines.metrics.summarize` statistics.
@@ -26,7 +26,7 @@ import numpy as np
 
 import flexmas_env
 from baselines.metrics import episode_metrics, json_safe, scenario_info, summarize
-from flexmas_env.rollout import rollout_batch
+from flexmas_env.analysis.rollout import rollout_batch
 
 __all__ = [
     "score",
@@ -134,7 +134,7 @@ def final_evaluation(
     The env is the training env with ``final_eval.env_kwargs`` over it (default
     ``terminate_on_violation = false``: every episode runs its whole horizon, as in
     ``flexmas-eval``). Episodes run ``batch`` at a time as copies of one vector env
-    (:func:`flexmas_env.rollout.rollout_batch`).
+    (:func:`flexmas_env.analysis.rollout.rollout_batch`).
     """
     fe = config.get("final_eval", {})
     seeds = list(fe.get("seeds", []) if seeds is None else seeds)

@@ -12,27 +12,27 @@ A :class:`TrainedPolicy` acts on the observations of the **plain** env
 ``[command1, command2, flag1, flag2]``. Inside it does what the training env did
 around the network:
 
-1. the mode's logic (:mod:`flexmas_env.modes`): in ``trigger``, ``residual`` and
+1. the mode's logic (:mod:`flexmas_env.learning.modes`): in ``trigger``, ``residual`` and
    ``safe-trigger`` the paper's command law (26)-(28) computes ``v_k, s_k`` from the
    observation, the extended observation gets the mode's extra entries, the
    network's action decides the transmissions (and the residual correction), the
    command is held between transmissions and the adaptive laws advance -- the
-   steps of :meth:`flexmas_env.modes.ModeVectorEnv.step_arrays`, in its order;
+   steps of :meth:`flexmas_env.learning.modes.ModeVectorEnv.step_arrays`, in its order;
    ``full`` passes the network's action through;
 2. the saved observation normalization (:mod:`training.normalize`), frozen;
 3. the network, deterministically (SB3 ``predict``; PPO's actions clipped to the
    action space as SB3 does).
 
-**How the mode logic is integrated.** :class:`flexmas_env.modes.ModeVectorEnv` owns
+**How the mode logic is integrated.** :class:`flexmas_env.learning.modes.ModeVectorEnv` owns
 the env it wraps (it steps it), while an evaluator such as
-:func:`flexmas_env.rollout.rollout_batch` steps the env itself and only asks the
+:func:`flexmas_env.analysis.rollout.rollout_batch` steps the env itself and only asks the
 policy for actions. Both drive the one implementation of a mode's decisions,
-:class:`flexmas_env.modes.ModeLogic` (one :class:`~flexmas_env.reference.CommandLaw`
+:class:`flexmas_env.learning.modes.ModeLogic` (one :class:`~flexmas_env.reference.CommandLaw`
 and the held command per copy; importable from here too): the wrapper at every
 sample of the env it steps, the policy through ``ModeLogic.observe`` and
 ``ModeLogic.decide``, built from a ``ModeVectorEnv`` template of one copy so the
 options, scales, bounds and the law's gains and variant are the wrapper's own.
-``tests/test_train_cli.py`` checks that the two agree bit for bit (extended
+``tests/training/test_train_cli.py`` checks that the two agree bit for bit (extended
 observations and env actions) over episodes with autoresets. A copy restarts its law
 and hold when its observation's ``time`` entry is 0 (the first sample of an episode),
 as the wrapper does on autoreset.
@@ -66,17 +66,24 @@ from typing import Any
 import numpy as np
 
 import flexmas_env
-from flexmas_env.modes import ModeLogic, make_mode_env
+from flexmas_env.learning.decisions import ModeLogic
+from flexmas_env.learning.modes import make_mode_env
 from training.normalize import ObsNormalizer, load_stats, stats_path
 
-__all__ = ["TrainedPolicy", "ModeLogic", "load_trained", "load_model", "CONFIG_NAME"]
+__all__ = [
+    "TrainedPolicy",
+    "load_trained",
+    "load_model",
+    "CONFIG_NAME",
+]
 
 CONFIG_NAME = "config.json"
 _MAX_DATA_BYTES = 16 * 2**20
 
 
 def make_template(mode: str, mode_options: Mapping[str, Any], env_kwargs: Mapping[str, Any]):
-    """A one-copy :class:`flexmas_env.modes.ModeVectorEnv` of the run (spaces, scales, law)."""
+    """A one-copy :class:`~flexmas_env.learning.modes.ModeVectorEnv` of the run (spaces, scales,
+    law)."""
     return make_mode_env(mode, 1, "next_step", dict(mode_options), **dict(env_kwargs))
 
 
@@ -181,8 +188,8 @@ class TrainedPolicy:
     Build it with :func:`load_trained`, or from a model in memory (the evaluation
     callback does) with the run's config and a :class:`~training.normalize.ObsNormalizer`.
 
-    Batched protocol (:func:`flexmas_env.rollout.rollout_batch`): :meth:`reset_batch`
-    then :meth:`act` per step. Single-env protocol (:func:`flexmas_env.rollout.rollout`,
+    Batched protocol (:func:`flexmas_env.analysis.rollout.rollout_batch`): :meth:`reset_batch`
+    then :meth:`act` per step. Single-env protocol (:func:`flexmas_env.analysis.rollout.rollout`,
     ``flexmas-eval``): :meth:`reset` then ``policy(obs_dict) -> action dict``.
 
     Attributes
@@ -204,7 +211,7 @@ class TrainedPolicy:
     continuous_command, held_command : ndarray (B, N, 2), or (N, 2) in the dict protocol
         Modes with a command law only (``hasattr`` is False in ``full``): the law's raw
         ``v_k`` of the last decision and the held command after it, which
-        :func:`flexmas_env.rollout.rollout` / ``rollout_batch`` record.
+        :func:`flexmas_env.analysis.rollout.rollout` / ``rollout_batch`` record.
     """
 
     def __init__(
@@ -322,7 +329,7 @@ class TrainedPolicy:
         agent-copies).
 
         The same torch operations as ``model.predict(z, deterministic)`` (equal bit for
-        bit, ``tests/test_train_cli.py``) without its per-call overhead (switching
+        bit, ``tests/training/test_train_cli.py``) without its per-call overhead (switching
         the network's training mode, building a distribution): PPO's deterministic
         action is the Gaussian's mean, clipped to the action space; SAC's the
         squashed mean, rescaled to the action space.
@@ -376,7 +383,7 @@ class TrainedPolicy:
     # ----------------------------------------------------- recorded by rollout
     def __getattr__(self, name: str) -> Any:
         # continuous_command / held_command exist only with a command law (hasattr is
-        # how flexmas_env.rollout decides to record them)
+        # how flexmas_env.analysis.rollout decides to record them)
         if name in ("continuous_command", "held_command"):
             logic = self.__dict__.get("logic")
             if logic is None or logic.law is None:

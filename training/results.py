@@ -1,7 +1,7 @@
 """The learned-policy results table: every row from ``flexmas-eval``, one command.
 
 ``python -m training.results`` (``make results``) evaluates, on the 10 held-out
-seeds 1000-1009 of the randomized scenario (:data:`flexmas_env.config.RANDOMIZED`;
+seeds 1000-1009 of the randomized scenario (:data:`flexmas_env.core.env_config.RANDOMIZED`;
 20 s at 1 ms from ``t = 0``; each policy at its own sampling on the same physics), the
 reference policies (``zero``, time-triggered, and every trigger ``paper``,
 ``paper-alt``, ``etc-39``, ``etc-43``, ``send-on-delta`` with the ``faithful`` and
@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from baselines.metrics import events_by_input, events_markdown
-from flexmas_env.config import RANDOMIZED
+from flexmas_env.core.env_config import RANDOMIZED
 from training.evaluation import final_evaluation
 from training.policy import load_trained
 

@@ -10,12 +10,12 @@ from pathlib import Path
 from typing import Any
 
 import flexmas_env
-from flexmas_env.plain import env_kwargs_from_data
-from training.config import PPO_DEFAULTS, ConfigError
+from flexmas_env.core.plain_data import env_kwargs_from_data
+from training.errors import PROG, ConfigError
 from training.evaluation import final_evaluation
+from training.run_config import PPO_DEFAULTS
 from training.run_dir import RunDir, write_json
 from training.run_loop import _seed_text
-from training.settings import PROG
 
 #: Keys of the ``[rllib]`` table (``--backend rllib``; the SB3 backend ignores the table):
 #: ``variant`` ("batched", default, or "parallel", :mod:`training.rllib_env`),

@@ -7,7 +7,7 @@ as ``make test-ray`` does). Nothing here is imported by ``flexmas_env``.
 >>> name = register_rllib_env()          # "flexmas_v0"
 >>> # PPOConfig().environment(name, env_config={"scenario": "paper", "horizon": 5.0, ...})
 
-``env_config`` is plain data (:mod:`flexmas_env.plain`): every option of
+``env_config`` is plain data (:mod:`flexmas_env.core.plain_data`): every option of
 :func:`flexmas_env.parallel_env` (``scenario`` as ``"paper"``,
 ``{"generator": "random", "n_agents": 12, "seed": 3}``, a dict of fields, user
 functions as ``"module:callable"``), plus two keys of this module:
@@ -76,7 +76,7 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
 import flexmas_env
-from flexmas_env.plain import env_kwargs_from_data
+from flexmas_env.core.plain_data import env_kwargs_from_data
 
 __all__ = [
     "ENV_NAME",

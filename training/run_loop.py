@@ -20,12 +20,12 @@ import numpy as np
 
 from baselines.cli import StopFlag, handle_signals
 from training import builders
-from training.config import DEFAULT_N_ENVS, ConfigError, merge, resolve
+from training.errors import PROG, ConfigError
 from training.evaluation import final_evaluation, plot_learning_curve, truncate_csv
 from training.normalize import ObsNormalizer, load_stats, restore
 from training.policy import TrainedPolicy, load_trained
+from training.run_config import DEFAULT_N_ENVS, merge, resolve
 from training.run_dir import RunDir, RunDirError, load_replay_buffer, write_json
-from training.settings import PROG
 
 #: What the first signal does, by phase of the command (:class:`baselines.cli.StopFlag`):
 #: nothing is raised, whatever the phase: before the run folder exists the command stops
@@ -525,16 +525,16 @@ def train(
         Keyword arguments of the SB3 algorithm, over the defaults
         (:func:`default_algo_kwargs`).
     mode, mode_options
-        The control mode (:mod:`flexmas_env.modes`).
+        The control mode (:mod:`flexmas_env.learning.modes`).
     config : mapping, optional
-        Further config keys (:mod:`training.config`), under the arguments above.
+        Further config keys (:mod:`training.run_config`), under the arguments above.
         Without it the final evaluation is off (``final_eval.seeds = []``) and the
         TensorBoard log too.
 
     Raises
     ------
     ValueError
-        A bad argument (:class:`~training.config.ConfigError`) or output folder.
+        A bad argument (:class:`~training.run_config.ConfigError`) or output folder.
     RuntimeError
         The run was interrupted (the checkpoint is saved).
     """

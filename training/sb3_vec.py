@@ -9,7 +9,7 @@ agent of each network copy is one slot of the SB3 vector env.
     ``j`` of copy ``k``). A step is one ``step_arrays`` call and reshapes; no
     loop over env objects. ``VectorEnvVecEnv(env=...)`` wraps an already-built env
     with that array API instead, e.g. a control mode
-    (:func:`flexmas_env.modes.make_mode_env` with ``autoreset_mode="same_step"``),
+    (:func:`flexmas_env.learning.modes.make_mode_env` with ``autoreset_mode="same_step"``),
     whose action and observation widths it takes.
 :class:`ParallelEnvVecEnv` (kept for any PettingZoo ``ParallelEnv``)
     Loops over a list of parallel envs, one ``step`` each. It is the generic
@@ -53,8 +53,8 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 import flexmas_env
-from flexmas_env.engine import INFO_KEYS
-from flexmas_env.modes import MODE_INFO_KEYS
+from flexmas_env.core.engine import INFO_KEYS
+from flexmas_env.learning.decisions import MODE_INFO_KEYS
 
 __all__ = ["VectorEnvVecEnv", "ParallelEnvVecEnv", "DEFAULT_RENDER_COPIES"]
 
@@ -87,14 +87,14 @@ class VectorEnvVecEnv(VecEnv):
         :func:`flexmas_env.vector_env`: ``reset_arrays``, ``step_arrays``,
         ``num_envs``, ``n_agents``, ``possible_agents``, ``single_observation_space``,
         ``single_action_space``, ``autoreset_mode == "same_step"`` (e.g. a
-        :class:`flexmas_env.modes.ModeVectorEnv` from
+        :class:`flexmas_env.learning.modes.ModeVectorEnv` from
         ``make_mode_env(mode, B, "same_step", ...)``). Then no ``env_kwargs``.
     render_copies : int
         :meth:`get_images` draws copies ``0 .. min(render_copies, B) - 1``, one frame
         each (:data:`DEFAULT_RENDER_COPIES`); :meth:`render` tiles them.
     info_keys : iterable of str
-        Entries of :data:`flexmas_env.engine.INFO_KEYS` (and, with a mode env,
-        :data:`flexmas_env.modes.MODE_INFO_KEYS`) to copy into every slot's
+        Entries of :data:`flexmas_env.core.engine.INFO_KEYS` (and, with a mode env,
+        :data:`flexmas_env.learning.modes.MODE_INFO_KEYS`) to copy into every slot's
         info dict at every step (the slot's agent row, or its copy's value for the
         per-copy keys), e.g. for ``VecMonitor(info_keywords=...)``. Default none:
         per-slot Python work is one small dict per slot.

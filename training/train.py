@@ -7,7 +7,7 @@ Usage (``python -m training.train`` is the same command)::
     flexmas-train --resume --out runs/ppo_trigger          # after Ctrl-C / SIGTERM
     flexmas-train --config training/configs/ppo_full.toml --set algo_kwargs.n_epochs=8 --out DIR
 
-Configuration: :mod:`training.config` (a TOML file, ``--config``, holding every env
+Configuration: :mod:`training.run_config` (a TOML file, ``--config``, holding every env
 option, hyperparameter, seed and budget; ``training/configs/`` has one per
 experiment). Command-line options override the file (``--set KEY=VALUE`` any key),
 and the resolved config is what ``DIR/config.json`` saves. ``--print-config``
@@ -15,7 +15,7 @@ shows it and exits.
 
 One policy acts for every agent of every copy (parameter sharing): the env is
 :class:`training.sb3_vec.VectorEnvVecEnv` over the mode env
-(:func:`flexmas_env.modes.make_mode_env`, ``B = num_envs`` copies in one batched
+(:func:`flexmas_env.learning.modes.make_mode_env`, ``B = num_envs`` copies in one batched
 engine, ``B * N`` SB3 slots), then ``VecMonitor`` and ``VecNormalize``. PPO's
 defaults here are not SB3's small-batch ones but :data:`PPO_DEFAULTS`
 (``n_steps=64``, ``batch_size=4096``, ``n_epochs=4``, SB3's default network):
@@ -86,42 +86,27 @@ from typing import Any
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from baselines.cli import Parser, UsageError, add_env_arguments, handle_signals  # noqa: E402
-from flexmas_env.memory import check_memory, estimate_memory  # noqa: E402
-from training import config as tconfig  # noqa: E402
-from training.builders import build_model, make_training_env, make_vec_env  # noqa: E402
-from training.config import (  # noqa: E402
-    ALGOS,
-    DEFAULT_N_ENVS,
-    MODES,
-    PPO_DEFAULTS,
+from flexmas_env.analysis.memory import check_memory, estimate_memory  # noqa: E402
+from flexmas_env.learning.decisions import MODES
+from training import run_config  # noqa: E402
+from training.algo_options import check_algo_option
+from training.errors import (
+    PROG,  # noqa: E402
     ConfigError,
+)
+from training.policy import read_config  # noqa: E402
+from training.rllib_backend import _PPO_TO_RLLIB, rllib_config, run_rllib  # noqa: E402
+from training.run_config import (
+    ALGOS,
+    PPO_DEFAULTS,
     apply_override,
-    check_algo_option,
-    default_algo_kwargs,
     load_toml,
     parse_override,
 )
-from training.policy import read_config  # noqa: E402
-from training.rllib_backend import _PPO_TO_RLLIB, RLLIB_KEYS, rllib_config, run_rllib  # noqa: E402
 from training.run_dir import RunDirError  # noqa: E402
-from training.run_loop import RunResult, run, signal_handler, train  # noqa: E402
-from training.settings import PROG  # noqa: E402
+from training.run_loop import run, signal_handler  # noqa: E402
 
 __all__ = [
-    "ALGOS",
-    "MODES",
-    "DEFAULT_N_ENVS",
-    "PPO_DEFAULTS",
-    "RLLIB_KEYS",
-    "RunResult",
-    "make_vec_env",
-    "make_training_env",
-    "default_algo_kwargs",
-    "build_model",
-    "rllib_config",
-    "run",
-    "run_rllib",
-    "train",
     "main",
 ]
 
@@ -263,7 +248,7 @@ def _configure(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]
     if not isinstance(rllib, Mapping):
         raise ConfigError(f"rllib: must be a table, got {type(rllib).__name__}")
     if getattr(args, "backend", "sb3") != "rllib":
-        return tconfig.resolve(cfg), dict(rllib)
+        return run_config.resolve(cfg), dict(rllib)
     ak = cfg.pop("algo_kwargs", {})
     if not isinstance(ak, Mapping):
         raise ConfigError("algo_kwargs: must be a table")
@@ -278,7 +263,7 @@ def _configure(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]
         if not isinstance(val, (int, float)) or isinstance(val, bool):
             raise ConfigError(f"algo_kwargs.{key}: --backend rllib takes a number, got {val!r}")
     ak = {key: check_algo_option("ppo", key, val) for key, val in ak.items()}
-    out = tconfig.resolve(cfg)  # its algo_kwargs are empty here: SB3 is not needed
+    out = run_config.resolve(cfg)  # its algo_kwargs are empty here: SB3 is not needed
     out["algo_kwargs"] = {**PPO_DEFAULTS, **ak}
     return out, dict(rllib)
 
@@ -331,7 +316,7 @@ def _main_sb3(args: argparse.Namespace, argv: list[str], fail: Any, signals: Any
                 if args.verbose is not None:
                     output["verbose"] = args.verbose
             try:
-                cfg = tconfig.resolve(saved)
+                cfg = run_config.resolve(saved)
             except ConfigError as exc:
                 where = Path(args.out) / "config.json"
                 return fail(f"--resume: {where}: {str(exc).splitlines()[0]}")

@@ -64,13 +64,13 @@ from .theorem import (
     check_theorem1,
     per_agent_varsigma,
 )
+from .trigger_base import Trigger
 from .triggers import (
     TRIGGER_NAMES,
     PaperDynamicETC,
     RelativeThresholdETC,
     StaticDecayingETC,
     TimeTriggered,
-    Trigger,
     make_trigger,
 )
 

@@ -67,48 +67,20 @@ from typing import Any
 
 import numpy as np
 
-from . import kernels as _k
-from .formulas import (
-    barrier_gain,
-    control_law,
-    leaky_step,
-    network_inputs,
-    robust_term,
-    sliding_variable,
-)
+from . import compiled as _k
 from .gains import ControllerGains
 from .interface import (
-    FAITHFUL_OPTIONS,
-    OBSERVATION_INPUTS,
-    PRACTICAL_OPTIONS,
-    VARIANTS,
     ControllerOptions,
-    InterfaceSpec,
     _copy_mask,
     _resolve_options,
     as_interface_spec,
 )
 from .law import CommandLaw
-from .triggers import TRIGGER_NAMES, PaperDynamicETC, Trigger, make_trigger
+from .trigger_base import Trigger
+from .triggers import TRIGGER_NAMES, PaperDynamicETC, make_trigger
 
-#: Every name this module exported before the law, the formulas and the interface moved to
-#: their own modules (imports from here keep working).
 __all__ = [
     "PaperETCController",
-    "CommandLaw",
-    "InterfaceSpec",
-    "as_interface_spec",
-    "ControllerOptions",
-    "FAITHFUL_OPTIONS",
-    "PRACTICAL_OPTIONS",
-    "VARIANTS",
-    "OBSERVATION_INPUTS",
-    "sliding_variable",
-    "barrier_gain",
-    "robust_term",
-    "control_law",
-    "leaky_step",
-    "network_inputs",
 ]
 
 # --------------------------------------------------------------------------------------

@@ -55,7 +55,8 @@ Decisions (the paper leaves them open)
   to the action space (``|action| <= 1``, i.e. ``|command| <= action_scale``).
   The action scale is 1.25 times the end of the actuator's unsaturated
   command range, beyond which every command gives the same saturated output
-  whatever the backlash state (:meth:`flexmas_env.actuator.Actuator.unsaturated_command_range`),
+  whatever the backlash state
+  (:meth:`~flexmas_env.physics.actuator.Actuator.unsaturated_command_range`),
   so the clipping does not change ``u`` (the paper run's test checks it
   sample by sample).
 """

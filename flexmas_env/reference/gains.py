@@ -296,7 +296,7 @@ class ControllerGains:
     -----
     The output-constraint magnitudes ``h_lo, h_hi`` of (8), which the barrier
     term of (26) uses, are not gains: they are part of the scenario
-    (:attr:`flexmas_env.scenario.NetworkScenario.h_lo` / ``h_hi``), the one
+    (:attr:`flexmas_env.network.scenario.NetworkScenario.h_lo` / ``h_hi``), the one
     place the environment (termination, margins) and the controller read them.
     """
 
@@ -438,7 +438,7 @@ def paper_gains(n_agents: int = PAPER_N_AGENTS, *, generic: bool = False) -> Con
     sigma = (1.0, 2.0)  # paper section 4: sigma1 = 1 I6, sigma2 = 2 I6
     varpi = (5.0, 0.1)  # paper section 4: varpi1 = 5 I6, varpi2 = 0.1 I6
     # The output bounds h1 = 25, h2 = 26 of (8) are NOT here: they belong to the scenario
-    # (flexmas_env.scenario.paper_scenario: NetworkScenario.h_lo / h_hi), which the env and
+    # (flexmas_env.network.scenario.paper_scenario: NetworkScenario.h_lo / h_hi), which the env and
     # the controller both read.
     return ControllerGains(
         k=k,

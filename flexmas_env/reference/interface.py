@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from flexmas_env.graph import agent_name
+from flexmas_env.network.graph import agent_name
 
 __all__ = [
     "InterfaceSpec",

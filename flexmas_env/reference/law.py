@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from . import kernels as _k
+from . import compiled as _k
 from .formulas import _BLF_ARG_MAX, _NETWORK_OBS
 from .gains import ControllerGains, paper_gains
 from .interface import (

@@ -23,7 +23,7 @@ prints ``lambda_m(nu k1 - mu m)``; by Sylvester's law of inertia the two have
 the same sign.
 
 What we find with the paper's parameters and our default graph (docs/model.md
-section 3), ``varsigma = 12.5`` (tests/test_reference_theorem.py asserts them):
+section 3), ``varsigma = 12.5`` (tests/reference/test_theorem.py asserts them):
 
 =========================================  ===========  =================
 quantity                                   ours         paper (section 4)
@@ -59,7 +59,7 @@ from typing import Any
 
 import numpy as np
 
-from flexmas_env.parameters import ManipulatorParams
+from flexmas_env.physics.parameters import ManipulatorParams
 
 from .gains import PAPER_THEOREM_NUMBERS, ControllerGains, PaperDynamicETCParams
 
@@ -356,7 +356,7 @@ def check_theorem1(
     ----------
     manipulators : sequence of N objects
         Each with float attributes ``l, EI, T, Ih, m, rho, c`` (e.g.
-        :class:`flexmas_env.parameters.ManipulatorParams`), SI units.
+        :class:`flexmas_env.physics.parameters.ManipulatorParams`), SI units.
     Hbar : ndarray, shape (N, N)
         The symmetric positive definite interaction matrix ``H^T D + D H``.
     gains : ControllerGains

@@ -28,6 +28,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from .compiled import paper_trigger_step
 from .gains import (
     Etc39Params,
     Etc43Params,
@@ -39,7 +40,6 @@ from .gains import (
     paper_trigger_params,
     tuned_send_on_delta_params,
 )
-from .kernels import paper_trigger_step
 from .trigger_base import Trigger, _readonly_view, _uniform_or_array
 
 #: np.copyto without its ``__array_function__`` dispatcher (the same C function, ~0.5 us less)
@@ -59,7 +59,6 @@ def _forced(force: np.ndarray | None) -> np.ndarray:
 
 
 __all__ = [
-    "Trigger",
     "PaperDynamicETC",
     "RelativeThresholdETC",
     "StaticDecayingETC",
@@ -202,7 +201,7 @@ class PaperDynamicETC(Trigger):
         return self._step(e, s, vartheta, t, dt, force)
 
     def _kernel_inputs(self, t: float | np.ndarray, dt: float, force: np.ndarray | None) -> tuple:
-        """The arguments of :func:`~flexmas_env.reference.kernels.paper_trigger_step` after
+        """The arguments of :func:`~flexmas_env.reference.compiled.paper_trigger_step` after
         ``e`` and ``s``: ``g``, ``gamma``, the times (B,) or (1,), ``phibar``'s amplitude
         and decay (NaN when they differ between agents or inputs) or its values
         (3-D), ``dt deltabar``, the bound of ``g`` and the forced inputs (3-D bool)."""
@@ -246,7 +245,7 @@ class PaperDynamicETC(Trigger):
         # q = gamma s^2 + phibar; w = q - e^2 is the right side of (32) / deltabar with the
         # pre-decision error. The rule (31) fires where e^2 - gamma s^2 - g - phibar >= 0,
         # i.e. where w + g <= 0; there the post-decision error is 0 and the forcing is q.
-        # One kernel (flexmas_env.reference.kernels.paper_trigger_step).
+        # One kernel (flexmas_env.reference.compiled.paper_trigger_step).
         trig = np.empty(self._shape, dtype=bool)  # type: ignore[arg-type]
         paper_trigger_step(e, s, *self._kernel_inputs(t, dt, force), trig)
         return trig

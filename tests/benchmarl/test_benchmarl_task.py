@@ -18,7 +18,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from flexmas_env.benchmarl_task import FlexMASTask, check_task_config
+from flexmas_env.envs.benchmarl_task import FlexMASTask, check_task_config
 
 torch.set_num_threads(1)
 
@@ -162,7 +162,7 @@ def test_discrete_action_algorithms_are_refused(algo, tmp_path):
 def _run(args, cwd):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     return subprocess.run(
-        [sys.executable, "-m", "flexmas_env.benchmarl_task", *args],
+        [sys.executable, "-m", "flexmas_env.envs.benchmarl_task", *args],
         cwd=cwd,
         env=env,
         capture_output=True,
@@ -183,7 +183,7 @@ def _overrides(algo, frames, extra=()):
 
 @pytest.mark.parametrize("algo", ["mappo", "ippo"])
 def test_entry_point_runs_evaluates_checkpoints_and_resumes(algo, tmp_path):
-    """``python -m flexmas_env.benchmarl_task``: BenchMARL's benchmarl.run on the task, 3000 frames
+    """``python -m flexmas_env.envs.benchmarl_task``: benchmarl.run on the task, 3000 frames
     (3 iterations, an evaluation after each), a checkpoint, then a resumed fourth iteration."""
     out = _run(_overrides(algo, 3000, ["hydra.run.dir=run"]), tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]

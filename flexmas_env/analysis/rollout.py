@@ -1,0 +1,585 @@
+"""Record one episode of any policy on ``flexmas_v0``: :func:`rollout` -> :class:`Trajectory`.
+
+A *policy* is a callable ``observations (dict agent -> obs) -> actions (dict
+agent -> action)``, optionally with ``reset(seed)`` (called after
+``env.reset``) and ``continuous_command`` / ``held_command`` attributes
+(``(N, 2)`` raw commands, as :class:`flexmas_env.reference.PaperETCController`
+has), which are recorded when present.
+
+The recorded arrays and their time indexing: :mod:`flexmas_env.analysis.trajectory`
+(:class:`Trajectory`, exported here too, with its statistics functions).
+
+Everything is preallocated for ``env.max_cycles`` steps and trimmed to the
+steps actually taken (termination ends an episode early). Per step the
+recorder only copies (the observations, the beam's nodal deflections, the
+info entries); unscaling, ``max_s |y|`` and the profiles are computed once
+after the loop (the recording adds about 0.25 s to a 20000-step paper run).
+
+Batched recording
+-----------------
+:func:`rollout_batch` records ``B`` episodes at once on a vector env
+(:func:`flexmas_env.vector_env`, ``autoreset_mode="next_step"``), one per copy,
+with a policy that acts on a batch (``act(obs (B, N, D)) -> (B, N, 4)`` and
+``reset_batch(B)``, :func:`is_batched_policy`). It returns the same
+:class:`Trajectory` objects as :func:`rollout` (both end in one builder), so
+everything computed from them is unchanged: for an open-loop policy copy ``k``
+equals ``rollout(parallel_env(...), ..., seed=seeds[k])`` bit for bit; in closed
+loop the batched matrix products may differ in the last bits, which the
+feedback carries on (``docs/evaluation.md`` quotes the measured tolerance).
+Memory: the buffers are time-major ``(T + 1, B, N, ...)``, about 18 MB per copy
+for a 20000-step episode of 6 agents, plus the trajectories (about 23 MB each).
+"""
+
+from __future__ import annotations
+
+import inspect
+import operator
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from flexmas_env.analysis.trajectory import (
+    Trajectory,
+    _readonly,
+)
+from flexmas_env.core.engine import TERMINATION_REASONS
+from flexmas_env.core.reward import REWARD_TERMS  # the env's info keys
+
+__all__ = [
+    "rollout",
+    "rollout_batch",
+    "rollout_batch_iter",
+    "is_batched_policy",
+    "Policy",
+]
+
+#: Raw observation entries copied into the state arrays, by name.
+_STATE_ENTRIES = ("theta", "thetad", "x_tip", "y_tip", "alpha1", "alpha2", "beta1", "beta2")
+
+Policy = Callable[[Mapping[str, np.ndarray]], Mapping[str, np.ndarray]]
+
+
+def _check_profile_every(profile_every: Any) -> int:
+    if isinstance(profile_every, bool) or int(profile_every) != profile_every or profile_every < 1:
+        raise ValueError(f"profile_every must be an integer >= 1, got {profile_every!r}")
+    return int(profile_every)
+
+
+def _static(env: Any) -> dict[str, Any]:
+    """What the recorders read of an env (single or vector) once per episode."""
+    names = tuple(env.observation_names)
+    scale = np.asarray(env.observation_scale, dtype=np.float64)
+    cols = np.array([names.index(nm) for nm in _STATE_ENTRIES])
+    sc = env.scenario
+    gauge = np.asarray(sc.graph.gauge, dtype=float)
+    lengths = np.array([p.l for p in sc.manipulators], dtype=float)
+    return {
+        "agents": tuple(env.possible_agents),
+        "sample_time": float(env.sample_time),
+        "cols": cols,
+        "col_scale": scale[cols],
+        "n_obs": len(names),
+        "gauge": gauge,
+        "refs": np.stack([gauge * sc.theta_d, gauge * lengths * sc.theta_d], axis=1),
+        "h_lo": np.array(sc.h_lo, dtype=float),
+        "h_hi": np.array(sc.h_hi, dtype=float),
+    }
+
+
+def _trajectory(
+    st: Mapping[str, Any],
+    *,
+    n: int,
+    state32: np.ndarray,
+    maxdef: np.ndarray,
+    profiles: np.ndarray,
+    profile_every: int,
+    s_grid: np.ndarray,
+    rec: np.ndarray,
+    cont: np.ndarray | None,
+    held: np.ndarray | None,
+    terminated: bool,
+    truncated: bool,
+    reason: str | None,
+    detail: str | None,
+    culprits: tuple[str, ...],
+    wall: float,
+    extras: Mapping[str, Any] | None = None,
+) -> Trajectory:
+    """One :class:`Trajectory` of ``n`` steps from the recorded arrays of one episode.
+
+    ``state32`` (n + 1, N, 8) float32: the scaled observation entries of
+    :data:`_STATE_ENTRIES`; ``maxdef`` (n + 1, N); ``profiles`` (P, N, n_nodes);
+    ``rec`` (n, N, 6 + terms + 1) float64: u, command, triggered, the reward terms,
+    the reward; ``cont`` / ``held`` (n, N, 2) or None. Both recorders end here, so
+    their trajectories are built by the same arithmetic.
+    """
+    state = state32 * st["col_scale"]  # raw, float64
+    prof_idx = np.arange(0, n + 1, profile_every)
+    profile_t = prof_idx * st["sample_time"]
+    E = {nm: j for j, nm in enumerate(_STATE_ENTRIES)}
+    n_terms = len(REWARD_TERMS)
+    terms_out = {nm: _readonly(rec[:, :, 6 + j].copy()) for j, nm in enumerate(REWARD_TERMS)}
+    return Trajectory(
+        agents=st["agents"],
+        sample_time=st["sample_time"],
+        t=_readonly(np.arange(n + 1) * st["sample_time"]),
+        theta=_readonly(state[:, :, E["theta"]].copy()),
+        thetad=_readonly(state[:, :, E["thetad"]].copy()),
+        x_tip=_readonly(state[:, :, E["x_tip"]].copy()),
+        y_tip=_readonly(state[:, :, E["y_tip"]].copy()),
+        alpha=_readonly(state[:, :, [E["alpha1"], E["alpha2"]]].copy()),
+        beta=_readonly(state[:, :, [E["beta1"], E["beta2"]]].copy()),
+        max_deflection=_readonly(np.ascontiguousarray(maxdef)),
+        command=_readonly(rec[:, :, 2:4].copy()),
+        triggered=_readonly(rec[:, :, 4:6] > 0.5),
+        u=_readonly(rec[:, :, 0:2].copy()),
+        rewards=_readonly(rec[:, :, 6 + n_terms].copy()),
+        reward_terms=terms_out,
+        continuous_command=None if cont is None else _readonly(cont.copy()),
+        policy_held_command=None if held is None else _readonly(held.copy()),
+        profile_t=_readonly(profile_t),
+        profiles=_readonly(np.ascontiguousarray(profiles)),
+        s=_readonly(s_grid.copy()),
+        references=_readonly(st["refs"].copy()),
+        gauge=_readonly(st["gauge"].copy()),
+        h_lo=_readonly(st["h_lo"].copy()),
+        h_hi=_readonly(st["h_hi"].copy()),
+        terminated=bool(terminated),
+        truncated=bool(truncated),
+        termination_reason=reason,
+        termination_detail=detail,
+        termination_agents=culprits,
+        wall_time=float(wall),
+        extras=dict(extras or {}),
+    )
+
+
+def _terms_getter(keys: Sequence[str]) -> Callable[[Mapping[str, Any]], tuple[Any, ...]]:
+    """``mapping -> (mapping[key] for key in keys)`` as a tuple, in one C call."""
+    get = operator.itemgetter(*keys)
+    if len(keys) == 1:
+        return lambda info: (get(info),)
+    return get
+
+
+def _reason_name(code: Any) -> str | None:
+    """The name of a termination code; ``"none"`` is None."""
+    name = TERMINATION_REASONS[int(code)]
+    return None if name == "none" else name
+
+
+def rollout(
+    env: Any,
+    policy: Policy,
+    seed: int | None = None,
+    profile_every: int = 10,
+) -> Trajectory:
+    """Run one episode of ``policy`` on ``env`` and record it.
+
+    Parameters
+    ----------
+    env : FlexMASParallelEnv
+        The ``flexmas_v0`` parallel env (``observation_names``,
+        ``unscale_observation``, ``max_cycles``, ``sample_time``, ``scenario``,
+        ``beam_profiles()``).
+    policy : callable
+        ``observations -> actions``; ``policy.reset(seed)`` is called after
+        ``env.reset(seed=seed)`` if it exists.
+    seed : int, optional
+        Passed to ``env.reset`` and ``policy.reset``.
+    profile_every : int
+        Record the deflection profiles every this many samples (>= 1).
+
+    Returns
+    -------
+    Trajectory
+    """
+    profile_every = _check_profile_every(profile_every)
+    st = _static(env)
+    rec = _EpisodeRecorder(env, st, policy)
+    obs, _ = env.reset(seed=seed)
+    if hasattr(policy, "reset"):
+        policy.reset(seed)
+    rec.start(obs)
+    ending: tuple[Any, ...] = (False, False, None, None, ())
+    k = 0
+    a0 = st["agents"][0]
+    t0 = time.perf_counter()
+    while env.agents:
+        actions = policy(obs)
+        rec.policy_state(k, policy)
+        obs, rewards, terms, truncs, infos = env.step(actions)
+        rec.step(k, infos, rewards)
+        k += 1
+        rec.state(k, obs)
+        if terms[a0] or truncs[a0]:
+            ending = _ending(env, infos[a0], bool(terms[a0]), bool(truncs[a0]))
+            break
+    return rec.trajectory(st, k, profile_every, ending, time.perf_counter() - t0)
+
+
+def _ending(
+    env: Any, info: Mapping[str, Any], terminated: bool, truncated: bool
+) -> tuple[bool, bool, str | None, str | None, tuple[str, ...]]:
+    """``(terminated, truncated, reason, detail, culprits)`` of a single env's last step
+    (``info``: agent 1's infos)."""
+    if not terminated:
+        return terminated, truncated, None, None, ()
+    mask = info["termination_agents"]
+    culprits = tuple(a for a, c in zip(env.possible_agents, mask, strict=True) if c)
+    reason = _reason_name(info["termination_reason"])
+    return terminated, truncated, reason, getattr(env, "termination_message", None), culprits
+
+
+class _EpisodeRecorder:
+    """The buffers of one single-env episode, preallocated for ``env.max_cycles`` steps.
+
+    Per step only copies are made (the observations, the beam's nodes, the info
+    entries as one flat row of Python numbers converted by NumPy in one assignment);
+    everything derived (unscaling, ``max |y|``, profiles) is computed once by
+    :meth:`trajectory`.
+    """
+
+    def __init__(self, env: Any, st: Mapping[str, Any], policy: Any) -> None:
+        self.env = env
+        self.agents = agents = st["agents"]
+        N, T = len(agents), int(env.max_cycles)
+        n_terms = len(REWARD_TERMS)
+        self.obs = np.empty((T + 1, N, st["n_obs"]), dtype=np.float32)
+        # per step: u (2), command (2), triggered (2), the reward terms, the reward
+        self.steps = np.empty((T, N, 6 + n_terms + 1))
+        self._flat = self.steps.reshape(T, -1)
+        self._terms_of = _terms_getter(REWARD_TERMS)
+        self._per_agent = _terms_getter(agents)  # mapping -> its values in agent order
+        self._arrays_of = _terms_getter(("u", "command", "triggered"))
+        self.cont = np.empty((T, N, 2)) if hasattr(policy, "continuous_command") else None
+        self.held = np.empty((T, N, 2)) if hasattr(policy, "held_command") else None
+
+    def start(self, obs: Mapping[str, np.ndarray]) -> None:
+        """After the reset: the grid, the deflection source, the first state."""
+        env = self.env
+        first = env.beam_profiles()
+        self.s_grid = np.stack([np.asarray(first[a]["s"], dtype=float) for a in self.agents])
+        n_nodes = self.n_nodes = self.s_grid.shape[1]
+        # deflection at the grid nodes 1..n: from the simulator's state when there is one
+        # (a view, cheap), else from env.beam_profiles()
+        sim = getattr(env, "simulator", None)
+        if sim is not None and not (
+            hasattr(sim, "z_nb") and np.shape(sim.z_nb)[1:] == (1, 2 * n_nodes)
+        ):
+            sim = None
+        self.sim = sim
+        self.y = np.zeros((self.obs.shape[0], len(self.agents), n_nodes))
+        self.state(0, obs)
+
+    def state(self, k: int, observations: Mapping[str, np.ndarray]) -> None:
+        """The observation and the deflection at sample ``k``."""
+        self.obs[k] = self._per_agent(observations)
+        if self.sim is not None:
+            self.y[k, :, 1:] = self.sim.z_nb[:, 0, 1 : self.n_nodes]  # (N, n): a view
+        else:
+            bp = self.env.beam_profiles()
+            self.y[k] = [bp[a]["y"] for a in self.agents]
+
+    def policy_state(self, k: int, policy: Any) -> None:
+        """The policy's ``continuous_command`` / ``held_command`` after its decision ``k``."""
+        if self.cont is not None:
+            self.cont[k] = policy.continuous_command
+        if self.held is not None:
+            self.held[k] = policy.held_command
+
+    def step(self, k: int, infos: Mapping[str, Any], rewards: Mapping[str, float]) -> None:
+        """The infos and rewards of step ``k``."""
+        vals: list[Any] = []
+        terms_of, arrays_of = self._terms_of, self._arrays_of
+        per_agent = self._per_agent
+        for inf, r in zip(per_agent(infos), per_agent(rewards), strict=True):
+            u, command, triggered = arrays_of(inf)
+            vals += u
+            vals += command
+            vals += triggered
+            vals += terms_of(inf)
+            vals.append(r)
+        self._flat[k] = vals
+
+    def trajectory(
+        self,
+        st: Mapping[str, Any],
+        k: int,
+        profile_every: int,
+        ending: tuple[Any, ...],
+        wall: float,
+    ) -> Trajectory:
+        """The :class:`Trajectory` of the ``k`` steps taken (``ending`` from :func:`_ending`)."""
+        terminated, truncated, reason, detail, culprits = ending
+        y = self.y[: k + 1]
+        return _trajectory(
+            st,
+            n=k,
+            state32=self.obs[: k + 1, :, st["cols"]],
+            maxdef=np.abs(y).max(axis=2),
+            profiles=y[np.arange(0, k + 1, profile_every)],
+            profile_every=profile_every,
+            s_grid=self.s_grid,
+            rec=self.steps[:k],
+            cont=None if self.cont is None else self.cont[:k],
+            held=None if self.held is None else self.held[:k],
+            terminated=terminated,
+            truncated=truncated,
+            reason=reason,
+            detail=detail,
+            culprits=culprits,
+            wall=wall,
+        )
+
+
+# --------------------------------------------------------------------------------------
+# batched recording
+# --------------------------------------------------------------------------------------
+
+#: The action of a copy whose episode has ended (its later steps are not recorded):
+#: zero command, no transmission, so whatever the policy computes for it never reaches
+#: the engine (which refuses NaN) and the copy cannot disturb the others.
+_IDLE_ACTION = np.array([0.0, 0.0, -1.0, -1.0], dtype=np.float32)
+
+
+def is_batched_policy(policy: Any) -> bool:
+    """Whether ``policy`` acts on a batch: callable ``act`` and ``reset_batch`` attributes."""
+    return callable(getattr(policy, "act", None)) and callable(getattr(policy, "reset_batch", None))
+
+
+def _reset_batch(policy: Any, seeds: Sequence[int | None]) -> None:
+    """``policy.reset_batch(B, seeds=...)`` if it takes the seeds, else ``reset_batch(B)``."""
+    fn = policy.reset_batch
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):  # pragma: no cover - a builtin without a signature
+        params = {}
+    takes_seeds = "seeds" in params or any(
+        p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()
+    )
+    if takes_seeds:
+        fn(len(seeds), seeds=list(seeds))
+    else:
+        fn(len(seeds))
+
+
+def rollout_batch(
+    venv: Any,
+    policy: Any,
+    seeds: Sequence[int | None],
+    profile_every: int = 10,
+) -> list[Trajectory]:
+    """Run one episode per copy of a vector env with a batched policy; record each copy.
+
+    Copy ``k`` plays the episode of ``parallel_env(...).reset(seed=seeds[k])`` (the
+    vector env's seeding contract), and its :class:`Trajectory` is built exactly as
+    :func:`rollout` builds that episode's (same fields, shapes and post-processing;
+    for an open-loop policy the two are equal bit for bit). A copy that ends
+    (termination) stops being recorded at that step; the others go on, so one batch
+    holds episodes of different lengths. From then on the ended copy gets the idle
+    action ``[0, 0, -1, -1]`` whatever the policy computes for it: the vector env
+    restarts it (``autoreset_mode="next_step"``) and steps it alongside, unrecorded,
+    until every copy has ended, and nothing of it reaches the other copies.
+
+    Parameters
+    ----------
+    venv : FlexMASVectorEnv
+        ``flexmas_env.vector_env(num_envs=len(seeds), autoreset_mode="next_step", ...)``.
+        ``"same_step"`` is refused: it restarts an ending copy before its last state
+        (the beam's deflection) can be read.
+    policy : object
+        ``policy.act(obs (B, N, D)) -> actions (B, N, 4)`` and ``policy.reset_batch(B)``
+        (called after the reset, with ``seeds=`` if it accepts that keyword: one
+        seed per copy); optional batched ``continuous_command`` / ``held_command``
+        ``(B, N, 2)`` attributes are recorded as :func:`rollout` records them.
+        :class:`flexmas_env.reference.PaperETCController` is such a policy.
+    seeds : sequence of int or None
+        One per copy, passed to ``venv.reset_arrays(seed=...)``.
+    profile_every : int
+        Record the deflection profiles every this many samples (>= 1).
+
+    Returns
+    -------
+    list of Trajectory
+        One per copy, in copy order. ``wall_time`` is the batch's loop time divided
+        by ``B`` (each episode's share); ``extras`` holds ``batch_size`` and ``copy``.
+
+    See Also
+    --------
+    rollout_batch_iter : the same, one trajectory at a time (less memory).
+    """
+    return list(rollout_batch_iter(venv, policy, seeds, profile_every))
+
+
+def rollout_batch_iter(
+    venv: Any,
+    policy: Any,
+    seeds: Sequence[int | None],
+    profile_every: int = 10,
+) -> Iterator[Trajectory]:
+    """:func:`rollout_batch` as a generator: runs the whole batch, then yields copy by copy.
+
+    Each :class:`Trajectory` is built when it is asked for, so a consumer that drops
+    one before asking for the next holds the recording buffers and one trajectory.
+    The arguments are checked when the iteration starts.
+    """
+    profile_every = _check_profile_every(profile_every)
+    seeds = list(seeds)
+    _check_batch(venv, policy, seeds)
+    st = _static(venv)
+    rec = _BatchRecorder(venv, st, policy, profile_every)
+    obs, _ = venv.reset_arrays(seed=seeds)
+    _reset_batch(policy, seeds)
+    rec.state(0, obs)
+    T = rec.T
+    t0 = time.perf_counter()
+    k = 0
+    while k < T and rec.active.any():
+        act = np.asarray(policy.act(obs))
+        rec.policy_state(k, policy)
+        if not rec.active.all():
+            act = act.astype(np.float32, copy=True)
+            act[~rec.active] = _IDLE_ACTION
+        obs, rew, term, trunc, infos = venv.step_arrays(act)
+        rec.step(k, infos, rew)
+        k += 1
+        rec.state(k, obs)
+        rec.ends(k, term, trunc, infos)
+    wall = (time.perf_counter() - t0) / rec.B
+    for b in range(rec.B):
+        yield rec.trajectory(st, b, wall)
+
+
+def _check_batch(venv: Any, policy: Any, seeds: Sequence[int | None]) -> None:
+    """ValueError / TypeError unless one seed per copy, ``next_step`` autoreset and a
+    batched policy."""
+    B = int(venv.num_envs)
+    if len(seeds) != B:
+        raise ValueError(f"rollout_batch: need {B} seeds (one per copy), got {len(seeds)}")
+    mode = getattr(venv, "autoreset_mode", "next_step")
+    if mode != "next_step":
+        raise ValueError(
+            f"rollout_batch: the vector env must use autoreset_mode='next_step', got {mode!r} "
+            "(same_step restarts an ending copy before its last state is read)"
+        )
+    if not is_batched_policy(policy):
+        raise TypeError(
+            f"rollout_batch: the policy ({type(policy).__name__}) has no act(obs) and "
+            "reset_batch(B); run it one copy at a time with rollout()"
+        )
+
+
+class _BatchRecorder:
+    """The buffers of ``B`` episodes on a vector env, time-major, and their endings.
+
+    Each step writes whole contiguous blocks (the layouts the env hands out: the
+    infos (B, N, ...), the state (N, B, ...)); the per-copy arrays are cut by
+    :meth:`trajectory`. A copy's recording stops at its episode's end (``active``).
+    """
+
+    def __init__(self, venv: Any, st: Mapping[str, Any], policy: Any, profile_every: int) -> None:
+        self.venv = venv
+        self.agents = agents = st["agents"]
+        self.B, N, T = int(venv.num_envs), len(agents), int(venv.max_cycles)
+        B = self.B
+        self.T = T
+        self.profile_every = profile_every
+        self.cols = st["cols"]
+        self.sim = venv.simulator
+        self.s_grid = np.asarray(self.sim.grid, dtype=float).copy()  # (N, n + 1)
+        n_nodes = self.n_nodes = self.s_grid.shape[1]
+        self.n_terms = n_terms = len(REWARD_TERMS)
+        P = T // profile_every + 1
+        self.state_rec = np.empty((T + 1, B, N, len(self.cols)), dtype=np.float32)
+        self.maxdef_nb = np.empty((T + 1, N, B))
+        self.prof_nb = np.zeros((P, N, B, n_nodes))
+        self.u = np.empty((T, B, N, 2))
+        self.cmd = np.empty((T, B, N, 2))
+        self.trig = np.empty((T, B, N, 2), dtype=bool)
+        self.terms = np.empty((T, n_terms, B, N))
+        self.rew = np.empty((T, B, N))
+        self.cont = np.empty((T, B, N, 2)) if hasattr(policy, "continuous_command") else None
+        self.held = np.empty((T, B, N, 2)) if hasattr(policy, "held_command") else None
+        self.active = np.ones(B, dtype=bool)
+        self.length = np.full(B, T, dtype=np.int64)
+        self.terminated = np.zeros(B, dtype=bool)
+        self.truncated = np.zeros(B, dtype=bool)
+        self.reasons: list[str | None] = [None] * B
+        self.details: list[str | None] = [None] * B
+        self.culprits: list[tuple[str, ...]] = [()] * B
+
+    def state(self, k: int, obs: np.ndarray) -> None:
+        """The observation entries, ``max |y|`` and (every ``profile_every``) the profiles."""
+        np.take(obs, self.cols, axis=2, out=self.state_rec[k])
+        y = self.sim.z_nb[:, :, 1 : self.n_nodes]  # (N, B, n): a view of the state
+        np.abs(y).max(axis=2, out=self.maxdef_nb[k])
+        if k % self.profile_every == 0:
+            self.prof_nb[k // self.profile_every, :, :, 1:] = y
+
+    def policy_state(self, k: int, policy: Any) -> None:
+        """The policy's batched ``continuous_command`` / ``held_command`` after decision ``k``."""
+        if self.cont is not None:
+            self.cont[k] = policy.continuous_command
+        if self.held is not None:
+            self.held[k] = policy.held_command
+
+    def step(self, k: int, infos: Mapping[str, np.ndarray], rew: np.ndarray) -> None:
+        """The info arrays and rewards of step ``k``."""
+        self.u[k] = infos["u"]
+        self.cmd[k] = infos["command"]
+        self.trig[k] = infos["triggered"]
+        for j, key in enumerate(REWARD_TERMS):
+            self.terms[k, j] = infos[key]
+        self.rew[k] = rew
+
+    def ends(
+        self, k: int, term: np.ndarray, trunc: np.ndarray, infos: Mapping[str, np.ndarray]
+    ) -> None:
+        """Record the endings of the active copies that ended at step ``k``."""
+        done = self.active & (term | trunc)
+        if not done.any():
+            return
+        for b in np.flatnonzero(done):
+            self.length[b] = k
+            self.terminated[b] = bool(term[b])
+            self.truncated[b] = bool(trunc[b])
+            if term[b]:
+                self.reasons[b] = _reason_name(infos["termination_reason"][b])
+                self.details[b] = self.venv.termination_message(int(b))
+                mask = infos["termination_agents"][b]
+                self.culprits[b] = tuple(a for a, c in zip(self.agents, mask, strict=True) if c)
+        self.active &= ~done
+
+    def trajectory(self, st: Mapping[str, Any], b: int, wall: float) -> Trajectory:
+        """Copy ``b``'s :class:`Trajectory` (its recorded steps, the single recorder's layout)."""
+        n, N, n_terms = int(self.length[b]), len(self.agents), self.n_terms
+        rec = np.empty((n, N, 6 + n_terms + 1))
+        rec[..., 0:2] = self.u[:n, b]
+        rec[..., 2:4] = self.cmd[:n, b]
+        rec[..., 4:6] = self.trig[:n, b]
+        rec[..., 6 : 6 + n_terms] = self.terms[:n, :, b].transpose(0, 2, 1)
+        rec[..., 6 + n_terms] = self.rew[:n, b]
+        pe = self.profile_every
+        return _trajectory(
+            st,
+            n=n,
+            state32=self.state_rec[: n + 1, b],
+            maxdef=self.maxdef_nb[: n + 1, :, b],
+            profiles=self.prof_nb[: n // pe + 1, :, b],
+            profile_every=pe,
+            s_grid=self.s_grid,
+            rec=rec,
+            cont=None if self.cont is None else self.cont[:n, b],
+            held=None if self.held is None else self.held[:n, b],
+            terminated=self.terminated[b],
+            truncated=self.truncated[b],
+            reason=self.reasons[b],
+            detail=self.details[b],
+            culprits=self.culprits[b],
+            wall=wall,
+            extras={"batch_size": self.B, "copy": b},
+        )

@@ -1,0 +1,764 @@
+"""Exact zero-order-hold stepping of a batch of manipulator networks.
+
+The semi-discrete system of each agent (:mod:`flexmas_env.physics.beam`) is linear
+apart from the nonlinear part of the modelling uncertainties:
+
+    zd = A z + Bz F,   F = u + d(t) + f_lin(z) + f_nl(z, t)
+
+* ``f_lin`` (the paper's ``0.1 y'''(l)`` and ``0.2 y''(0)``) is a linear map of the
+  boundary signals, so it is folded into ``A`` exactly.
+* Over one step of length ``dt`` the actuator output ``u`` is held (it is what a
+  sampled controller applies), the disturbance is taken at the step's midpoint
+  ``d(t + dt/2)`` (the midpoint rule: second order in ``dt`` for a smooth ``d``)
+  and ``f_nl`` at the step's start (its terms are small and bounded:
+  ``0.2 sin(x) xd`` and ``0.1 i sin(theta thetad)``; first order in ``dt``).
+* The step is then the exact ZOH discretization ``z+ = Phi z + Gamma F`` with
+  ``[[Phi, Gamma], [0, I]] = expm([[A, Bz], [0, 0]] dt)``. It is exact for the
+  linear part at any ``n`` and ``dt``: explicit schemes would need
+  ``omega_max dt < 2``, which fails beyond 10 segments at 1 ms (docs/model.md section 1).
+
+The matrices shared by the copies are computed once per distinct (parameters, n,
+dt, linear gain) and cached (:data:`STEP_CACHE`). One step of ``B`` copies of ``N``
+agents is a single batched matrix product that also returns the boundary signals of the new state;
+there is no Python loop over copies, agents or grid points.
+
+Copies are independent
+----------------------
+* **Clocks**: every copy has its own step count (:attr:`NetworkSimulator.step_counts`,
+  :attr:`NetworkSimulator.times`); :meth:`NetworkSimulator.reset` with a
+  ``mask`` restarts some copies while the others go on (autoreset).
+* **Parameters**: :meth:`NetworkSimulator.set_parameters` gives copies their own
+  manipulator parameters (e.g. a randomized spread). Their step blocks are built in
+  batches by :func:`step_blocks` (the one construction of every block: the matrices
+  of all sets assembled at once, one ``scipy.linalg.expm`` per set) and held once, in
+  the simulator's per-copy store (no cache keeps a second copy; a copy whose
+  parameters do not change keeps its blocks). The step is then one batched
+  matrix-vector product per agent-copy instead of one matrix product per agent
+  (slower: see the benchmark). The simulator is never rebuilt.
+* **Disturbance phases**: :meth:`NetworkSimulator.set_disturbance_phase` gives each
+  copy its own phases of a :class:`~flexmas_env.physics.disturbances.SinusoidalDisturbance`.
+* **Time-dependent forces** take each copy's own time. A sinusoidal disturbance and
+  the paper's uncertainty are evaluated for all copies at once; a user's
+  disturbance ``d(t)`` or uncertainty ``fn(signals, t)`` of a scalar time is called
+  once per distinct time among the copies (the documented slower path; once per
+  step while all clocks agree).
+
+State layout: ``z`` has shape ``(B, N, 2 n + 2)`` with
+``z = [theta, y_1..y_n, thetad, yd_1..yd_n]`` (the clamp node ``y_0 = 0`` is not
+stored; :meth:`NetworkSimulator.profiles` puts it back).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from flexmas_env.core import passes as _k
+from flexmas_env.network.scenario import NetworkScenario
+from flexmas_env.physics.actuator import Actuator
+from flexmas_env.physics.arrays import aligned, fresh_arrays, store_empty
+from flexmas_env.physics.beam import (
+    MIN_SEGMENTS,
+    SIGNAL_NAMES,
+    beam_geometry,
+    discretize,
+)
+from flexmas_env.physics.energies import EnergyMixin
+from flexmas_env.physics.parameters import ManipulatorParams, check_int, check_range
+from flexmas_env.physics.step_blocks import (
+    BLOCK_CHUNK,
+    N_SIGNALS,
+    PARAMETER_FIELDS,
+    check_parameter_array,
+    energy_basis,
+    parameter_array,
+    step_block,
+    write_step_blocks,
+)
+
+_SIG = {name: k for k, name in enumerate(SIGNAL_NAMES)}
+
+__all__ = [
+    "NetworkSimulator",
+    "DEFAULT_SEGMENTS",
+    "MAX_SEGMENTS",
+]
+
+#: Default number of segments; see the convergence table in the README.
+DEFAULT_SEGMENTS = 20
+#: Largest number of segments: the step matrix of one agent is ``(2 n + 2)^2``
+#: (about 2 MB at n = 500) and its exponential costs ``O(n^3)``; the convergence study
+#: shows n = 160 resolving every quantity to 0.01 %.
+MAX_SEGMENTS = 500
+
+class NetworkSimulator(EnergyMixin):
+    """``B`` independent copies of an ``N``-agent network, stepped exactly.
+
+    Parameters
+    ----------
+    scenario : NetworkScenario
+        Plants, actuators, disturbance and uncertainty.
+    n_segments : int
+        Finite-difference segments per beam (``MIN_SEGMENTS`` to ``MAX_SEGMENTS``).
+    dt : float
+        Step [s], > 0.
+    batch_size : int
+        Number of independent copies ``B`` (>= 1).
+    actuator_nonlinearity : bool
+        Backlash and saturation on (True) or an ideal actuator ``u = v``.
+    disturbances, uncertainties : bool
+        Switch the scenario's ``d`` and ``f`` on or off.
+
+    Notes
+    -----
+    Arrays use the layout ``(B, N, ...)``. :meth:`step` takes the held commands
+    ``v`` ``(B, N, 2)`` and returns the actuator outputs ``u``. Internally the
+    state lives in the ``(N, B, ...)`` layout of the batched product;
+    :attr:`z_nb` and :attr:`signals_nb` expose it without a transpose.
+    """
+
+    def __init__(
+        self,
+        scenario: NetworkScenario,
+        n_segments: int = DEFAULT_SEGMENTS,
+        dt: float = 1e-3,
+        batch_size: int = 1,
+        *,
+        actuator_nonlinearity: bool = True,
+        disturbances: bool = True,
+        uncertainties: bool = True,
+    ) -> None:
+        """Long for what a simulator holds: the models, the step blocks, the actuators, the buffers
+        and the forces, each set up once."""
+        n_segments = check_int("simulator", "n_segments", n_segments, MIN_SEGMENTS)
+        if n_segments > MAX_SEGMENTS:
+            raise ValueError(
+                f"simulator: field 'n_segments' must be an integer in [{MIN_SEGMENTS}, "
+                f"{MAX_SEGMENTS}], got {n_segments}"
+            )
+        batch_size = check_int("simulator", "batch_size", batch_size, 1)
+        dt = check_range("simulator", "dt", dt, ">0")
+        self.scenario = scenario
+        self.n_segments = n = int(n_segments)
+        self.dt = float(dt)
+        self.batch_size = B = int(batch_size)
+        self.n_agents = N = scenario.n_agents
+        self.disturbance = scenario.disturbance if disturbances else None
+        self.uncertainty = scenario.uncertainty if uncertainties else None
+
+        self.models = tuple(discretize(p, n) for p in scenario.manipulators)
+        S = self.models[0].n_state
+        self.n_state = S
+        gains = (
+            np.asarray(self.uncertainty.linear_gain, float)
+            if self.uncertainty is not None
+            else np.zeros((N, 2, N_SIGNALS))
+        )
+        if gains.shape != (N, 2, N_SIGNALS):
+            raise ValueError(
+                f"uncertainty: field 'linear_gain' must have shape {(N, 2, N_SIGNALS)}, "
+                f"got {gains.shape}"
+            )
+        self._gains = gains
+        # G maps the row [z, F] to the row [z+, F-slot (zeros), signals(z+)]
+        self._G = aligned(
+            np.stack(
+                [step_block(p, n, self.dt, gains[i]) for i, p in enumerate(scenario.manipulators)]
+            )
+        )
+        self._Gc: np.ndarray | None = None  # per-copy blocks (N, B, S + 2, X) once needed
+        self._coef: np.ndarray | None = None  # per-copy (N, B, 6): PARAMETER_FIELDS
+        self._names: dict[tuple[int, int], str] = {}  # (agent, copy): a name not the scenario's
+        self._signal_maps = np.stack([m.signals for m in self.models])  # (N, nsig, S)
+        self._M = np.stack([m.M for m in self.models])
+        self._K = np.stack([m.K for m in self.models])
+        self._C = np.stack([m.C for m in self.models])
+        self._kv_diag = np.stack([np.diag(m.kinetic_vib) for m in self.models])[:, None, :]
+        self._grid = np.stack([m.s for m in self.models])  # (N, n + 1)
+        self._basis: dict[str, np.ndarray] | None = None
+        # the vibration energy's operands (see vibration_operands), built on first use
+        self._vib_shared: tuple[np.ndarray, ...] | None = None
+        self._vib_basis: tuple[np.ndarray, np.ndarray] | None = None
+
+        self.actuator = Actuator.from_params(
+            scenario.actuators, batch_size=B, nonlinear=actuator_nonlinearity
+        )
+        # ping-pong buffers in the (N, B, .) layout for the batched product
+        self._buf = aligned(np.zeros((N, B, S + 2 + N_SIGNALS)))
+        self._nxt = aligned(np.zeros_like(self._buf))
+        self._k = np.zeros(B, dtype=np.int64)
+        self._k_uniform = True
+        d = self.disturbance
+        self._sinusoidal = hasattr(d, "at_times") and hasattr(d, "phase")
+        # per-copy disturbance phases (B, N, 2, K), or None while the scenario's are shared
+        self._phase: np.ndarray | None = None
+        if self._sinusoidal and np.ndim(d.phase) == 4:
+            self._phase = np.array(np.broadcast_to(d.phase, (B, *d.phase.shape[-3:])))
+        self._time_invariant_f = bool(getattr(self.uncertainty, "time_invariant", False))
+        # the paper's uncertainty is evaluated inside the step's pass; any other is called
+        coef = getattr(self.uncertainty, "kernel_coef", None)
+        self._f_coef = np.zeros((0, 2)) if coef is None else np.ascontiguousarray(coef, float)
+        self._f_sig = np.array([_SIG[k] for k in ("x_tip", "xd_tip", "theta", "thetad")])
+        self._no_force = np.zeros((N, 0, 2))
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    @property
+    def t(self) -> float:
+        """Current time [s] of every copy (``k dt``), while all copies share one clock.
+
+        Raises ``RuntimeError`` once copies have their own clocks (after a masked
+        reset); use :attr:`times` then.
+        """
+        if not self._k_uniform:
+            raise RuntimeError(
+                "simulator: the copies have their own clocks (a masked reset); use .times"
+            )
+        return int(self._k[0]) * self.dt
+
+    @property
+    def times(self) -> np.ndarray:
+        """Current time of each copy [s], shape ``(B,)`` (``k_b dt``)."""
+        return self._k * self.dt
+
+    @property
+    def step_count(self) -> int:
+        """Steps taken since the last reset, while all copies share one clock."""
+        if not self._k_uniform:
+            raise RuntimeError(
+                "simulator: the copies have their own clocks (a masked reset); use .step_counts"
+            )
+        return int(self._k[0])
+
+    @property
+    def step_counts(self) -> np.ndarray:
+        """Steps taken by each copy since its last reset, shape ``(B,)`` int (a copy)."""
+        return self._k.copy()
+
+    @property
+    def z(self) -> np.ndarray:
+        """State, shape ``(B, N, 2 n + 2)`` (a read-only view)."""
+        v = self._buf[..., : self.n_state].transpose(1, 0, 2)
+        v.flags.writeable = False
+        return v
+
+    @property
+    def z_nb(self) -> np.ndarray:
+        """State in the internal ``(N, B, 2 n + 2)`` layout (read-only view)."""
+        v = self._buf[..., : self.n_state]
+        v.flags.writeable = False
+        return v
+
+    @property
+    def signals(self) -> np.ndarray:
+        """Boundary signals of the current state, ``(B, N, n_signals)`` (view, read-only).
+
+        Order: :data:`flexmas_env.physics.beam.SIGNAL_NAMES`.
+        """
+        v = self._buf[..., self.n_state + 2 :].transpose(1, 0, 2)
+        v.flags.writeable = False
+        return v
+
+    @property
+    def signals_nb(self) -> np.ndarray:
+        """Boundary signals in the internal ``(N, B, n_signals)`` layout (read-only view)."""
+        v = self._buf[..., self.n_state + 2 :]
+        v.flags.writeable = False
+        return v
+
+    # ------------------------------------------- the interface of the compiled passes
+    @property
+    def rows(self) -> np.ndarray:
+        """The current rows ``(N, B, S + 2 + n_signals)``, ``[z (S), F (2), signals (z)]``.
+
+        The array itself, not a copy: the engine's compiled passes
+        (:mod:`flexmas_env.core.passes`) read the state and the signals from it in place
+        and :func:`~flexmas_env.core.passes.drive` writes the force slot. It is the
+        current buffer until the next :meth:`step` (which swaps two buffers): read it
+        again after each step. Use :attr:`z`, :attr:`signals` for read-only views.
+        """
+        return self._buf
+
+    @property
+    def clocks(self) -> np.ndarray:
+        """Each copy's step count ``(B,)`` int64 (time ``clocks * dt``): the array itself,
+        which the compiled passes read (use :attr:`step_counts` for a copy)."""
+        return self._k
+
+    @property
+    def force_slot(self) -> int:
+        """Where the force ``F`` sits in a row of :attr:`rows` (``S``)."""
+        return self.n_state
+
+    @property
+    def signal_slot(self) -> int:
+        """Where the signals start in a row of :attr:`rows` (``S + 2``)."""
+        return self.n_state + 2
+
+    @property
+    def kinetic_diagonal(self) -> np.ndarray:
+        """The diagonal of each agent's vibrational kinetic matrix ``(N, n + 1)`` [kg]
+        (the scenario's parameters; ``1/2 sum_j kv_j yd_j^2`` is the kinetic part)."""
+        return self._kv_diag[:, 0, :]
+
+    @property
+    def signal_maps(self) -> np.ndarray:
+        """The linear maps ``(N, n_signals, S)`` from an agent's state to its boundary
+        signals (:attr:`flexmas_env.physics.beam.BeamModel.signals`)."""
+        return self._signal_maps
+
+    @property
+    def last_force(self) -> np.ndarray:
+        """Total boundary force ``F = u + d + f_nl`` applied in the last step, ``(B, N, 2)``.
+
+        The linear uncertainty part is inside the step matrix and not included.
+        """
+        return self._buf[..., self.n_state : self.n_state + 2].transpose(1, 0, 2)
+
+    @property
+    def grid(self) -> np.ndarray:
+        """Grid of each agent, ``(N, n + 1)`` [m], clamp node included."""
+        return self._grid
+
+    @property
+    def per_copy_parameters(self) -> bool:
+        """Whether some copy has parameters of its own (:meth:`set_parameters`)."""
+        return self._Gc is not None
+
+    def _copies(self, mask: np.ndarray | None) -> np.ndarray | slice:
+        """Indices of the copies selected by a boolean mask ``(B,)`` (all for None)."""
+        if mask is None:
+            return slice(None)
+        m = np.asarray(mask)
+        if m.dtype != bool or m.shape != (self.batch_size,):
+            raise ValueError(
+                f"simulator: mask must be a boolean array of shape ({self.batch_size},), "
+                f"got {m.dtype} {m.shape}"
+            )
+        return np.flatnonzero(m)
+
+    def reset(self, z0: np.ndarray | None = None, mask: np.ndarray | None = None) -> None:
+        """Set the state (default: all zero), the actuators and the clock of some copies.
+
+        Parameters
+        ----------
+        z0 : ndarray, shape (N, 2 n + 2), (M, N, 2 n + 2) or (B, N, 2 n + 2), optional
+            ``M`` = the number of selected copies; with a full ``(B, ...)`` array
+            and a mask, the rows of the selected copies are used.
+        mask : ndarray of bool, shape (B,), optional
+            The copies to reset (default: all); the others continue untouched.
+        """
+        S = self.n_state
+        idx = self._copies(mask)
+        M = self.batch_size if isinstance(idx, slice) else idx.size
+        if isinstance(idx, np.ndarray) and M == 0:
+            return
+        if z0 is None:
+            z = np.zeros((M, self.n_agents, S))
+        else:
+            z = np.asarray(z0, float)
+            if z.ndim == 3 and z.shape[0] == self.batch_size and M != self.batch_size:
+                z = z[idx]
+            try:
+                z = np.broadcast_to(z, (M, self.n_agents, S))
+            except ValueError:
+                raise ValueError(
+                    f"simulator: field 'z0' must have shape ({M}, {self.n_agents}, {S}) or "
+                    f"({self.n_agents}, {S}), got {np.shape(z0)}"
+                ) from None
+            if not np.all(np.isfinite(z)):
+                raise ValueError("simulator: field 'z0' must be finite")
+        buf = self._buf
+        buf[:, idx, :S] = z.transpose(1, 0, 2)
+        buf[:, idx, S : S + 2] = 0.0
+        buf[:, idx, S + 2 :] = np.einsum("nks,nbs->nbk", self._signal_maps, buf[:, idx, :S])
+        self._nxt[:, idx] = 0.0
+        if isinstance(idx, slice):
+            self._dchunk: list[np.ndarray] = []
+            self._dchunk_start = 0
+        self.actuator.reset(mask=mask)
+        self._k[idx] = 0
+        self._k_uniform = bool(np.all(self._k == self._k[0]))
+
+    def get_rows(self, rows: np.ndarray) -> dict[str, Any]:
+        """The whole state of the copies ``rows`` (indices), for :meth:`set_rows`.
+
+        The beams' state with the held force slot and the signals, the clocks, the
+        actuators' play, the copies' parameters and disturbance phases (None where the
+        copies share the scenario's).
+        """
+        rows = np.asarray(rows, dtype=np.int64)
+        return {
+            "buf": self._buf[:, rows].transpose(1, 0, 2).copy(),
+            "k": self._k[rows].copy(),
+            "tau": self.actuator._tau[rows].copy(),
+            "params": None
+            if self._coef is None
+            else [self.copy_parameters(b) for b in rows.tolist()],
+            "phase": None if self._phase is None else self._phase[rows].copy(),
+        }
+
+    def set_rows(self, rows: np.ndarray, state: Mapping[str, Any]) -> None:
+        """Put the copies ``rows`` (increasing indices) into ``state`` (:meth:`get_rows`
+        of this or another simulator of the same scenario and grid, any copies)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        if rows.size == 0:
+            return
+        if np.any(np.diff(rows) <= 0):
+            raise ValueError("simulator: set_rows needs increasing copy indices")
+        if state["buf"].shape != (rows.size, self.n_agents, self._buf.shape[2]):
+            raise ValueError("simulator: set_rows: the state has another shape")
+        mask = np.zeros(self.batch_size, dtype=bool)
+        mask[rows] = True
+        if state["params"] is not None:
+            self.set_parameters(mask, state["params"])
+        elif self._coef is not None:
+            self.set_parameters(mask, None)
+        if state["phase"] is not None:
+            self.set_disturbance_phase(mask, state["phase"])
+        self._buf[:, rows] = state["buf"].transpose(1, 0, 2)
+        self._k[rows] = state["k"]
+        self._k_uniform = bool(np.all(self._k == self._k[0]))
+        self.actuator._tau[rows] = state["tau"]
+
+    def set_parameters(
+        self,
+        mask: np.ndarray | None,
+        manipulators: Sequence[Sequence[ManipulatorParams]] | np.ndarray | None,
+    ) -> None:
+        """Give the selected copies their own manipulator parameters.
+
+        Parameters
+        ----------
+        mask : ndarray of bool, shape (B,), or None (all copies)
+        manipulators : sequence of M sequences of N ManipulatorParams, ndarray, or None
+            ``manipulators[j][i]`` for agent ``i`` of the ``j``-th selected copy
+            (in copy order); or an array ``(M, N, 6)`` of the :data:`PARAMETER_FIELDS`
+            values (rho [kg/m], m [kg], Ih [kg m^2], EI [N m^2], T [N], c [N s/m^2]);
+            None restores the scenario's parameters. The link lengths must be the
+            scenario's (the grid and the signal stencils depend on them).
+
+        Notes
+        -----
+        The blocks of the selected copies are computed by :func:`step_blocks` in batches
+        and written straight into the simulator's per-copy store (one array ``(N, B, S +
+        2, S + 2 + n_signals)``), the only place they are held: no cache keeps a second
+        copy, and the parameters are kept as an array ``(N, B, 6)``, not as objects. A
+        copy-agent whose parameters do not change keeps its block (re-running the same
+        seeds computes no matrix exponential), equal parameter sets within one call share
+        one computation, and the scenario's own parameters take the shared block. Call it
+        before :meth:`reset` of the same copies. The state is not touched.
+        """
+        idx = self._copies(mask)
+        rows = np.arange(self.batch_size)[idx]
+        N = self.n_agents
+        if manipulators is None:
+            if self._Gc is None:
+                return
+            self._Gc[:, rows] = self._G[:, None]
+            self._coef[:, rows] = self._coef_rows(self.scenario.manipulators)[:, None, :]
+            self._rename(rows, None)
+            return
+        names = None
+        if isinstance(manipulators, np.ndarray):
+            coef = np.asarray(manipulators, dtype=float)
+            if coef.shape != (rows.size, N, len(PARAMETER_FIELDS)):
+                raise ValueError(
+                    f"simulator: a parameter array must have shape "
+                    f"{(rows.size, N, len(PARAMETER_FIELDS))}, got {coef.shape}"
+                )
+            check_parameter_array(coef, self.scenario.manipulators)
+        else:
+            base = [list(ps) for ps in manipulators]
+            if len(base) != rows.size or any(len(ps) != N for ps in base):
+                raise ValueError(
+                    f"simulator: manipulators must hold {rows.size} sequences of {N} "
+                    "ManipulatorParams (one per selected copy and agent)"
+                )
+            for j, ps in enumerate(base):
+                for i, p in enumerate(ps):
+                    if not isinstance(p, ManipulatorParams):
+                        raise ValueError(
+                            f"simulator: manipulators[{j}][{i}] must be a ManipulatorParams, "
+                            f"got {type(p).__name__}"
+                        )
+                    if p.l != self.scenario.manipulators[i].l:
+                        raise ValueError(
+                            f"simulator: {p.name}: field 'l' must stay "
+                            f"{self.scenario.manipulators[i].l} (the grid depends on it), "
+                            f"got {p.l}"
+                        )
+            coef = np.array([self._coef_rows(ps) for ps in base]).reshape(
+                rows.size, N, len(PARAMETER_FIELDS)
+            )
+            names = [[p.name for p in ps] for ps in base]
+        fresh = self._Gc is None
+        if fresh:
+            self._new_store(rows)
+        self._write_blocks(rows, coef.transpose(1, 0, 2), keep_unchanged=not fresh)
+        self._coef[:, rows] = coef.transpose(1, 0, 2)
+        self._rename(rows, names)
+
+    def _rename(self, rows: np.ndarray, names: list[list[str]] | None) -> None:
+        """Record the agent names of the copies ``rows`` where they differ from the scenario's."""
+        own = [p.name for p in self.scenario.manipulators]
+        for j, b in enumerate(rows.tolist()):
+            for i, name in enumerate(own):
+                given = name if names is None else names[j][i]
+                if given == name:
+                    self._names.pop((i, b), None)
+                else:
+                    self._names[(i, b)] = given
+
+    def _new_store(self, rows: np.ndarray) -> None:
+        """Allocate the per-copy block store; the copies outside ``rows`` get the shared
+        blocks (those of ``rows`` are written next), so no full-size temporary is made."""
+        N, B = self.n_agents, self.batch_size
+        self._Gc = store_empty((N, B, *self._G.shape[1:]))
+        others = np.setdiff1d(np.arange(B), rows)
+        for i in range(N):  # one agent at a time: no (N, B, ...) broadcast temporary
+            self._Gc[i, others] = self._G[i]
+        self._coef = np.empty((N, B, len(PARAMETER_FIELDS)))
+        self._coef[...] = self._coef_rows(self.scenario.manipulators)[:, None, :]
+        self._names = {}
+        self._basis = self._build_basis()
+
+    def _write_blocks(self, rows: np.ndarray, coef: np.ndarray, keep_unchanged: bool) -> None:
+        """Write the blocks of ``coef[i, j]`` ``(N, M, 6)`` at (agent ``i``, copy ``rows[j]``).
+
+        Blocks whose parameters equal the copy's current ones are kept (unless
+        ``keep_unchanged`` is False: a new store's slots hold nothing yet); the others
+        come from :func:`step_blocks`, once per distinct parameter set of the call, in
+        batches of :data:`BLOCK_CHUNK`, written straight into the store where the
+        copies of a batch are consecutive (through one batch-sized buffer otherwise).
+        """
+        G = self._Gc
+        shared = self._coef_rows(self.scenario.manipulators)
+        for i, p in enumerate(self.scenario.manipulators):
+            geo = beam_geometry(p.l, self.n_segments)
+            todo = np.ones(rows.size, dtype=bool)
+            if keep_unchanged:
+                todo &= np.any(coef[i] != self._coef[i, rows], axis=1)
+            is_shared = np.all(coef[i] == shared[i], axis=1) & todo
+            if is_shared.any():
+                G[i, rows[is_shared]] = self._G[i]
+                todo &= ~is_shared
+            if not todo.any():
+                continue
+            sets, first, inverse = np.unique(
+                coef[i, todo], axis=0, return_index=True, return_inverse=True
+            )
+            order = np.argsort(first)  # in copy order: consecutive copies stay consecutive
+            sets, first = sets[order], first[order]
+            targets = rows[todo]
+            slots = targets[first]
+            for c0 in range(0, len(sets), BLOCK_CHUNK):
+                c1 = min(c0 + BLOCK_CHUNK, len(sets))
+                b = slots[c0:c1]
+                if b[-1] - b[0] == c1 - c0 - 1:  # consecutive copies: a slice of the store
+                    out = G[i, b[0] : b[-1] + 1]
+                    write_step_blocks(geo, sets[c0:c1], self.dt, self._gains[i], out)
+                else:
+                    G[i, b] = write_step_blocks(geo, sets[c0:c1], self.dt, self._gains[i])
+            if len(sets) < targets.size:  # copies given a set another copy of the call has
+                rank = np.empty(len(order), dtype=np.int64)
+                rank[order] = np.arange(len(order))
+                src = slots[rank[np.ravel(inverse)]]
+                dup = src != targets
+                for b, s in zip(targets[dup].tolist(), src[dup].tolist(), strict=True):
+                    G[i, b] = G[i, s]
+
+    @staticmethod
+    def _coef_rows(manipulators: Sequence[ManipulatorParams]) -> np.ndarray:
+        return parameter_array(manipulators)
+
+    def _build_basis(self) -> dict[str, np.ndarray]:
+        per_agent = [energy_basis(p, self.n_segments) for p in self.scenario.manipulators]
+        return {k: np.stack([b[k] for b in per_agent]) for k in per_agent[0]}
+
+    def copy_parameters(self, copy: int) -> tuple[ManipulatorParams, ...]:
+        """The manipulator parameters of one copy (the scenario's unless set)."""
+        if self._coef is None:
+            return tuple(self.scenario.manipulators)
+        b = int(copy)
+        return tuple(
+            dataclasses.replace(
+                p,
+                name=self._names.get((i, b), p.name),
+                **{f: float(v) for f, v in zip(PARAMETER_FIELDS, self._coef[i, b], strict=True)},
+            )
+            for i, p in enumerate(self.scenario.manipulators)
+        )
+
+    def set_disturbance_phase(self, mask: np.ndarray | None, phase: np.ndarray) -> None:
+        """Give the selected copies their own phases of the sinusoidal disturbance.
+
+        Parameters
+        ----------
+        mask : ndarray of bool, shape (B,), or None (all copies)
+        phase : ndarray, shape (M, N, 2, K) or (N, 2, K)
+            Phases [rad] of the selected copies (``K`` components per input).
+        """
+        d = self.disturbance
+        if d is None:
+            return
+        if not self._sinusoidal:
+            raise ValueError(
+                "simulator: disturbance phases need a SinusoidalDisturbance, got "
+                f"{type(d).__name__}"
+            )
+        idx = self._copies(mask)
+        shape = d.amplitude.shape
+        if self._phase is None:
+            self._phase = np.array(np.broadcast_to(d.phase, (self.batch_size, *shape)))
+        self._phase[idx] = np.asarray(phase, dtype=float)
+
+    def state_from_profile(
+        self,
+        theta: np.ndarray,
+        y: np.ndarray,
+        thetad: np.ndarray | float = 0.0,
+        yd: np.ndarray | float = 0.0,
+    ) -> np.ndarray:
+        """Build a state ``(B, N, 2 n + 2)`` from angles and nodal deflections.
+
+        Parameters
+        ----------
+        theta, thetad : array_like, broadcastable to (B, N)
+            Hub angle [rad] and rate [rad/s].
+        y, yd : array_like, broadcastable to (B, N, n + 1)
+            Deflection [m] and velocity [m/s] on the grid, clamp node included
+            (its value must be 0).
+        """
+        B, N, n = self.batch_size, self.n_agents, self.n_segments
+        y = np.broadcast_to(np.asarray(y, float), (B, N, n + 1))
+        yd = np.broadcast_to(np.asarray(yd, float), (B, N, n + 1))
+        if np.any(y[..., 0] != 0) or np.any(yd[..., 0] != 0):
+            raise ValueError("simulator: the clamp node y(0) must be 0 (boundary condition (1b))")
+        z = np.empty((B, N, 2 * (n + 1)))
+        z[..., 0] = np.broadcast_to(theta, (B, N))
+        z[..., 1 : n + 1] = y[..., 1:]
+        z[..., n + 1] = np.broadcast_to(thetad, (B, N))
+        z[..., n + 2 :] = yd[..., 1:]
+        return z
+
+    # ------------------------------------------------------------------ step
+    def step(self, v: np.ndarray) -> np.ndarray:
+        """Advance every copy by one ``dt`` with the held commands ``v``.
+
+        Parameters
+        ----------
+        v : ndarray, shape (B, N, 2)
+            Commands into the actuators (tip force [N], hub torque [N m]).
+
+        Returns
+        -------
+        u : ndarray, shape (B, N, 2)
+            Actuator outputs applied over the step (after backlash and saturation).
+        """
+        S = self.n_state
+        act = self.actuator
+        if type(v) is not np.ndarray or v.shape != act.shape:
+            v = act._coerce(v)
+        u = np.empty(act.shape)
+        d = self._no_force if self.disturbance is None else self._disturbance_now()
+        extra = self._no_force
+        if self.uncertainty is not None and self._f_coef.shape[0] == 0:
+            extra = self._nonlinear_now().transpose(1, 0, 2)
+        # u, the backlash state and F = u + d + f in one pass (flexmas_env.core.passes)
+        _k.drive(
+            v, act._tau, act.stacked, act.nonlinear, d, self._f_coef, extra, self._buf, S,
+            self._f_sig, u, self._k,
+        )
+        F = self._buf[..., S : S + 2]
+        if self._Gc is None:
+            np.matmul(self._buf[..., : S + 2], self._G, out=self._nxt)
+        else:
+            np.matmul(self._buf[..., None, : S + 2], self._Gc, out=self._nxt[..., None, :])
+        # keep the applied force in the new row's F-slot (see last_force), then swap
+        self._nxt[..., S : S + 2] = F
+        self._buf, self._nxt = self._nxt, self._buf  # (the clocks advanced in drive)
+        return u
+
+    def _nonlinear_now(self) -> np.ndarray:
+        """The nonlinear uncertainty at each copy's current time, ``(B, N, 2)``."""
+        unc = self.uncertainty
+        sig = self.signals
+        if self._time_invariant_f or self._k_uniform:
+            return unc.nonlinear(sig, int(self._k[0]) * self.dt)
+        out = np.empty(sig.shape[:-1] + (2,))
+        ks, inv = np.unique(self._k, return_inverse=True)
+        for j, k in enumerate(ks):  # the slower path: one call per distinct time
+            rows = inv == j
+            out[rows] = unc.nonlinear(sig[rows], int(k) * self.dt)
+        return out
+
+    def _disturbance_now(self) -> np.ndarray:
+        """``d`` at the midpoint of each copy's current step, in the (N, B, 2) layout.
+
+        A sinusoidal disturbance with shared phases is tabulated for a chunk of steps
+        while the clocks agree; with per-copy phases or clocks it is evaluated per
+        copy; any other callable ``d(t)`` is called once per distinct time.
+        """
+        d = self.disturbance
+        if self._phase is not None:
+            t = (self._k + 0.5) * self.dt
+            arg = d.omega * t[:, None, None, None] + self._phase
+            val = d.offset + np.sum(d.amplitude * np.sin(arg), axis=-1)
+            return val.transpose(1, 0, 2)
+        if self._sinusoidal:
+            if self._k_uniform:
+                k = int(self._k[0])
+                if not (self._dchunk_start <= k < self._dchunk_start + len(self._dchunk)):
+                    ks = np.arange(k, k + self._DCHUNK)
+                    table = np.asarray(d.at_times((ks + 0.5) * self.dt), float)
+                    self._dchunk = [self._as_nb2(row) for row in table]
+                    self._dchunk_start = k
+                return self._dchunk[k - self._dchunk_start]
+            ks, inv = np.unique(self._k, return_inverse=True)
+            table = np.asarray(d.at_times((ks + 0.5) * self.dt), float)  # (U, N, 2)
+            return table[inv].transpose(1, 0, 2)
+        if self._k_uniform:
+            return self._as_nb2(np.asarray(d(self.t + 0.5 * self.dt), float))
+        out = np.empty((self.n_agents, self.batch_size, 2))
+        ks, inv = np.unique(self._k, return_inverse=True)
+        for j, k in enumerate(ks):  # the slower path: one call per distinct time
+            rows = np.flatnonzero(inv == j)
+            val = np.asarray(d(int(k) * self.dt + 0.5 * self.dt), float)
+            full = np.broadcast_to(self._as_nb2(val), out.shape)
+            out[:, rows] = full[:, rows]
+        return out
+
+    _DCHUNK = 1000
+
+    def _as_nb2(self, d: np.ndarray) -> np.ndarray:
+        """A disturbance value (broadcastable to ``(N, 2)``, or ``(B, N, 2)``) as (N, B, 2)."""
+        if d.ndim < 2:
+            d = np.broadcast_to(d, (self.n_agents, 2))
+        if d.ndim == 2:
+            return d[:, None, :]
+        return d.transpose(1, 0, 2)
+
+    def is_finite(self) -> np.ndarray:
+        """Per copy, whether the state is finite, shape ``(B,)``."""
+        return np.all(np.isfinite(self._buf[..., : self.n_state]), axis=(0, 2))
+
+    def profiles(self) -> tuple[np.ndarray, np.ndarray]:
+        """Deflection and velocity on the grid, clamp node included, each ``(B, N, n + 1)``."""
+        q, qd = self._split()
+        y = np.concatenate([np.zeros(q.shape[:-1] + (1,)), q[..., 1:]], axis=-1)
+        yd = np.concatenate([np.zeros(qd.shape[:-1] + (1,)), qd[..., 1:]], axis=-1)
+        return y.transpose(1, 0, 2), yd.transpose(1, 0, 2)
+
+    # ---------------------------------------------------------------- copying
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_dchunk"] = []  # a cache: rebuilt on demand
+        state["_dchunk_start"] = 0
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(fresh_arrays(state))

@@ -1,0 +1,167 @@
+"""The compiled passes of the step (flexmas_env/core/passes.py, kernel_math.py) against their
+formulas."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import flexmas_env
+from flexmas_env.core import passes as K
+from flexmas_env.core.formulas import weighted_reward
+from flexmas_env.network.scenario import paper_scenario
+from flexmas_env.physics import pointwise as KM
+from flexmas_env.physics.beam import discretize
+
+
+def test_backlash_is_the_hysteresis_formula_and_keeps_nans():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        tau, v = rng.normal(scale=5.0, size=2)
+        p, br, bl = 1.2, 0.3, -0.2
+        ul, ur = -4.0, 5.0
+        t, u = KM.backlash(tau, v, p, br, bl, ul, ur)
+        expect_t = min(max(tau, p * (v - br)), p * (v - bl))
+        assert t == expect_t
+        assert u == min(max(expect_t, ul), ur)
+    t, u = KM.backlash(np.nan, 1.0, 1.0, 0.1, -0.1, -1.0, 1.0)
+    assert np.isnan(t) and np.isnan(u)  # NaN propagates like np.maximum, never hidden
+
+
+def test_band_quad_equals_the_dense_quadratic_form_of_beam_stiffness():
+    p = paper_scenario().manipulators[0]
+    for n in (4, 20, 60):
+        Kmat = discretize(p, n).K
+        band = KM.to_band(Kmat[None, None])
+        rng = np.random.default_rng(n)
+        x = rng.normal(size=(1, 1, n + 1))
+        got = KM.band_quad(x, 0, 0, n + 1, band, 0)
+        want = x[0, 0] @ Kmat @ x[0, 0]
+        assert got == pytest.approx(want, rel=1e-12, abs=1e-12 * np.abs(Kmat).max())
+
+
+def test_band_quad_general_width_and_to_band_checks():
+    rng = np.random.default_rng(1)
+    m = 9
+    A = np.zeros((m, m))
+    for k in range(5):  # bandwidth 4: the general loop
+        d = rng.normal(size=m - k)
+        A += np.diag(d, k) + (np.diag(d, -k) if k else 0)
+    band = KM.to_band(A[None, None])
+    assert band.shape == (1, 1, m, 5)
+    x = rng.normal(size=(1, 1, m))
+    assert KM.band_quad(x, 0, 0, m, band, 0) == pytest.approx(x[0, 0] @ A @ x[0, 0], rel=1e-12)
+    with pytest.raises(ValueError, match="symmetric"):
+        KM.to_band(np.triu(np.ones((3, 3))))
+
+
+def test_take_actions_refuses_a_non_finite_action_before_writing_anything():
+    B, N = 2, 3
+    held = np.ones((B, N, 2))
+    last = np.zeros((B, N, 2))
+    counts = np.zeros((B, N, 2), dtype=np.int64)
+    trig = np.zeros((B, N, 2), dtype=bool)
+    ntrig = np.zeros((B, N), dtype=np.int64)
+    A = np.full((B, N, 4), 0.5)
+    A[1, 2, 3] = np.inf
+    scale = np.full((N, 2), 10.0)
+    steps = np.array([100, 200])
+    bad = K.take_actions(A, scale, steps, 1e-3, held, last, counts, trig, ntrig)
+    assert bad == 1 * N + 2
+    assert np.all(held == 1.0) and not counts.any() and not trig.any()
+    A[1, 2, 3] = 3.0  # finite: clipped to 1, held = 1 * scale
+    assert K.take_actions(A, scale, steps, 1e-3, held, last, counts, trig, ntrig) == -1
+    assert np.all(held == 5.0) and np.all(counts == 1) and np.all(ntrig == 2)
+    assert np.all(last[1] == 200 * 1e-3)
+
+
+def test_the_end_of_step_pass_equals_its_three_parts():
+    """:func:`kernels.finish` is :func:`cost_rates` and :func:`observe` fused (the same
+    values, bit for bit) with the scores of their formulas (NumPy and flexmas_env.core.reward)."""
+    B, N = 5, 6
+    env = flexmas_env.vector_env(B, init_angle=0.2, init_deflection=0.01)
+    env.reset_arrays(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        env.step_arrays(rng.uniform(-1, 1, (B, N, 4)))
+    eng, sim = env.engine, env.engine.sim
+    ops = sim.vibration_operands()
+    k = sim.clocks
+    ntrig = rng.integers(0, 3, size=(B, N))
+    D = eng.n_obs
+
+    def outputs():
+        return {
+            "obs": np.empty((B, N, D), np.float32),
+            "alpha": np.empty((B, N, 2)),
+            "beta": np.empty((B, N, 2)),
+            "costs": np.empty((B, N, 4)),
+            "rewards": np.empty((B, N)),
+            "margin": np.empty((B, N, 2)),
+            "viol": np.empty((B, N, 2), bool),
+            "ok": np.empty(B, bool),
+            "acc": np.ones((N, B, 3)),
+            "rate": np.empty((N, B, 3)),
+            "pot": np.empty((N, B)),
+            "kin": np.empty((N, B)),
+        }
+
+    a, s = outputs(), outputs()
+    cycles = np.zeros(B, dtype=np.int64)
+    flags = K.finish(
+        sim.rows, sim.n_state // 2, sim.signal_slot, 4, 0, eng._ref_tip_n, eng._ref_theta_n,
+        *ops, a["acc"], a["rate"], a["pot"], a["kin"], eng._sig_idx, eng._length, eng._ref_nb,
+        eng._Hbar_k, eng.held, eng.last_trigger, k, eng.dt, 0, eng._inv_scale, 1000.0, a["obs"],
+        a["alpha"], a["beta"], 0.5 * eng.dt, eng._bounds_k, ntrig, eng._weights, eng._h_hi_n,
+        eng._h_lo_n, eng._pot_limit_n, eng._kin_limit_n, eng._inv_zlim, a["costs"],
+        a["rewards"], a["margin"], a["viol"], a["ok"], cycles,
+    )
+    K.cost_rates(
+        sim.rows, sim.n_state // 2, sim.signal_slot, 4, 0, eng._ref_tip_n, eng._ref_theta_n,
+        *ops, s["acc"], False, s["rate"], s["pot"], s["kin"],
+    )
+    K.observe(
+        sim.rows, sim.n_state // 2, sim.signal_slot, eng._sig_idx, eng._length, eng._ref_nb,
+        eng._Hbar_k, eng.held, eng.last_trigger, k, eng.dt, 0, eng._inv_scale, 1000.0, s["obs"],
+        np.empty((0, N, D)), s["alpha"], s["beta"], s["ok"],
+    )
+    # the scores against their formulas: costs min(integral, bound) with the trigger count,
+    # rewards -(costs . weights) (flexmas_env.core.reward), margins (8), the state check
+    K.states_inside(
+        sim.rows, sim.n_state, eng._inv_zlim, s["pot"], s["kin"], eng._pot_limit_n,
+        eng._kin_limit_n, s["ok"],
+    )
+    s["costs"][..., :3] = np.fmin(0.5 * eng.dt * s["acc"].transpose(1, 0, 2), eng.cost_bounds)
+    s["costs"][..., 3] = ntrig
+    s["rewards"] = weighted_reward(s["costs"], eng._weights)
+    s["margin"] = np.minimum(eng.h_hi - s["beta"], s["beta"] + eng.h_lo)
+    s["viol"] = s["margin"] <= 0.0
+    for key in a:
+        if key in ("rewards",):  # a sum of four products: to rounding
+            np.testing.assert_allclose(a[key], s[key], rtol=1e-15, atol=0, err_msg=key)
+        else:
+            np.testing.assert_array_equal(a[key], s[key], err_msg=key)
+    assert np.all(cycles == 1)
+    assert flags == int(not a["ok"].all()) | (2 * int(a["viol"].any()))
+
+
+def test_a_copys_observations_do_not_depend_on_the_batch():
+    """Per copy the passes do the same arithmetic whatever B: the observation of the
+    same state is bit-identical in a batch of 1 and of 7 (the physics' BLAS product is
+    what may differ between layouts, not the passes)."""
+    big = flexmas_env.vector_env(7, init_angle=0.2, init_deflection=0.01)
+    one = flexmas_env.vector_env(1, init_angle=0.2, init_deflection=0.01)
+    big.reset_arrays(seed=[5, 6, 7, 8, 9, 10, 11])
+    one.reset_arrays(seed=[8])
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        big.step_arrays(rng.uniform(-1, 1, (7, 6, 4)))
+    # put copy 3's state and protocol memory into the single env
+    one.engine.sim.rows[:, 0] = big.engine.sim.rows[:, 3]
+    one.engine.sim._k[0] = big.engine.sim._k[3]
+    one.engine.held[0] = big.engine.held[3]
+    one.engine.last_trigger[0] = big.engine.last_trigger[3]
+    np.testing.assert_array_equal(one.engine._observe()[0], big.engine._observe()[3])
+    pb, kb = big.engine.sim.vibration_energy_parts_nb()
+    p1, k1 = one.engine.sim.vibration_energy_parts_nb()
+    assert p1[:, 0].tolist() == pb[:, 3].tolist() and k1[:, 0].tolist() == kb[:, 3].tolist()
