@@ -18,8 +18,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[train,dev]"
 	touch $(STAMP)
 
-test: $(STAMP)
-	$(PY) -m ruff check flexmas_env baselines training benchmarks tests tools
+test: lint
 	$(PY) -m pytest -q
 
 # The paper scenario without control (Case 1) and with the paper's controller (Case 2),
@@ -28,18 +27,20 @@ demo: $(STAMP)
 	$(VENV)/bin/flexmas-eval --policy zero --policy paper-etc --horizon 20 --seed 0 \
 		--table1 --jobs 2 --format markdown --out results/paper
 
-# Speed tables on the terminal, results/bench.json and results/bench_growth.png (about 3-5 min;
-# one thread). BENCH_ARGS=--quick for a short check of the script.
 # The learned-policy table: flexmas-eval on the held-out seeds for every reference policy and
 # every trained model committed under results/learning/ (evaluates only, no training).
 results: $(STAMP)
 	$(PY) -m training.results
 
+# Speed tables on the terminal, results/bench.json and results/bench_growth.png (about 3-5 min;
+# one thread). BENCH_ARGS=--quick for a short check of the script.
 bench: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) benchmarks/bench.py $(BENCH_ARGS)
 
+# ruff on every Python folder; mypy on the package (its settings: pyproject.toml [tool.mypy]).
 lint: $(STAMP)
 	$(PY) -m ruff check flexmas_env baselines training benchmarks tests tools
+	$(PY) -m mypy
 
 # Ray (RLlib, Tune) pins its own gymnasium: its own virtualenv, tests/ray on a local Ray with
 # 2 CPUs. torch 2.13.0 (CPU build) first, as above; the [ray] extra then keeps it.

@@ -273,10 +273,23 @@ def nonneg_float(text: str) -> float:
     return v
 
 
+def ascii_int(text: str) -> int:
+    """An integer written in ASCII digits with an optional leading ``-``, nothing else.
+
+    Python's ``int`` also takes ``"+1"``, ``" 1 "``, ``"1_000"`` and other scripts' digits
+    (``"\uff11"``, a full-width 1); a seed or a count on a command line is ASCII digits.
+    Raises ``ValueError`` otherwise.
+    """
+    digits = text[1:] if text.startswith("-") else text
+    if not (digits.isascii() and digits.isdigit()):
+        raise ValueError(f"not an integer in ASCII digits: {text!r}")
+    return int(text)
+
+
 def int_at_least(minimum: int):
     def parse(text: str) -> int:
         try:
-            v = int(text)
+            v = ascii_int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(
                 f"must be an integer >= {minimum}, got {text!r}"

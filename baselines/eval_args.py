@@ -6,7 +6,7 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
-from baselines.cli import Parser, add_env_arguments, int_at_least, nonneg_float
+from baselines.cli import Parser, add_env_arguments, ascii_int, int_at_least, nonneg_float
 from baselines.metrics import (
     DEFLECTION_AFTER,
 )
@@ -29,8 +29,8 @@ def seeds_arg(text: str) -> tuple[range, ...]:
     for part in text.replace(" ", "").split(","):
         a, dash, b = part.partition("-")
         try:
-            lo = int(a)  # a leading '-' leaves a = '': negative seeds are refused
-            hi = int(b) if dash else lo
+            lo = ascii_int(a)  # a leading '-' leaves a = '': negative seeds are refused
+            hi = ascii_int(b) if dash else lo
             if lo < 0 or hi < lo:
                 raise ValueError
         except ValueError:

@@ -40,7 +40,7 @@ from baselines.settings import (
 )
 from baselines.table1 import TABLE1_TRIGGERS, policy_for, table1_tasks
 from baselines.tasks import Task, make_env
-from flexmas_env.analysis.memory import check_memory, estimate_memory
+from flexmas_env.analysis.memory import MemoryEstimate, check_memory, estimate_memory
 from flexmas_env.core.env_config import make_config
 
 
@@ -352,6 +352,25 @@ def _profile_every(args: argparse.Namespace, env: Any) -> int:
     return max(1, math.ceil(int(env.max_cycles) / MAX_PROFILES))
 
 
+#: The memory one episode of one policy holds until the run ends (its seed, its task, its
+#: metrics and their JSON), measured with tracemalloc: 68 kB (the peak over 1,000 and
+#: 2,000 seeds of two policies at 0.002 s, per episode and policy), with a margin of 1.4.
+EPISODE_BYTES = 96e3
+
+
+def episodes_memory(n_episodes: int, n_policies: int) -> MemoryEstimate:
+    """What ``n_episodes`` per policy hold besides the engines (:data:`EPISODE_BYTES`)."""
+    return MemoryEstimate(
+        (
+            (
+                "episodes",
+                float(n_episodes) * n_policies * EPISODE_BYTES,
+                f"{n_episodes} x {n_policies} policies",
+            ),
+        )
+    )
+
+
 def _seed_list(args: argparse.Namespace) -> list[int]:
     """The seeds of the main command, refused beyond ``--max-episodes`` before listing."""
     if args.seeds is not None and (args.seed is not None or args.episodes is not None):
@@ -366,6 +385,10 @@ def _seed_list(args: argparse.Namespace) -> list[int]:
             f"{what}: {n} episodes per policy, more than --max-episodes {limit} allows "
             f"(give --max-episodes N to raise the bound)"
         )
+    try:
+        check_memory(episodes_memory(n, len(getattr(args, "policy", None) or ()) or 1))
+    except ValueError as exc:
+        raise UsageError(f"{what}: {exc}") from None
     if args.seeds is not None:
         seeds = [s for r in args.seeds for s in r]
         seen: set[int] = set()

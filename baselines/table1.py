@@ -17,7 +17,7 @@ import numpy as np
 from baselines.metrics import json_safe
 from baselines.policy_builtins import reference_policy_name
 from baselines.schema import TABLE1_SCHEMA, TABLE1_SCHEMA_ID, TABLE1_SCHEMA_VERSION, validate
-from flexmas_env.reference.gains import PAPER_N_SAMPLES, PAPER_TABLE1
+from flexmas_env.reference.paper_numbers import PAPER_N_SAMPLES, PAPER_TABLE1
 
 __all__ = [
     "TABLE1_TRIGGERS",
@@ -95,6 +95,28 @@ def _ordering(rows: Sequence[Mapping[str, Any]], variants: Sequence[str]) -> dic
     return out
 
 
+def ranking(
+    rows: Sequence[Mapping[str, Any]], source: str, key: str
+) -> list[frozenset[str]]:
+    """The triggers from fewest events up, ties grouped: ``[{a}, {b, c}]`` is a < b = c.
+
+    ``source`` is ``"paper"`` or a command-law variant; ``key`` ``"input1"`` or ``"input2"``.
+    """
+    counts: dict[int, set[str]] = {}
+    for r in rows:
+        c = (r["paper"] if source == "paper" else r["ours"][source])[key]
+        counts.setdefault(int(c), set()).add(r["trigger"])
+    return [frozenset(counts[c]) for c in sorted(counts)]
+
+
+def ranking_text(groups: Sequence[frozenset[str]], labels: Mapping[str, str]) -> str:
+    """``[39] < [43] = this paper``: ``<`` between counts, ``=`` inside a tie (row order)."""
+    order = list(labels)
+    return " < ".join(
+        " = ".join(labels[t] for t in sorted(g, key=order.index)) for g in groups
+    )
+
+
 def table1_document(
     cells: Mapping[tuple[str, str], Mapping[str, Any]],
     *,
@@ -169,16 +191,15 @@ def table1_markdown(doc: Mapping[str, Any]) -> str:
             cells += [str(c["input1"]), str(c["input2"]), f"{c['max_rate_percent']:.3f} %"]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
-    order = doc["ordering"]
     labels = {r["trigger"]: r["label"] for r in doc["rows"]}
     for m in (1, 2):
         key = f"input{m}"
-        paper = order["paper"][key]
-        parts = [f"the paper: {' < '.join(labels[t] for t in paper)}"]
+        paper = ranking(doc["rows"], "paper", key)
+        parts = [f"the paper: {ranking_text(paper, labels)}"]
         for v in variants:
-            mine = order[v][key]
+            mine = ranking(doc["rows"], v, key)
             same = "same as the paper" if mine == paper else "differs from the paper"
-            parts.append(f"{v}: {' < '.join(labels[t] for t in mine)} ({same})")
+            parts.append(f"{v}: {ranking_text(mine, labels)} ({same})")
         lines.append(f"- Fewest events first, input {m}: " + "; ".join(parts) + ".")
     worst = [
         (v, r["trigger"])

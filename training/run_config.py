@@ -61,6 +61,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from baselines.cli import ascii_int
 from baselines.settings import EVAL_DEFAULTS, MAX_EPISODES
 from flexmas_env.core.env_config import make_config
 from flexmas_env.learning.decisions import MODES, RULE_MODES
@@ -211,7 +212,7 @@ def parse_seeds(value: Any, where: str) -> list[int]:
     if isinstance(value, str):
         lo, sep, hi = value.strip().partition("-")
         try:
-            a, b = int(lo), int(hi if sep else lo)
+            a, b = ascii_int(lo.strip()), ascii_int((hi if sep else lo).strip())
         except ValueError:
             raise ConfigError(
                 f"{where} must be a list of integers or a range 'A-B', got {value!r}"

@@ -54,6 +54,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 
 import flexmas_env
 from flexmas_env.core.engine import INFO_KEYS
+from flexmas_env.core.env_config import check_seed
 from flexmas_env.learning.decisions import MODE_INFO_KEYS
 
 __all__ = ["VectorEnvVecEnv", "ParallelEnvVecEnv", "DEFAULT_RENDER_COPIES"]
@@ -67,7 +68,10 @@ _TERMINAL = "terminal_observation"
 
 
 def _draw_seed(seed: int | None) -> int:
-    """SB3's choice for ``seed(None)``: a random base seed, so copies still differ."""
+    """The base seed: checked as ``reset(seed=...)`` checks it (an integer >= 0, not a
+    bool, not a float or a string: one line naming ``seed``), or for ``seed(None)`` SB3's
+    choice, a random base seed, so copies still differ."""
+    seed = check_seed(seed)
     if seed is None:
         # as SB3's VecEnv.seed: the global generator, which SB3's set_random_seed seeds
         seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))  # noqa: NPY002

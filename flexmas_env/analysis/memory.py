@@ -203,6 +203,7 @@ _HINTS = {
     "engine": "use fewer copies (num_envs) or fewer agents or segments",
     "recording": "shorten the episodes (horizon, or a larger dt) or record fewer copies at "
     "once (--batch, final_eval.batch)",
+    "episodes": "give fewer seeds (--seeds, --episodes)",
     "learner": "use a smaller buffer (algo_kwargs.n_steps, algo_kwargs.buffer_size) or fewer "
     "copies (num_envs)",
 }

@@ -21,6 +21,7 @@ from baselines.evaluate import main  # noqa: E402
 from baselines.figures import FIGURE_KINDS  # noqa: E402
 from baselines.policy_builtins import BUILTIN_POLICIES  # noqa: E402
 from baselines.schema import METRICS_SCHEMA, TABLE1_SCHEMA, validate  # noqa: E402
+from baselines.table1 import ranking, ranking_text  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ["--horizon", "0.5", "--quiet"]
@@ -497,6 +498,32 @@ def test_table1_command(tmp_path, capsys):
     assert f"| {row['input1']} | {row['input2']} |" in md
     assert "Fewest events first, input 1" in md
     assert pixel_std(out / "table1.png") > 5.0
+
+
+def test_table1_states_ties_as_ties(tmp_path, capsys):
+    """At 0.1 s the faithful law's three triggers each transmit input 1 twice: a tie is
+    printed with ``=`` and is not the paper's strict ordering."""
+    out = tmp_path / "t1"
+    code, stdout, err = run(capsys, "table1", "--horizon", "0.1", "--quiet", "--out", str(out))
+    assert code == 0, err
+    doc = json.loads((out / "table1.json").read_text())
+    counts = [r["ours"]["faithful"]["input1"] for r in doc["rows"]]
+    assert len(set(counts)) == 1, counts  # the premise: a three-way tie
+    line = next(ln for ln in stdout.splitlines() if "input 1:" in ln)
+    faithful = line.split("faithful: ")[1].split(";")[0]
+    assert faithful == "[39] = [43] = this paper (differs from the paper)"
+    assert "the paper: this paper < [43] < [39]" in line
+
+
+def test_a_ranking_groups_equal_counts():
+    rows = [
+        {"trigger": t, "label": t, "paper": {"input1": p}, "ours": {"v": {"input1": o}}}
+        for t, p, o in (("a", 3, 5), ("b", 1, 5), ("c", 2, 4))
+    ]
+    assert ranking(rows, "paper", "input1") == [{"b"}, {"c"}, {"a"}]
+    groups = ranking(rows, "v", "input1")
+    assert groups == [{"c"}, {"a", "b"}]
+    assert ranking_text(groups, {"a": "A", "b": "B", "c": "C"}) == "C < A = B"
 
 
 def test_table1_inside_a_run_reuses_the_policy_episode(capsys):

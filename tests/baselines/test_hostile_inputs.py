@@ -269,6 +269,10 @@ def test_piped_into_head_the_run_exits_quietly(n):
         (["--policy", "zero", "--seeds", "-1"], "--seeds", "integers >= 0"),
         (["--policy", "zero", "--seeds", "3,-2"], "--seeds", "integers >= 0"),
         (["table1", "--seed", "-5"], "--seed", "integer >= 0"),
+        (["--policy", "zero", "--seeds", "+1"], "--seeds", "integers >= 0"),
+        (["--policy", "zero", "--seeds", "\uff11"], "--seeds", "integers >= 0"),
+        (["--policy", "zero", "--seed", "+1"], "--seed", "integer >= 0"),
+        (["--policy", "zero", "--episodes", "1_0"], "--episodes", "integer >= 1"),
         (["--policy", "zero", "--init-angle", "1e6"], "init", "bound"),
         (["--policy", "zero", "--out", "{tmp}/afile/sub"], "--out", "is not a directory"),
         (["--policy", "zero", "--out", "{tmp}/afile/a/b"], "--out", "is not a directory"),
@@ -279,6 +283,10 @@ def test_piped_into_head_the_run_exits_quietly(n):
         "seeds-1",
         "seeds-list",
         "table1-seed",
+        "seeds-plus",
+        "seeds-fullwidth",
+        "seed-plus",
+        "episodes-underscore",
         "init-angle",
         "out-under-file",
         "out-deep-under-file",
@@ -376,6 +384,46 @@ def test_max_episodes_raises_the_bound(capsys):
     assert json.loads(stdout)["seeds"] == [3, 4]
     code, _, err = run(capsys, "--policy", "zero", *TINY, "--max-episodes", "0")
     assert code == 2 and "argument --max-episodes" in one_error_line(err)
+
+
+def test_episodes_beyond_the_memory_are_refused_before_listing_them(capsys, no_episodes):
+    """``--max-episodes`` raised past what memory holds: refused up front with the estimate
+    (it used to list 1e11 seeds and grow to 12.6 GB in 44 s)."""
+    t0 = time.perf_counter()
+    code, stdout, err = run(
+        capsys, "--policy", "zero", "-p", "random", *TINY, "--seeds", "0-99999999999",
+        "--max-episodes", "1000000000000",
+    )  # fmt: skip
+    assert time.perf_counter() - t0 < 5
+    assert code == 2 and stdout == ""
+    line = one_error_line(err)
+    assert line.startswith("flexmas-eval: error: --seeds: this run would need about"), line
+    assert "episodes: 100000000000 x 2 policies" in line and "give fewer seeds" in line
+
+
+def test_the_episode_memory_estimate_covers_what_a_run_holds():
+    """:data:`EPISODE_BYTES` is at least what one more episode of a policy holds
+    (tracemalloc's peak of 400 against 40 seeds of two policies), and within 2x of it."""
+    import contextlib
+    import io
+    import tempfile
+    import tracemalloc
+
+    from baselines.eval_config import EPISODE_BYTES
+
+    def peak(n: int) -> int:
+        tracemalloc.start()
+        with tempfile.TemporaryDirectory() as d, contextlib.redirect_stdout(io.StringIO()):
+            main(["-p", "zero", "-p", "random", "--seeds", f"0-{n - 1}", "--horizon", "0.002",
+                  "--quiet", "--no-figures", "--out", f"{d}/o", "--batch", "64"])  # fmt: skip
+        out = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        return out
+
+    peak(2)  # imports, compilation and caches first: they are not the episodes
+    small = peak(40)
+    per_episode = (peak(400) - small) / 360 / 2
+    assert per_episode <= EPISODE_BYTES <= 2 * per_episode, per_episode
 
 
 # ------------------------------------ item 7: SB3 models are loaded last, and said so

@@ -406,3 +406,18 @@ def test_a_built_env_is_checked():
         VectorEnvVecEnv(env=object())
     with pytest.raises(ValueError, match="info_keys"):  # a mode key on the plain env
         VectorEnvVecEnv(1, info_keys=("held_command",), **KW)
+
+
+@pytest.mark.parametrize("bad", ["7", True, -1, 1.5, np.float64(2.0)])
+def test_seed_checks_its_argument_as_reset_does(bad):
+    """``seed()`` refuses what ``reset(seed=...)`` refuses, at once and in one line (it used
+    to raise a raw TypeError for ``"7"``, take ``True`` as 1 and accept ``-1`` and ``1.5``
+    until the next ``reset()``)."""
+    venv = VectorEnvVecEnv(2, horizon=0.01)
+    with pytest.raises((TypeError, ValueError), match="seed") as info:
+        venv.seed(bad)
+    assert "\n" not in str(info.value)
+    with pytest.raises((TypeError, ValueError)) as again:
+        venv.vector_env.reset_arrays(seed=bad)
+    assert str(again.value) == str(info.value)
+    assert venv.seed(np.int64(5))[:1] == [5]
