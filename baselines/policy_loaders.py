@@ -27,6 +27,7 @@ Re-exported by :mod:`baselines.policies`.
 from __future__ import annotations
 
 import os
+import zipfile
 from collections.abc import Callable, Mapping
 from importlib.metadata import entry_points
 from typing import Any
@@ -143,11 +144,28 @@ def load_sb3_model(spec: PolicySpec) -> Any:
         msg = str(exc).splitlines()[0] if str(exc).strip() else type(exc).__name__
         if not isinstance(exc, Exception):  # SystemExit & co. from the unpickled code
             msg = _describe(exc)
+        msg = _zip_damage(spec.model_path, exc) or msg
         raise PolicyError(
             f"policy {spec.spec!r}: cannot load the {str(spec.algo).upper()} model: {msg}"
         ) from None
     _MODEL_CACHE[key] = model
     return model
+
+
+def _zip_damage(path: Any, exc: BaseException) -> str | None:
+    """What is wrong with a model file whose zip archive SB3 could not read (SB3 says only
+    "the file <reader> wasn't a zip-file"): its size and zipfile's reason; else None."""
+    bad = next((e for e in (exc, exc.__cause__) if isinstance(e, zipfile.BadZipFile)), None)
+    if bad is None:
+        return None
+    try:
+        size = f"{os.path.getsize(path)} bytes"
+    except OSError:
+        size = "size unknown"
+    return (
+        f"its zip archive is damaged or truncated ({size}: {str(bad).splitlines()[0]}); "
+        "copy the file again"
+    )
 
 
 def load_rllib(spec: PolicySpec) -> Any:
@@ -232,5 +250,3 @@ class SB3Policy:
         B, N = obs.shape[:2]
         act, _ = self.model.predict(obs.reshape(B * N, -1), deterministic=self.deterministic)
         return np.asarray(act, dtype=np.float32).reshape(B, N, -1)
-
-

@@ -17,6 +17,7 @@ here is ``env()``.
 ``import flexmas_env`` imports neither torch nor stable-baselines3.
 """
 
+import flexmas_env.compile_cache  # noqa: F401  (first: a cache folder for numba)
 from flexmas_env.core.reward import RewardWeights
 from flexmas_env.core.simulator import DEFAULT_SEGMENTS, NetworkSimulator
 from flexmas_env.envs.vector import FlexMASVectorEnv, vector_env
@@ -26,7 +27,7 @@ from flexmas_env.network.graph import SignedDigraph, agent_name, paper_graph
 from flexmas_env.network.scenario import NetworkScenario, paper_scenario
 from flexmas_env.physics.parameters import ActuatorParams, ManipulatorParams
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "ActuatorParams",

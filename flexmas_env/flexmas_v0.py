@@ -11,7 +11,9 @@ Importing it registers ``flexmas_env/flexmas-v0`` in PettingZoo's registries.
 
 from __future__ import annotations
 
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import (  # type: ignore[import-untyped]  # no types
+    parallel_to_aec,
+)
 
 from flexmas_env.envs.parallel import ENV_ID, FlexMASParallelEnv
 
@@ -36,7 +38,11 @@ def env(**kwargs):
 def _register() -> None:
     """Register ``flexmas_env/flexmas-v0`` in PettingZoo's registries (once)."""
     try:
-        from pettingzoo import aec_registry, parallel_registry, register
+        from pettingzoo import (  # type: ignore[import-untyped]  # PettingZoo has no types
+            aec_registry,
+            parallel_registry,
+            register,
+        )
     except ImportError:  # PettingZoo without a registry
         return
     if ENV_ID not in parallel_registry:

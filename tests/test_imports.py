@@ -160,6 +160,7 @@ def test_baselines_never_imports_training():
 #: rank and may not import each other; ``reference`` sees only physics and network.
 LAYERS = {
     "flexmas_env.validation": 0,
+    "flexmas_env.compile_cache": 0,
     "flexmas_env.physics": 1,
     "flexmas_env.network": 2,
     "flexmas_env.reference": 3,

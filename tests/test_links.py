@@ -1,26 +1,33 @@
 """Every relative link and file reference in the tracked docs and docstrings resolves.
 
-A user who clones the repository has exactly its tracked files (``git ls-files``),
-so a reference must point at one of them. Checked:
+A user who clones the repository has exactly its files under version control, so a
+reference must point at one of them: the tracked files (``git ls-files``) and the new
+ones not ignored by ``.gitignore`` (``--others --exclude-standard``: what the next commit
+adds), minus those deleted from the working tree. Checked:
 
-* in every tracked Markdown file: each relative link ``[text](target)`` and
+* in every Markdown file (the README, ``CHANGELOG.md``, every page of ``docs/``; the
+  tests assert that these are among the files read): each relative link ``[text](target)`` and
   image ``![alt](target)`` (resolved against the file's folder, as GitHub does;
   an anchor ``#...`` must be the slug of a heading of the target page), and
   every file reference in the text, code spans and code blocks included;
-* in every tracked Python file: every file reference in the docstrings (any
+* in every Python file: every file reference in the docstrings (any
   bare string statement) and in the comments; other string literals (error
   messages, defaults) are code, not documentation, and are not read.
 
 A *file reference* is a token that ends in a known file extension (``.md``,
 ``.py``, ``.json``, ...), or a folder path ending in ``/`` whose first part is a
-top-level folder of the repository. It resolves when it names a tracked file
-or folder relative to the repository root or to the referring file's folder;
+top-level folder of the repository. It resolves when it names a file or folder of
+the repository relative to the repository root or to the referring file's folder;
 a bare name without a folder (``gains.py``) also resolves when some tracked
 file has exactly that name (case-sensitive). Finally, ``docs/model.md section
-N`` must name a section that the model specification has.
+N`` must name a section that the model specification has, the README's index links
+every page of ``docs/``, and ``docs/architecture.md`` lists every module of the package,
+the command lines, ``tools/`` and ``benchmarks/``.
 
 Generated, git-ignored outputs (and placeholders such as ``PATH``) are exempt
-through the commented allow-list :data:`GENERATED` below.
+through the commented allow-list :data:`GENERATED` below. In the files of
+:data:`HISTORY` (the changelog) a code span followed by ``->`` names what a file was
+called before (``old`` -> ``new``): it is not checked; what follows the arrow is.
 """
 
 from __future__ import annotations
@@ -72,6 +79,10 @@ GENERATED: tuple[str, ...] = (
     "old/metrics.json",
     "new/metrics.json",
 )
+
+#: Files that record history: in them a code span followed by "->" is an old name.
+HISTORY = ("CHANGELOG.md",)
+_OLD_NAME_RE = re.compile(r"`[^`\n]+`(?=\s*->)")
 
 #: Extensions that make a token a file reference.
 EXTENSIONS = (
@@ -136,14 +147,16 @@ class Repo:
         return (self.root / path).read_text(encoding="utf-8")
 
 
+#: ``git ls-files`` arguments: the tracked files and the untracked ones not ignored.
+LS_FILES = ("git", "ls-files", "-z", "--cached", "--others", "--exclude-standard")
+
+
 @lru_cache(maxsize=1)
 def tracked_repo() -> Repo:
     try:
-        out = subprocess.run(
-            ["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True, text=True
-        ).stdout
+        out = subprocess.run(LS_FILES, cwd=ROOT, capture_output=True, check=True, text=True).stdout
     except (OSError, subprocess.CalledProcessError):
-        pytest.skip("not a git checkout: the tracked files are unknown")
+        pytest.skip("not a git checkout: the files under version control are unknown")
     files = frozenset(f for f in out.split("\0") if f and (ROOT / f).is_file())
     return Repo(ROOT, files)
 
@@ -260,11 +273,11 @@ def check_text(repo: Repo, source: str, text: str, first_line: int = 1) -> list[
         for m in _SECTION_RE.finditer(text):
             lo = int(m.group(1))
             hi = int(m.group(2)) if m.group(2) else lo
-            line = first_line + text.count("\n", 0, m.start())
+            at = first_line + text.count("\n", 0, m.start())
             for n in range(lo, max(lo, hi) + 1):
                 if n not in have:
                     problems.append(
-                        Problem(f"{source}:{line}", m.group(0), f"{MODEL_SPEC} has no section {n}")
+                        Problem(f"{source}:{at}", m.group(0), f"{MODEL_SPEC} has no section {n}")
                     )
     return problems
 
@@ -297,6 +310,8 @@ def check_markdown(repo: Repo, source: str, text: str) -> list[Problem]:
                         problems.append(Problem(where, target, f"no heading #{anchor} in {page}"))
             # the links are checked: blank their targets out of the prose
             line = _LINK_RE.sub(lambda m: m.group(0).replace(m.group(1), ""), line)
+        if source in HISTORY:
+            line = _OLD_NAME_RE.sub("``", line)  # `old` -> `new`: the old name is history
         prose.append(line)
     problems += check_text(repo, source, "\n".join(prose))
     return problems
@@ -395,6 +410,17 @@ def test_checker_resolves_relative_paths_links_and_anchors():
     assert got == [("README.md:5", "#not-a-heading"), ("README.md:2", "benchmarks/nope.py")]
 
 
+def test_the_old_names_of_the_changelog_are_history():
+    md = (
+        "- `flexmas_env/kernels.py` -> `pkg/gains.py`, `old/a.py` -> `new/b.py`\n"
+        "- `old/c.py` is gone\n"
+    )
+    got = [(p.where, p.ref) for p in check_markdown(_fake(), "CHANGELOG.md", md)]
+    assert got == [("CHANGELOG.md:1", "new/b.py"), ("CHANGELOG.md:2", "old/c.py")]
+    refs = [p.ref for p in check_markdown(_fake(), "README.md", md)]  # only in HISTORY
+    assert refs == ["flexmas_env/kernels.py", "old/a.py", "new/b.py", "old/c.py"]
+
+
 def test_slug_follows_github():
     assert slug("4. Errors and the local interaction protocol") == (
         "4-errors-and-the-local-interaction-protocol"
@@ -403,12 +429,52 @@ def test_slug_follows_github():
     assert anchors("# A\n## A\n") == {"a", "a-1"}
 
 
+def markdown_files(repo: Repo) -> list[str]:
+    """The Markdown files whose references are checked: every one of the repository."""
+    return sorted(f for f in repo.files if f.endswith(".md"))
+
+
 def test_markdown_references_resolve():
     repo = tracked_repo()
     problems: list[Problem] = []
-    for path in sorted(f for f in repo.files if f.endswith(".md")):
+    for path in markdown_files(repo):
         problems += check_markdown(repo, path, repo.read(path))
     assert not problems, _report(problems)
+
+
+def test_every_documentation_page_is_checked():
+    """The README, the changelog and every page of ``docs/`` on disk are among the checked
+    files (a page that is not under version control, or ignored, would escape the check)."""
+    checked = set(markdown_files(tracked_repo()))
+    pages = {f"docs/{p.name}" for p in (ROOT / "docs").glob("*.md")}
+    assert pages and {"README.md", "CHANGELOG.md"} | pages <= checked, sorted(
+        ({"README.md", "CHANGELOG.md"} | pages) - checked
+    )
+
+
+def test_the_readme_indexes_every_documentation_page():
+    readme = tracked_repo().read("README.md")
+    linked = {m.group(1).partition("#")[0] for m in _LINK_RE.finditer(readme)}
+    pages = {f"docs/{p.name}" for p in (ROOT / "docs").glob("*.md")}
+    assert not pages - linked, f"the README links no {sorted(pages - linked)}"
+
+
+#: The folders whose modules ``docs/architecture.md`` lists, one line each.
+LISTED = ("flexmas_env", "baselines", "training", "tools", "benchmarks")
+
+
+def test_the_architecture_page_lists_every_module():
+    """Every module on disk (an empty ``__init__.py`` aside) is named on the page as a code
+    span of its path; that every path named exists, the checks above see to."""
+    text = tracked_repo().read("docs/architecture.md")
+    named = set(re.findall(r"`([\w/]+\.py)`", text))
+    modules = {
+        p.relative_to(ROOT).as_posix()
+        for top in LISTED
+        for p in (ROOT / top).rglob("*.py")
+        if p.name != "__init__.py" or p.read_text().strip()
+    }
+    assert not modules - named, f"docs/architecture.md does not list {sorted(modules - named)}"
 
 
 def test_python_docstring_and_comment_references_resolve():

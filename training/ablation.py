@@ -5,8 +5,8 @@ a quarter of the main budget: 500,000 agent-decisions) with ``flexmas-train`` fr
 committed config plus the row's overrides, copies its ``evaluation.json`` (the final
 evaluation on the held-out seeds 1000-1009 of the randomized scenario, 20 s from
 ``t = 0``), ``config.json`` and ``run_state.json`` to ``results/learning/ablation/<row>/``
-and writes the table ``results/learning/ablation/ablation.md`` (and into the README
-between its ``ablation`` markers): per row the events
+and writes the table ``results/learning/ablation/ablation.md`` (and into
+``docs/learning.md`` between its ``ablation`` markers): per row the events
 (summed over agents, inputs and seeds) over those of the best reference combination
 (``results/learning/goal.json``, written by ``make results``), the tracking integrals
 over the reference's, and the training wall time. ``--table`` rebuilds the table from
@@ -152,11 +152,11 @@ def main(argv: list[str] | None = None) -> int:
     text = "Command: `python -m training.ablation` (the table alone: `--table`).\n\n" + table()
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "ablation.md").write_text(text + "\n")
-    readme = ROOT / "README.md"
-    s = readme.read_text()
+    page = ROOT / "docs" / "learning.md"
+    s = page.read_text()
     if MARK_START in s and MARK_END in s:
         i, j = s.index(MARK_START) + len(MARK_START), s.index(MARK_END)
-        readme.write_text(s[:i] + "\n" + text + "\n" + s[j:])
+        page.write_text(s[:i] + "\n" + text + "\n" + s[j:])
     print(text)
     return 0
 

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -88,20 +89,115 @@ def make_template(mode: str, mode_options: Mapping[str, Any], env_kwargs: Mappin
 
 
 # ------------------------------------------------------------------ loading the model
+def _zip_damage(path: Path, exc: BaseException) -> str:
+    """The one-line message of a model file that :mod:`zipfile` refused with ``exc``:
+    empty, not a zip archive at all, truncated (its end, the archive's directory, is
+    missing: a copy or a write cut short) or damaged inside."""
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+    except OSError as err:
+        return f"{path}: cannot read it: {err.strerror or err}"
+    if size == 0:
+        return f"{path}: empty (0 bytes): truncated, or never written"
+    if head != b"PK\x03\x04":
+        return f"{path} is not a stable-baselines3 model: not a zip archive ({size} bytes)"
+    if "not a zip file" in str(exc) or isinstance(exc, _NoDirectory):
+        return (
+            f"{path}: truncated ({size} bytes; the end of its zip archive is missing): "
+            "a copy or a write cut short"
+        )
+    return f"{path}: a damaged zip archive ({size} bytes: {str(exc).splitlines()[0]})"
+
+
+class _NoDirectory(zipfile.BadZipFile):
+    """An SB3 archive (its first entry is ``data``) whose directory lists no ``data``: the
+    directory found is the one of ``policy.pth``'s own inner archive, the outer one is
+    cut off."""
+
+
+def _first_entry(path: Path) -> bytes:
+    """The name of the first local entry of a zip file (b"" if none can be read)."""
+    with open(path, "rb") as fh:
+        head = fh.read(30 + 64)
+    if len(head) < 30 or head[:4] != b"PK\x03\x04":
+        return b""
+    n = int.from_bytes(head[26:28], "little")
+    return head[30 : 30 + n]
+
+
 def _read_data(path: Path) -> dict[str, Any]:
     try:
         with zipfile.ZipFile(path) as zf:
             names = set(zf.namelist())
+            if "data" not in names and _first_entry(path) == b"data":
+                raise _NoDirectory("the archive's directory is missing")
             if "data" not in names or "policy.pth" not in names:
                 raise ValueError(f"{path} is not a stable-baselines3 model (no data/policy.pth)")
             if zf.getinfo("data").file_size > _MAX_DATA_BYTES:
                 raise ValueError(f"{path}: its data entry is implausibly large")
             data = json.loads(zf.read("data"))
-    except (zipfile.BadZipFile, OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except zipfile.BadZipFile as exc:
+        raise ValueError(_zip_damage(path, exc)) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{path} is not a stable-baselines3 model: {exc}") from None
     if not isinstance(data, dict):
         raise ValueError(f"{path} is not a stable-baselines3 model")
     return data
+
+
+def _saved_shape(data: Mapping[str, Any], key: str) -> tuple[int, ...] | None:
+    """The shape of a space the model was saved with (its readable ``_shape``), or None."""
+    space = data.get(key)
+    shape = space.get("_shape") if isinstance(space, dict) else None
+    if not isinstance(shape, list) or not all(isinstance(d, int) for d in shape):
+        return None
+    return tuple(shape)
+
+
+def _check_shapes(
+    path: Path, data: Mapping[str, Any], config: Mapping[str, Any], obs: Any, act: Any
+) -> None:
+    """``ValueError`` (one line, both shapes) if the model was saved for other spaces than
+    the run's config gives: a model of another mode (or env) than ``config.json`` says."""
+    saved = (_saved_shape(data, "observation_space"), _saved_shape(data, "action_space"))
+    want = (tuple(obs.shape), tuple(act.shape))
+    if None in saved or saved == want:
+        return
+    mode = config.get("mode")
+    which = f"mode {mode!r}" if isinstance(mode, str) else "the mode"
+    raise ValueError(
+        f"{path}: a model of another mode than {which} of the run's {CONFIG_NAME}: it takes "
+        f"observations of shape {saved[0]} and gives actions of shape {saved[1]}, "
+        f"{which} takes {want[0]} and gives {want[1]}"
+    )
+
+
+_SIZE_MISMATCH = re.compile(
+    r"size mismatch for (\S+): copying a param with shape torch\.Size\((\[[^]]*\])\) from "
+    r"checkpoint, the shape in current model is torch\.Size\((\[[^]]*\])\)"
+)
+
+
+def _load_error(path: Path, algo: str, exc: BaseException) -> str:
+    """The one line of a model that SB3 could not load: a truncated or damaged zip, the
+    first weight whose shape differs from the config's network, or the first line."""
+    text = str(exc)
+    for e in (exc, exc.__cause__):
+        if isinstance(e, zipfile.BadZipFile):
+            return _zip_damage(path, e)
+    m = _SIZE_MISMATCH.search(text)
+    if m:
+        return (
+            f"{path}: its weights do not fit the network of the run's {CONFIG_NAME} "
+            f"(policy_kwargs): {m[1]} is {m[2]} in the file, {m[3]} for the config"
+        )
+    lines = [x.strip() for x in text.splitlines() if x.strip()]
+    if lines and lines[0].startswith("Error(s) in loading state_dict") and len(lines) > 1:
+        return f"{path}: its weights do not fit the run's {CONFIG_NAME}: {lines[1]}"
+    msg = lines[0] if lines else type(exc).__name__
+    return f"cannot load the {algo.upper()} model {path}: {msg}"
 
 
 def translate_policy_kwargs(policy_kwargs: Mapping[str, Any]) -> dict[str, Any]:
@@ -137,17 +233,25 @@ def load_model(
     Without ``trust_pickles`` no pickled entry of the archive is unpickled (module
     docstring): they are replaced by ``custom_objects`` built from ``config`` and
     the given spaces.
+
+    Raises
+    ------
+    ValueError
+        One line: the file is truncated or not a zip archive; the model was saved for
+        other spaces than the given ones (another mode than ``config["mode"]``: both
+        shapes); its weights do not fit the config's network (the first that differs).
     """
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
     from stable_baselines3 import PPO, SAC
 
     torch.set_num_threads(1)
-    cls = {"ppo": PPO, "sac": SAC}[algo]
+    cls: Any = {"ppo": PPO, "sac": SAC}[algo]
     path = Path(path)
     custom = None
+    data = _read_data(path)  # JSON, no pickle
+    _check_shapes(path, data, config, observation_space, action_space)
     if not trust_pickles:
-        data = _read_data(path)
         custom = {}
         algo_kwargs = dict(config.get("algo_kwargs", {}))
         for key, val in data.items():
@@ -177,8 +281,7 @@ def load_model(
     except KeyboardInterrupt:
         raise
     except Exception as exc:
-        msg = str(exc).splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ValueError(f"cannot load the {algo.upper()} model {path}: {msg}") from None
+        raise ValueError(_load_error(path, algo, exc)) from None
 
 
 # ---------------------------------------------------------------------- the policy

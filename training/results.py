@@ -10,9 +10,10 @@ reference policies (``zero``, time-triggered, and every trigger ``paper``,
 ``run_state.json``; trained by ``flexmas-train`` from ``training/configs/``). It writes
 ``results/learning/eval/`` (``metrics.json``, the summary, and ``sampled.json``: every
 learned run again with sampled actions, torch seeded 0), ``results/learning/results.md``
-(the table, the events per agent and input with the silent inputs, the goal) and the
-same between the README's ``results`` markers. ``--no-eval`` rebuilds the tables from
-the existing files.
+(the table, the events per agent and input with the silent inputs, the goal), the same
+between the ``results`` markers of ``docs/learning.md``, and the headline (the first table
+and the goal, without the events per agent) between those of the README. ``--no-eval``
+rebuilds the tables from the existing files.
 
 The goal (the learnable-triggers issue): the reference combination with the fewest
 events summed over agents, inputs and the 10 seeds is the baseline (the tuned
@@ -68,6 +69,8 @@ GOAL_MODES = ("threshold", "trigger", "safe-trigger", "residual")
 OTHERS = [("zero", "-", "-"), ("time-triggered", "time", "faithful"),
           ("time-triggered-practical", "time", "practical")]  # fmt: skip
 MARK_START, MARK_END = "<!-- results:start -->", "<!-- results:end -->"
+#: The page that holds the whole text between the markers, and the README (the headline).
+DOCS_PAGE, README = ROOT / "docs" / "learning.md", ROOT / "README.md"
 
 
 def learned_runs() -> list[Path]:
@@ -325,19 +328,28 @@ def main(argv: list[str] | None = None) -> int:
     sampled = json.loads(spath.read_text()) if spath.is_file() else None
     doc = json.loads(path.read_text())
     md, goal = table(doc, sampled)
-    text = (
+    command = (
         f"Command: `python -m training.results` (seeds {SEEDS}; "
-        f"{len(runs)} trained models under `results/learning/`).\n\n{md}\n\n{goal_text(goal)}\n"
+        f"{len(runs)} trained models under `results/learning/`)."
     )
+    text = f"{command}\n\n{md}\n\n{goal_text(goal)}\n"
     (LEARNED / "results.md").write_text(text)
     (LEARNED / "goal.json").write_text(json.dumps(goal, indent=2) + "\n")
-    readme = ROOT / "README.md"
-    s = readme.read_text()
-    if MARK_START in s and MARK_END in s:
-        i, j = s.index(MARK_START) + len(MARK_START), s.index(MARK_END)
-        readme.write_text(s[:i] + "\n" + text + s[j:])
+    put_between_marks(DOCS_PAGE, text)
+    # the README's headline: the first table (one row per policy) and the goal, without the
+    # events per agent and input (``table`` puts them after a blank line)
+    first_table = md.split("\n\n", 1)[0]
+    put_between_marks(README, f"{command}\n\n{first_table}\n\n{goal_text(goal)}\n")
     print(text)
     return 0
+
+
+def put_between_marks(path: Path, text: str) -> None:
+    """Replace what lies between :data:`MARK_START` and :data:`MARK_END` in ``path``."""
+    s = path.read_text()
+    if MARK_START in s and MARK_END in s:
+        i, j = s.index(MARK_START) + len(MARK_START), s.index(MARK_END)
+        path.write_text(s[:i] + "\n" + text + s[j:])
 
 
 if __name__ == "__main__":

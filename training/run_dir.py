@@ -20,6 +20,8 @@ Layout (``DIR`` is ``--out``)::
     DIR/flexmas_run.json         the marker: this folder was made by flexmas-train
                                  (``{"format": "flexmas-train-run", "version": 1,
                                  "package": "flexmas_env", ...}``)
+    DIR/flexmas_run.lock         the lock, while a flexmas-train works in the folder
+                                 (``{"pid": ..., "host": ..., "since": ...}``)
 
 Every file is written to a temporary name and renamed into place, so a file that
 exists is complete; a checkpoint is listed in ``latest.json`` only once its model
@@ -31,16 +33,30 @@ names above (and ``--backend rllib``'s ``checkpoint/`` and ``progress.json``, an
 the temporaries of interrupted writes); anything else in the folder stays. A run
 folder without the marker (one of an older flexmas-train) is still evaluated and
 resumed, but ``--force`` refuses it.
+
+**The lock.** An SB3 run (new, ``--force`` or ``--resume``; ``--backend rllib`` takes
+none) holds ``flexmas_run.lock``
+from before the folder is checked or cleared until it ends: an exclusive
+``fcntl.flock`` on that file, which names the holder (pid, host, start time). A
+second ``flexmas-train`` on the folder is refused in one line naming the holder
+(exit 2, nothing touched). The file is removed on every exit path (done, refused,
+failed, interrupted); a process that was killed (``SIGKILL``, a crash of the machine)
+leaves the file but not the ``flock``, and the next run takes such a **stale** lock
+over with a one-line note: its pid no longer runs on this host. A lock naming a live
+process of this host, or one of another host (its process cannot be checked from
+here), is never taken over: remove the file yourself once that process is gone.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import fcntl
 import fnmatch
 import json
 import os
 import shutil
+import socket
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -49,7 +65,15 @@ import numpy as np
 
 from training.normalize import save_stats, stats_path
 
-__all__ = ["RunDir", "RunDirError", "STATE_NAME", "MARKER_NAME", "MARKER_FORMAT", "MARKER_VERSION"]
+__all__ = [
+    "RunDir",
+    "RunDirError",
+    "STATE_NAME",
+    "MARKER_NAME",
+    "MARKER_FORMAT",
+    "MARKER_VERSION",
+    "LOCK_NAME",
+]
 
 STATE_NAME = "run_state.json"
 #: The marker file: only flexmas-train writes it, when it starts a run in a folder.
@@ -57,6 +81,8 @@ MARKER_NAME = "flexmas_run.json"
 MARKER_FORMAT = "flexmas-train-run"
 #: The newest marker version this code reads (a newer one is refused by ``--force``).
 MARKER_VERSION = 1
+#: The lock of a run folder while a flexmas-train works in it.
+LOCK_NAME = "flexmas_run.lock"
 #: Files whose presence makes a folder a run (one of any version; ``--resume`` needs
 #: ``config.json``).
 _RUN_FILES = ("config.json", STATE_NAME)
@@ -129,6 +155,11 @@ class RunDir:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path).expanduser()
+        self.created = False
+        self.marked = False
+        self._lock_fd: int | None = None
+        #: The note of :meth:`prepare` when it took a stale lock over (else None).
+        self.lock_note: str | None = None
 
     # ------------------------------------------------------------------ names
     @property
@@ -186,6 +217,10 @@ class RunDir:
     @property
     def marker(self) -> Path:
         return self.path / MARKER_NAME
+
+    @property
+    def lock_file(self) -> Path:
+        return self.path / LOCK_NAME
 
     # ----------------------------------------------------------------- checks
     def is_run(self) -> bool:
@@ -258,13 +293,15 @@ class RunDir:
                 child.unlink()
         return kept
 
-    def prepare(self, force: bool = False, resume: bool = False) -> None:
+    def prepare(self, force: bool = False, resume: bool = False, lock: bool = False) -> None:
         """Create the folder (or check the existing one) and prove it writable.
 
         A new or empty folder is used as it is (and marked). An existing non-empty
         folder is refused unless ``resume`` (it must be a run folder: marked or not)
         or ``force`` (it must hold flexmas-train's marker; what a run writes is then
         removed, anything else stays); a folder without the marker is never cleared.
+        With ``lock`` the folder's lock is taken first (module docstring) and held
+        until :meth:`unlock` (released again here if the folder is refused).
 
         Raises
         ------
@@ -272,11 +309,37 @@ class RunDir:
             One line naming the folder.
         """
         p = self.path
-        self.created = False
-        self.marked = False
         if p.exists() and not p.is_dir():
             raise RunDirError(f"--out {p}: exists and is not a folder")
-        busy = p.is_dir() and any(p.iterdir())
+        if resume and not p.is_dir():
+            raise RunDirError(f"--resume: no run folder {p}")
+        self.created = not p.exists()
+        try:
+            p.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunDirError(f"--out {p}: not writable: {exc.strerror or exc}") from None
+        try:
+            if lock:
+                self.lock_note = self.lock()
+            self._check(force, resume)
+            fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=p)
+            os.write(fd, b"ok")
+            os.close(fd)
+            os.unlink(probe)
+            if not resume:
+                self.write_marker()
+                self.marked = True
+        except OSError as exc:
+            self.discard_if_empty()
+            raise RunDirError(f"--out {p}: not writable: {exc.strerror or exc}") from None
+        except BaseException:
+            self.discard_if_empty()
+            raise
+
+    def _check(self, force: bool, resume: bool) -> None:
+        """:meth:`prepare`'s refusals (one-line RunDirError); ``force`` clears the run."""
+        p = self.path
+        busy = any(c.name != LOCK_NAME for c in p.iterdir())
         if resume:
             if not self.config.is_file():
                 raise RunDirError(f"--resume: {p} holds no run (no config.json)")
@@ -298,30 +361,96 @@ class RunDir:
                     "flexmas-train marked: remove it yourself or choose another folder"
                 )
             self.clear()
-        self.created = not p.exists()
-        try:
-            p.mkdir(parents=True, exist_ok=True)
-            fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=p)
-            os.write(fd, b"ok")
-            os.close(fd)
-            os.unlink(probe)
-            if not resume:
-                self.write_marker()
-                self.marked = True
-        except OSError as exc:
-            raise RunDirError(f"--out {p}: not writable: {exc.strerror or exc}") from None
 
     def discard_if_empty(self) -> None:
-        """Undo :meth:`prepare` when nothing else was written: the marker, and the folder
-        if :meth:`prepare` created it."""
-        if getattr(self, "marked", False):
-            others = [c for c in self.path.iterdir() if c.name != MARKER_NAME]
+        """Undo :meth:`prepare` when nothing else was written: the lock, the marker, and the
+        folder if :meth:`prepare` created it."""
+        self.unlock()
+        if self.marked:
+            others = [c for c in self.path.iterdir() if c.name not in (MARKER_NAME, LOCK_NAME)]
             if not others:
                 with contextlib.suppress(OSError):
                     self.marker.unlink()
-        if getattr(self, "created", False):
+                self.marked = False
+        if self.created:
             with contextlib.suppress(OSError):
                 self.path.rmdir()
+
+    # ------------------------------------------------------------------- lock
+    def lock(self) -> str | None:
+        """Take the folder's lock (module docstring); the note of a stale lock taken over.
+
+        Raises
+        ------
+        RunDirError
+            The folder is in use (one line naming the holder's pid and host), or the lock
+            cannot be taken on this file system.
+        """
+        if self._lock_fd is not None:
+            return None
+        path = self.lock_file
+        for _ in range(100):  # the holder may remove the file between open and flock
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, _file_mode())
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _holder_text(_read_holder(fd))
+                os.close(fd)
+                raise RunDirError(
+                    f"--out {self.path}: in use by {holder} ({path}); wait for it to end, "
+                    "or choose another folder"
+                ) from None
+            except OSError as exc:
+                os.close(fd)
+                raise RunDirError(
+                    f"--out {self.path}: cannot lock {path}: {exc.strerror or exc}"
+                ) from None
+            if _same_file(fd, path):
+                break
+            os.close(fd)
+        else:  # pragma: no cover - another process removing it 100 times in a row
+            raise RunDirError(f"--out {self.path}: cannot lock {path}: it keeps disappearing")
+        try:
+            note = self._stale_note(_read_holder(fd))
+        except RunDirError:
+            os.close(fd)
+            raise
+        doc = {"pid": os.getpid(), "host": socket.gethostname(), "since": _now()}
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, (json.dumps(doc) + "\n").encode(), 0)
+        self._lock_fd = fd
+        return note
+
+    def _stale_note(self, holder: dict[str, Any] | None) -> str | None:
+        """None (no holder, or this process), the note of a stale lock, or RunDirError:
+        the file names a live process of this host or a process of another host."""
+        if holder is None or (holder["pid"] == os.getpid() and holder["host"] == _host()):
+            return None
+        text = _holder_text(holder)
+        if holder["host"] != _host():
+            raise RunDirError(
+                f"--out {self.path}: locked by {text}, which cannot be checked from this host "
+                f"({_host()}); if it is gone, remove {self.lock_file}"
+            )
+        if _pid_alive(holder["pid"]):  # a file system without flock: the pid decides
+            raise RunDirError(
+                f"--out {self.path}: in use by {text} ({self.lock_file}); wait for it to end, "
+                "or choose another folder"
+            )
+        return f"{self.lock_file}: a stale lock of {text}, which no longer runs; taking it over"
+
+    def unlock(self) -> None:
+        """Release the lock of :meth:`lock` (its file removed first); no-op if not held."""
+        fd, self._lock_fd = self._lock_fd, None
+        if fd is None:
+            return
+        try:
+            if _same_file(fd, self.lock_file):
+                self.lock_file.unlink()
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
 
     # ----------------------------------------------------------------- writes
     def write_config(self, config: dict[str, Any]) -> None:
@@ -334,9 +463,9 @@ class RunDir:
             return {}
         return doc if isinstance(doc, dict) else {}
 
-    def write_state(self, **fields: Any) -> dict[str, Any]:
-        """Update ``run_state.json`` with ``fields`` (and ``updated_at``)."""
-        doc = self.read_state()
+    def write_state(self, drop: tuple[str, ...] = (), **fields: Any) -> dict[str, Any]:
+        """Update ``run_state.json`` with ``fields`` (and ``updated_at``), without ``drop``."""
+        doc = {k: v for k, v in self.read_state().items() if k not in drop}
         doc.update(fields)
         doc["updated_at"] = _now()
         write_json(self.state, doc)
@@ -464,6 +593,52 @@ class RunDir:
         return p
 
 
+def _host() -> str:
+    return socket.gethostname()
+
+
+def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs on this host (one of another user counts)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    """Whether the open file ``fd`` is still the file at ``path``."""
+    try:
+        a, b = os.fstat(fd), os.stat(path)
+    except OSError:
+        return False
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
+def _read_holder(fd: int) -> dict[str, Any] | None:
+    """The holder a lock file names (``pid``, ``host``, ``since``), or None if it names none."""
+    try:
+        doc = json.loads(os.pread(fd, 4096, 0).decode() or "null")
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    if not isinstance(doc, dict):
+        return None
+    pid, host = doc.get("pid"), doc.get("host")
+    if isinstance(pid, bool) or not isinstance(pid, int) or pid < 1 or not isinstance(host, str):
+        return None
+    since = doc.get("since")
+    return {"pid": pid, "host": host, "since": since if isinstance(since, str) else None}
+
+
+def _holder_text(holder: dict[str, Any] | None) -> str:
+    if holder is None:
+        return "another flexmas-train (starting; its lock names no process yet)"
+    since = f", since {holder['since']}" if holder["since"] else ""
+    return f"flexmas-train process {holder['pid']} on {holder['host']}{since}"
+
+
 def _step_of(name: str) -> int | None:
     """``N`` of a checkpoint name ``step_<N>_model.zip`` (digits only), else None."""
     prefix, suffix = "step_", "_model.zip"
@@ -484,7 +659,7 @@ _RB_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones"
 def save_replay_buffer(buffer: Any, path: Path) -> None:
     """The filled part of an SB3 ``ReplayBuffer`` as a ``.npz`` of arrays (no pickle)."""
     n = buffer.buffer_size if buffer.full else buffer.pos
-    arrays = {"pos": np.int64(buffer.pos), "full": np.bool_(buffer.full)}
+    arrays: dict[str, Any] = {"pos": np.int64(buffer.pos), "full": np.bool_(buffer.full)}
     for name in _RB_ARRAYS:
         arr = getattr(buffer, name, None)
         if arr is not None:

@@ -1,5 +1,11 @@
 """The run loop of ``flexmas-train``: one run trained (or resumed) into its folder, its
-checkpoints, signals and final evaluation (:func:`run`, :func:`train`)."""
+checkpoints, signals and final evaluation (:func:`run`, :func:`train`).
+
+A run holds its folder's lock (:mod:`training.run_dir`) to its end, whatever the end.
+A run that diverges (:mod:`training.divergence`) stops there: the newest periodic
+checkpoint or the model as it was before the diverging rollout, whichever is newer, is
+kept as the last good checkpoint; the state says ``failed`` (:mod:`training.train`).
+"""
 
 from __future__ import annotations
 
@@ -20,6 +26,8 @@ import numpy as np
 
 from baselines.cli import StopFlag, handle_signals
 from training import builders
+from training.algo_options import make_schedule
+from training.divergence import GoodState, divergence, good_state_callback
 from training.errors import PROG, ConfigError
 from training.evaluation import final_evaluation, plot_learning_curve, truncate_csv
 from training.normalize import ObsNormalizer, load_stats, restore
@@ -42,6 +50,25 @@ SIGNAL_MESSAGES = {
 def signal_handler() -> StopFlag:
     """``flexmas-train``'s handler of SIGINT, SIGTERM and SIGHUP, in its ``setup`` phase."""
     return StopFlag(PROG, SIGNAL_MESSAGES, "setup")
+
+
+#: The ``algo_kwargs`` that ``--resume --set`` may change: settings of the updates only
+#: (not of the model's shape, its buffers or the env, which the checkpoint fixes).
+RESUME_KEYS = {
+    "ppo": (
+        "learning_rate",
+        "max_grad_norm",
+        "clip_range",
+        "clip_range_vf",
+        "ent_coef",
+        "vf_coef",
+        "n_epochs",
+        "batch_size",
+        "target_kl",
+        "normalize_advantage",
+    ),
+    "sac": ("learning_rate", "batch_size", "tau", "gradient_steps", "target_update_interval"),
+}
 
 
 class _Interrupted(Exception):
@@ -104,8 +131,9 @@ def _resume_seed(seed: int, done: int) -> int:
 
 
 class RunResult:
-    """What :func:`run` did: ``status`` (finished / interrupted / complete), the exit code,
-    and for an interruption the line that says what was saved (``message``)."""
+    """What :func:`run` did: ``status`` (finished / interrupted / complete / failed), the
+    exit code, and for an interruption or a divergence (failed) the line that says what
+    was saved (``message``)."""
 
     def __init__(
         self,
@@ -146,22 +174,27 @@ def run(
     argv: Sequence[str] | None = None,
     log: Any = None,
     signals: StopFlag | None = None,
+    changed: Mapping[str, Any] | None = None,
 ) -> RunResult:
     """Train (or resume) one run into ``out``; ``cfg`` is resolved already (:func:`resolve`).
 
     ``signals``: the handler of a caller that installed one (``flexmas-train`` does, for
     the whole command); without it the run installs its own for its duration.
+    ``changed``: with ``resume``, the ``algo_kwargs`` of ``cfg`` that differ from the
+    run's saved config (:data:`RESUME_KEYS`): they replace the checkpoint's, and ``cfg``
+    becomes the run's ``config.json``.
 
     Raises
     ------
     ConfigError, RunDirError
         Before any training.
     """
+    job = _Run(cfg, RunDir(out), signals or signal_handler(), log, resume)
+    job.changed = dict(changed or {}) if resume else {}
     if signals is None:
-        signals = signal_handler()
-        with handle_signals(signals):
-            return _run(cfg, out, resume, force, argv, log, signals)
-    return _run(cfg, out, resume, force, argv, log, signals)
+        with handle_signals(job.signals):
+            return _run(job, force, argv)
+    return _run(job, force, argv)
 
 
 class _Run:
@@ -177,6 +210,7 @@ class _Run:
         self.say = log if log is not None else (lambda *a: None)
         self.resume = resume
         self.state: dict[str, Any] = {}
+        self.changed: dict[str, Any] = {}
         self.total = int(cfg["total_timesteps"])
         self.title = f"{cfg['algo'].upper()} / {cfg['mode']} ({rd.path.name})"
 
@@ -188,11 +222,29 @@ class _Run:
         return RunResult("interrupted", 128 + signum, n, self.rd.path, signum, message)
 
     def checkpoint(self) -> Mapping[str, Any] | None:
-        """The checkpoint a ``--resume`` continues from (None: start, or trained already)."""
+        """The checkpoint a ``--resume`` continues from (None: start over, nothing was done).
+
+        Raises
+        ------
+        RunDirError
+            One line: ``latest.json`` is refused, or the state counts agent-steps done
+            but ``checkpoints/`` holds no checkpoint (removed): never a silent restart.
+        """
+        rd = self.rd
         try:
-            return self.rd.latest_checkpoint()
+            ckpt = rd.latest_checkpoint()
         except RunDirError as exc:
             raise RunDirError(f"--resume: {exc}") from None
+        n = _count(self.state.get("num_timesteps"))
+        if ckpt is None and n > 0:
+            what = "holds no checkpoint" if rd.checkpoints.is_dir() else "is missing"
+            status = self.state.get("status")
+            said = f"{status} at" if isinstance(status, str) else "at"
+            raise RunDirError(
+                f"--resume: {rd.checkpoints} {what}, but {rd.state.name} says {said} {n} "
+                "agent-steps: restore the checkpoints to continue, or start over with --force"
+            )
+        return ckpt
 
     def build(self, ckpt: Mapping[str, Any] | None) -> tuple[Any, Any]:
         """``(venv, model)``: the training env and a new model or the checkpoint's (a new
@@ -202,7 +254,7 @@ class _Run:
             venv = builders.make_training_env(cfg)
             tb = str(self.rd.tensorboard) if cfg["output"]["tensorboard"] else None
             if ckpt:
-                return venv, _load_checkpoint(cfg, ckpt, venv, tb)
+                return venv, _load_checkpoint(cfg, ckpt, venv, tb, self.changed)
             return venv, builders.build_model(cfg, venv, tb)
         except (ConfigError, RunDirError):
             if not self.resume:
@@ -225,9 +277,7 @@ class _Run:
                 p.unlink(missing_ok=True)
             self.say(f"{PROG}: {rd.path} has no checkpoint; starting it over")
 
-    def callbacks(
-        self, n_slots: int, wall0: float, ckpt: Mapping[str, Any] | None
-    ) -> list[Any]:
+    def callbacks(self, n_slots: int, wall0: float, ckpt: Mapping[str, Any] | None) -> list[Any]:
         """SB3's callbacks: the stop flag, progress, checkpoints, the held-out evaluation."""
         from training.callbacks import Checkpoints, HeldOutEval, Progress, StopOnSignal
 
@@ -235,9 +285,11 @@ class _Run:
         interval = (
             int(cfg["algo_kwargs"]["n_steps"]) * n_slots if cfg["algo"] == "ppo" else 64 * n_slots
         )
+        self.good = GoodState(interval)
         callbacks = [
             StopOnSignal(self.signals),
             Progress(rd.progress, interval, wall_offset=wall0),
+            good_state_callback(self.good),
         ]
         if cfg["checkpoint"]["every"]:
             callbacks.append(
@@ -283,15 +335,24 @@ class _Run:
         )
         t0 = time.perf_counter()
         remaining = max(0, self.total - int(model.num_timesteps))
+        failure: BaseException | None = None
         if remaining > 0 and not signals.requested:
-            model.learn(
-                total_timesteps=remaining,
-                callback=callbacks,
-                reset_num_timesteps=ckpt is None,
-                tb_log_name=cfg["algo"],
-                progress_bar=cfg["output"]["progress_bar"],
-            )
+            try:
+                model.learn(
+                    total_timesteps=remaining,
+                    callback=callbacks,
+                    reset_num_timesteps=ckpt is None,
+                    tb_log_name=cfg["algo"],
+                    progress_bar=cfg["output"]["progress_bar"],
+                )
+            except (ValueError, RuntimeError) as exc:
+                failure = exc
         wall = wall0 + time.perf_counter() - t0
+        reason = divergence(model, failure)
+        if reason is not None:
+            return self.diverged(venv, model, reason, wall)
+        if failure is not None:
+            raise failure
         n = int(model.num_timesteps)
         if signals.requested:
             rd.save_checkpoint(
@@ -314,6 +375,48 @@ class _Run:
         policy = TrainedPolicy(model, dict(self.cfg), normalizer)
         venv.close()
         return policy, n
+
+    def diverged(self, venv: Any, model: Any, reason: str, wall: float) -> RunResult:
+        """The run failed by divergence: the last good state kept as the newest checkpoint
+        (module docstring), the state ``failed``; the result says so in one line."""
+        cfg, rd = self.cfg, self.rd
+        n = int(model.num_timesteps)
+        try:
+            on_disk = rd.latest_checkpoint()
+        except RunDirError:
+            on_disk = None
+        good = int(on_disk["num_timesteps"]) if on_disk else -1
+        if self.good.n is not None and self.good.n > good:
+            good = self.good.restore(model)
+            rd.save_checkpoint(
+                model, venv, keep=cfg["checkpoint"]["keep"], replay_buffer=cfg["algo"] == "sac"
+            )
+        plot_learning_curve(rd.progress, rd.evaluations, rd.curve, self.title)
+        venv.close()
+        error = f"diverged at step {n}: {reason}"
+        rd.write_state(
+            status="failed",
+            num_timesteps=max(good, 0),
+            error=error,
+            train_wall_time=wall,
+            failed_at=_now(),
+        )
+        lr = cfg["algo_kwargs"].get("learning_rate")
+        smaller = f"{min(lr / 10, 3e-4):g}" if isinstance(lr, (int, float)) else "<smaller>"
+        kept = (
+            f"the last good checkpoint ({good} agent-steps) is kept in {rd.checkpoints}: "
+            "continue it with other settings, e.g."
+            if good >= 0
+            else "no good state of the model was seen to keep; start over with other settings, e.g."
+        )
+        return RunResult(
+            "failed",
+            1,
+            n,
+            rd.path,
+            message=f"{error}; {kept} flexmas-train --resume --out {rd.path} "
+            f"--set algo_kwargs.learning_rate={smaller}",
+        )
 
     def finish(self, policy: Any, n: int) -> RunResult:
         """The final evaluation (if any seeds), then the run marked finished."""
@@ -344,6 +447,11 @@ class _Run:
         rd, resume, total = self.rd, self.resume, self.total
         n_state = _count(self.state.get("num_timesteps"))
         trained = resume and rd.model.is_file() and n_state >= total
+        if trained and self.changed:
+            raise RunDirError(
+                f"--resume --set: {rd.path} is trained already ({n_state} of {total} "
+                "agent-steps); there are no more updates to change"
+            )
         if trained and rd.evaluation.is_file():
             self.say(
                 f"{PROG}: {rd.path}: the run is complete ({n_state} of {total} agent-steps); "
@@ -355,16 +463,22 @@ class _Run:
         wall0 = _seconds(self.state.get("train_wall_time")) if ckpt else 0.0
         if not trained:
             venv, model = self.build(ckpt)
-        if not resume:
+        if not resume or self.changed:
             rd.write_config(dict(self.cfg))
+        extra: dict[str, Any] = {} if resume else {"started_at": _now()}
+        if self.changed:  # the settings changed by this resume, after the earlier ones
+            history = self.state.get("changed_on_resume")
+            history = list(history) if isinstance(history, list) else []
+            extra["changed_on_resume"] = [*history, {"at": done, "algo_kwargs": self.changed}]
         rd.write_state(
+            drop=("error", "failed_at"),
             status="running",
             total_timesteps=total,
             num_timesteps=n_state if trained else done,
             resumed_from=done if resume else None,
             argv=list(argv) if argv is not None else None,
             versions=_versions(),
-            **({} if resume else {"started_at": _now()}),
+            **extra,
         )
         if trained:
             self.signals.phase = "final"
@@ -380,26 +494,28 @@ class _Run:
         return self.finish(*learned)
 
 
-def _run(
-    cfg: Mapping[str, Any],
-    out: str | Path,
-    resume: bool,
-    force: bool,
-    argv: Sequence[str] | None,
-    log: Any,
-    signals: StopFlag,
-) -> RunResult:
-    """:func:`run` with its signal flag installed: the folder prepared, then :class:`_Run`'s
-    steps; a second signal stops at once, a failure is recorded in ``run_state.json``."""
+def _run(job: _Run, force: bool, argv: Sequence[str] | None) -> RunResult:
+    """:func:`run` with its signal flag installed: the folder prepared and locked, then
+    :class:`_Run`'s steps; a second signal stops at once, a failure is recorded in
+    ``run_state.json``; the lock is released whatever the end."""
     import torch
 
     torch.set_num_threads(1)
-    rd = RunDir(out)
-    _check_features(cfg)
-    rd.prepare(force=force, resume=resume)
-    signals.phase = "run"
-    job = _Run(cfg, rd, signals, log, resume)
-    job.state = rd.read_state() if resume else {}
+    rd, signals = job.rd, job.signals
+    _check_features(job.cfg)
+    rd.prepare(force=force, resume=job.resume, lock=True)
+    try:
+        if rd.lock_note:
+            print(f"{PROG}: note: {rd.lock_note}", file=sys.stderr, flush=True)
+        signals.phase = "run"
+        job.state = rd.read_state() if job.resume else {}
+        return _steps(job, argv)
+    finally:
+        rd.unlock()
+
+
+def _steps(job: _Run, argv: Sequence[str] | None) -> RunResult:
+    rd, signals = job.rd, job.signals
     try:
         return job.steps(argv)
     except KeyboardInterrupt:  # a second signal: at once
@@ -424,15 +540,25 @@ def _run(
 
 def _best(state: Mapping[str, Any]) -> float:
     v = state.get("best_mean_return")
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-    return float(v) if ok else -math.inf
+    if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+        return float(v)
+    return -math.inf
+
+
+#: The ``algo_kwargs`` that may be schedules (:func:`training.algo_options.make_schedule`).
+_SCHEDULES = ("learning_rate", "clip_range")
 
 
 def _load_checkpoint(
-    cfg: Mapping[str, Any], ckpt: Mapping[str, Any], venv: Any, tb: str | None
+    cfg: Mapping[str, Any],
+    ckpt: Mapping[str, Any],
+    venv: Any,
+    tb: str | None,
+    changed: Mapping[str, Any] | None = None,
 ) -> Any:
     """The model of one of our checkpoints (written by this run, so SB3's ordinary load is
-    fine), its statistics restored into ``venv`` and (SAC) its replay buffer.
+    fine), its statistics restored into ``venv`` and (SAC) its replay buffer; the
+    ``changed`` algo_kwargs (:data:`RESUME_KEYS`) replace the checkpoint's.
 
     Raises
     ------
@@ -447,10 +573,16 @@ def _load_checkpoint(
     except Exception as exc:
         raise _unloadable(path, "the normalization statistics", exc) from None
     path = Path(ckpt["model"])
-    cls = {"ppo": PPO, "sac": SAC}[cfg["algo"]]
+    cls: Any = {"ppo": PPO, "sac": SAC}[cfg["algo"]]
+    kw = {k: make_schedule(v, k) if k in _SCHEDULES else v for k, v in (changed or {}).items()}
     try:
         model = cls.load(
-            str(path), env=venv, device="cpu", tensorboard_log=tb, verbose=cfg["output"]["verbose"]
+            str(path),
+            env=venv,
+            device="cpu",
+            tensorboard_log=tb,
+            verbose=cfg["output"]["verbose"],
+            **kw,
         )
     except Exception as exc:
         raise _unloadable(path, "the model", exc) from None
@@ -556,4 +688,6 @@ def train(
         raise RuntimeError(
             f"train: interrupted at {res.num_timesteps} agent-steps (checkpoint saved)"
         )
+    if res.status == "failed":
+        raise RuntimeError(f"train: {res.message}")
     return Path(out) / "model.zip"

@@ -5,6 +5,7 @@ Usage (``python -m training.train`` is the same command)::
     flexmas-train --config training/configs/ppo_trigger.toml --out runs/ppo_trigger
     flexmas-train --algo ppo --mode full --timesteps 200000 --num-envs 16 --out runs/ppo
     flexmas-train --resume --out runs/ppo_trigger          # after Ctrl-C / SIGTERM
+    flexmas-train --resume --out runs/ppo_trigger --set algo_kwargs.learning_rate=1e-4
     flexmas-train --config training/configs/ppo_full.toml --set algo_kwargs.n_epochs=8 --out DIR
 
 Configuration: :mod:`training.run_config` (a TOML file, ``--config``, holding every env
@@ -58,6 +59,36 @@ checkpoint that does not load (truncated), a ``latest.json`` of the wrong types 
 naming a file outside ``checkpoints/`` is refused with one line naming the file
 (exit 2, the run's state left as it was); nothing outside the run is loaded.
 
+Resume rules: ``--resume --out DIR`` needs the run folder (else "no run folder DIR")
+with its ``config.json``; it takes no config option but ``--set algo_kwargs.KEY=VALUE``
+for the settings of the updates (:data:`training.run_loop.RESUME_KEYS`: PPO's
+``learning_rate``, ``max_grad_norm``, ``clip_range``, ``clip_range_vf``, ``ent_coef``,
+``vf_coef``, ``n_epochs``, ``batch_size``, ``target_kl``, ``normalize_advantage``; SAC's
+``learning_rate``, ``batch_size``, ``tau``, ``gradient_steps``,
+``target_update_interval``), which replace the checkpoint's from there on: the new
+values are saved in ``config.json`` and each change in ``run_state.json``
+(``changed_on_resume``: the agent-steps it applies from and the values). A run whose
+state counts agent-steps done but whose ``checkpoints/`` is gone (removed, emptied) is
+refused in one line naming it (exit 2, nothing written): it is never started over
+silently; a run that saved no checkpoint yet (0 agent-steps) starts over.
+
+The lock: a run holds ``DIR/flexmas_run.lock`` (an exclusive ``flock``; the file names
+the process and host) from before the folder is checked or cleared to its end, and
+releases it on every exit (done, refused, failed, interrupted). A second
+``flexmas-train`` on the folder (``--resume``, ``--force`` or a new run) is refused in
+one line naming the holder's pid and host (exit 2, nothing touched). A lock left by a
+killed process (its pid no longer runs on this host) is taken over with a one-line
+note; one of another host is not (remove it once that process is gone).
+
+Divergence: when an update leaves the policy's weights NaN or infinite (or torch refuses
+the action distribution they give, as ``learning_rate=1e6`` does), the run stops with
+one line ``diverged at step N: ...`` (exit 1): ``run_state.json`` says ``failed``, its
+``error`` the reason and its ``num_timesteps`` those of the last good checkpoint, which
+is kept (the newest periodic checkpoint, or the model as it was before the rollout
+whose update diverged, whichever is newer; the diverged model is never saved).
+Continue it with other settings: ``--resume --out DIR --set
+algo_kwargs.learning_rate=...``.
+
 ``--backend rllib`` trains the same config with RLlib's PPO instead (one shared module,
 every agent mapped to it by ``policy_mapping_fn``; :func:`run_rllib`, needs the
 ``.[ray]`` extra): the env options, seed and budget of the config, plus an ``[rllib]``
@@ -66,9 +97,10 @@ both), ``checkpoint/`` (``flexmas-eval --policy rllib:DIR`` evaluates it),
 ``progress.json`` and ``evaluation.json`` (the same document as above). Ray is
 imported only then; without Ray installed ``--backend rllib`` exits 2.
 
-Exit status: 0 done; 2 a bad option, config key or value, or output folder (one
-line on stderr, before any training); 1 a failure at run time; 130 / 143 / 129
-interrupted by SIGINT / SIGTERM / SIGHUP (checkpoint saved).
+Exit status: 0 done; 2 a bad option, config key or value, or output folder, or a
+folder in use by another flexmas-train (one line on stderr, before any training); 1 a
+failure at run time (a diverged run: one line, the last good checkpoint kept); 130 /
+143 / 129 interrupted by SIGINT / SIGTERM / SIGHUP (checkpoint saved).
 """
 
 from __future__ import annotations
@@ -104,7 +136,7 @@ from training.run_config import (
     parse_override,
 )
 from training.run_dir import RunDirError  # noqa: E402
-from training.run_loop import run, signal_handler  # noqa: E402
+from training.run_loop import RESUME_KEYS, run, signal_handler  # noqa: E402
 
 __all__ = [
     "main",
@@ -142,12 +174,26 @@ def build_parser() -> argparse.ArgumentParser:
         see_help=False,
         checked_help=False,
         description="Train a parameter-shared PPO or SAC policy on flexmas_env.",
-        epilog="Exit status: 0 done, 2 bad option/config/output folder (before training), "
-        "1 failure, 128+N interrupted by signal N (checkpoint saved; continue with --resume).",
+        epilog="Resume: --resume --out DIR continues the run in DIR from its newest "
+        "checkpoint with its saved config; only --set algo_kwargs.KEY=VALUE for the updates' "
+        "settings (e.g. learning_rate, max_grad_norm) may change it. A run whose checkpoints/ "
+        "is gone is refused, never restarted. Lock: DIR/flexmas_run.lock is held while a "
+        "run works in DIR; a second flexmas-train there is refused (pid and host named); "
+        "the lock of a killed process is taken over with a note. Failed: a run whose "
+        "weights diverge (NaN/inf) stops with one line 'diverged at step N', state "
+        "'failed', the last good checkpoint kept: resume it with other settings. "
+        "Exit status: 0 done, 2 bad option/config/output folder or folder in use (before "
+        "training), 1 failure (diverged), 128+N interrupted by signal N (checkpoint saved; "
+        "continue with --resume).",
     )
     p.add_argument("--config", metavar="FILE", help="TOML config (training/configs/*.toml)")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<algo>_<mode>)")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out (its config; --set algo_kwargs.KEY=VALUE may change "
+        "the updates' settings)",
+    )
     p.add_argument(
         "--force",
         action="store_true",
@@ -298,13 +344,17 @@ def _main_sb3(args: argparse.Namespace, argv: list[str], fail: Any, signals: Any
 
     try:
         if args.resume:
-            given = [o for o in _CONFIG_OPTIONS if getattr(args, o) not in (None, [], False)]
+            given = [
+                o for o in _CONFIG_OPTIONS if o != "set" and getattr(args, o) not in (None, False)
+            ]
             if given:
                 opt = "--" + given[0].replace("_", "-")
                 return fail(f"--resume continues the run with its saved config; drop {opt}")
             if not args.out:
                 return fail("--resume needs --out DIR (the run to continue)")
-
+            problem = _not_a_run(Path(args.out))
+            if problem:
+                return fail(f"--resume: {problem}")
             try:
                 saved = read_config(args.out)
             except ValueError as exc:
@@ -320,8 +370,9 @@ def _main_sb3(args: argparse.Namespace, argv: list[str], fail: Any, signals: Any
             except ConfigError as exc:
                 where = Path(args.out) / "config.json"
                 return fail(f"--resume: {where}: {str(exc).splitlines()[0]}")
+            cfg, changed = _resume_changes(cfg, args.set)
         else:
-            cfg = configure(args)
+            cfg, changed = configure(args), {}
         if args.print_config:
             print(json.dumps(cfg, indent=2))
             return 0
@@ -352,14 +403,58 @@ def _main_sb3(args: argparse.Namespace, argv: list[str], fail: Any, signals: Any
             argv=[PROG, *argv],
             log=(lambda m: print(m, flush=True)) if verbose else None,
             signals=signals,
+            changed=changed,
         )
     except (ConfigError, RunDirError) as exc:
         return fail(str(exc).splitlines()[0])
     if res.status == "interrupted":
         print(f"{PROG}: {res.message or 'interrupted'}", file=sys.stderr, flush=True)
+    elif res.status == "failed":
+        print(f"{PROG}: error: {res.message}", file=sys.stderr, flush=True)
     elif not verbose:
         print(f"{PROG}: {res.status}: {Path(out) / 'model.zip'}", flush=True)
     return res.code
+
+
+def _not_a_run(out: Path) -> str | None:
+    """Why ``--resume --out`` cannot name a run (one phrase), or None."""
+    if out.exists() and not out.is_dir():
+        return f"{out} is a file, not a run folder"
+    if not out.is_dir():
+        return f"no run folder {out}"
+    if not (out / "config.json").is_file():
+        return f"{out} holds no run (no config.json)"
+    return None
+
+
+def _resume_changes(cfg: dict[str, Any], sets: Sequence[str]) -> tuple[dict[str, Any], dict]:
+    """The resolved config of ``--resume --set`` and the ``algo_kwargs`` it changes.
+
+    Only the keys of :data:`training.run_loop.RESUME_KEYS` may be set (``ConfigError``).
+    """
+    if not sets:
+        return cfg, {}
+    allowed = RESUME_KEYS[cfg["algo"]]
+    new = json.loads(json.dumps(cfg))
+    for text in sets:
+        key, val = parse_override(text)
+        name = ".".join(key)
+        if len(key) != 2 or key[0] != "algo_kwargs":
+            raise ConfigError(
+                f"--resume: only algo_kwargs.KEY can be set ({', '.join(allowed)}), not {name}"
+            )
+        if key[1] not in allowed:
+            raise ConfigError(
+                f"--resume: {name} cannot be changed in a run (the checkpoint fixes it); "
+                f"only {', '.join(allowed)}"
+            )
+        apply_override(new, key, val)
+    try:
+        new = run_config.resolve(new)
+    except ConfigError as exc:
+        raise ConfigError(f"--resume --set: {str(exc).splitlines()[0]}") from None
+    old, ak = cfg["algo_kwargs"], new["algo_kwargs"]
+    return new, {k: ak[k] for k in allowed if k in ak and (k not in old or old[k] != ak[k])}
 
 
 def _main_rllib(args: argparse.Namespace, fail: Any) -> int:

@@ -36,16 +36,14 @@ import inspect
 import operator
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from flexmas_env.analysis.trajectory import (
-    Trajectory,
-    _readonly,
-)
+from flexmas_env.analysis.trajectory import Trajectory
 from flexmas_env.core.engine import TERMINATION_REASONS
 from flexmas_env.core.reward import REWARD_TERMS  # the env's info keys
+from flexmas_env.validation import readonly as _readonly
 
 __all__ = [
     "rollout",
@@ -59,6 +57,31 @@ __all__ = [
 _STATE_ENTRIES = ("theta", "thetad", "x_tip", "y_tip", "alpha1", "alpha2", "beta1", "beta2")
 
 Policy = Callable[[Mapping[str, np.ndarray]], Mapping[str, np.ndarray]]
+
+
+class Ending(NamedTuple):
+    """How an episode ended (the fields of the same names of :class:`Trajectory`).
+
+    Attributes
+    ----------
+    terminated, truncated : bool
+    reason : str or None
+        The termination reason's name (None without a termination).
+    detail : str or None
+        The env's sentence on it (``termination_message``).
+    culprits : tuple of str
+        The agents that caused it.
+    """
+
+    terminated: bool
+    truncated: bool
+    reason: str | None
+    detail: str | None
+    culprits: tuple[str, ...]
+
+
+#: The ending of an episode that is still running (or stopped at the horizon of the buffers).
+_RUNNING = Ending(False, False, None, None, ())
 
 
 def _check_profile_every(profile_every: Any) -> int:
@@ -100,11 +123,7 @@ def _trajectory(
     rec: np.ndarray,
     cont: np.ndarray | None,
     held: np.ndarray | None,
-    terminated: bool,
-    truncated: bool,
-    reason: str | None,
-    detail: str | None,
-    culprits: tuple[str, ...],
+    ending: Ending,
     wall: float,
     extras: Mapping[str, Any] | None = None,
 ) -> Trajectory:
@@ -113,8 +132,8 @@ def _trajectory(
     ``state32`` (n + 1, N, 8) float32: the scaled observation entries of
     :data:`_STATE_ENTRIES`; ``maxdef`` (n + 1, N); ``profiles`` (P, N, n_nodes);
     ``rec`` (n, N, 6 + terms + 1) float64: u, command, triggered, the reward terms,
-    the reward; ``cont`` / ``held`` (n, N, 2) or None. Both recorders end here, so
-    their trajectories are built by the same arithmetic.
+    the reward; ``cont`` / ``held`` (n, N, 2) or None; ``ending`` how it ended. Both
+    recorders end here, so their trajectories are built by the same arithmetic.
     """
     state = state32 * st["col_scale"]  # raw, float64
     prof_idx = np.arange(0, n + 1, profile_every)
@@ -147,11 +166,11 @@ def _trajectory(
         gauge=_readonly(st["gauge"].copy()),
         h_lo=_readonly(st["h_lo"].copy()),
         h_hi=_readonly(st["h_hi"].copy()),
-        terminated=bool(terminated),
-        truncated=bool(truncated),
-        termination_reason=reason,
-        termination_detail=detail,
-        termination_agents=culprits,
+        terminated=bool(ending.terminated),
+        truncated=bool(ending.truncated),
+        termination_reason=ending.reason,
+        termination_detail=ending.detail,
+        termination_agents=ending.culprits,
         wall_time=float(wall),
         extras=dict(extras or {}),
     )
@@ -204,7 +223,7 @@ def rollout(
     if hasattr(policy, "reset"):
         policy.reset(seed)
     rec.start(obs)
-    ending: tuple[Any, ...] = (False, False, None, None, ())
+    ending = _RUNNING
     k = 0
     a0 = st["agents"][0]
     t0 = time.perf_counter()
@@ -221,17 +240,15 @@ def rollout(
     return rec.trajectory(st, k, profile_every, ending, time.perf_counter() - t0)
 
 
-def _ending(
-    env: Any, info: Mapping[str, Any], terminated: bool, truncated: bool
-) -> tuple[bool, bool, str | None, str | None, tuple[str, ...]]:
-    """``(terminated, truncated, reason, detail, culprits)`` of a single env's last step
-    (``info``: agent 1's infos)."""
+def _ending(env: Any, info: Mapping[str, Any], terminated: bool, truncated: bool) -> Ending:
+    """The :class:`Ending` of a single env's last step (``info``: agent 1's infos)."""
     if not terminated:
-        return terminated, truncated, None, None, ()
+        return Ending(terminated, truncated, None, None, ())
     mask = info["termination_agents"]
     culprits = tuple(a for a, c in zip(env.possible_agents, mask, strict=True) if c)
     reason = _reason_name(info["termination_reason"])
-    return terminated, truncated, reason, getattr(env, "termination_message", None), culprits
+    detail = getattr(env, "termination_message", None)
+    return Ending(terminated, truncated, reason, detail, culprits)
 
 
 class _EpisodeRecorder:
@@ -310,11 +327,10 @@ class _EpisodeRecorder:
         st: Mapping[str, Any],
         k: int,
         profile_every: int,
-        ending: tuple[Any, ...],
+        ending: Ending,
         wall: float,
     ) -> Trajectory:
         """The :class:`Trajectory` of the ``k`` steps taken (``ending`` from :func:`_ending`)."""
-        terminated, truncated, reason, detail, culprits = ending
         y = self.y[: k + 1]
         return _trajectory(
             st,
@@ -327,11 +343,7 @@ class _EpisodeRecorder:
             rec=self.steps[:k],
             cont=None if self.cont is None else self.cont[:k],
             held=None if self.held is None else self.held[:k],
-            terminated=terminated,
-            truncated=truncated,
-            reason=reason,
-            detail=detail,
-            culprits=culprits,
+            ending=ending,
             wall=wall,
         )
 
@@ -354,6 +366,7 @@ def is_batched_policy(policy: Any) -> bool:
 def _reset_batch(policy: Any, seeds: Sequence[int | None]) -> None:
     """``policy.reset_batch(B, seeds=...)`` if it takes the seeds, else ``reset_batch(B)``."""
     fn = policy.reset_batch
+    params: Mapping[str, inspect.Parameter]
     try:
         params = inspect.signature(fn).parameters
     except (TypeError, ValueError):  # pragma: no cover - a builtin without a signature
@@ -575,11 +588,13 @@ class _BatchRecorder:
             rec=rec,
             cont=None if self.cont is None else self.cont[:n, b],
             held=None if self.held is None else self.held[:n, b],
-            terminated=self.terminated[b],
-            truncated=self.truncated[b],
-            reason=self.reasons[b],
-            detail=self.details[b],
-            culprits=self.culprits[b],
+            ending=Ending(
+                bool(self.terminated[b]),
+                bool(self.truncated[b]),
+                self.reasons[b],
+                self.details[b],
+                self.culprits[b],
+            ),
             wall=wall,
             extras={"batch_size": self.B, "copy": b},
         )

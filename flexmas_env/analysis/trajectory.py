@@ -31,11 +31,6 @@ import numpy as np
 __all__ = ["Trajectory", "settling_time", "inter_event_times", "event_statistics"]
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.flags.writeable = False
-    return a
-
-
 @dataclass(frozen=True, eq=False)
 class Trajectory:
     """One recorded episode (arrays are read-only). ``N`` agents, ``T`` env steps.

@@ -7,8 +7,10 @@ controller, no API adapter. Arrays in and out, ``(B, N, ...)`` over ``B`` copies
 * :mod:`.simulator`: exact ZOH stepping of a batch of manipulator networks.
 * :mod:`.engine`: :class:`~.engine.NetworkEngine`, actions to observations, rewards and
   endings; :mod:`.passes` its compiled passes (numba), the only implementation of them.
-* :mod:`.observations`, :mod:`.reward`: the observation layout and the reward terms, each
-  with a readable formula the tests check the compiled pass against.
+* :mod:`.observations`, :mod:`.reward`: the observation layout and the reward terms'
+  weights and bounds; :mod:`.formulas` the readable oracles of the observations and
+  rewards the tests check the compiled passes against (nothing in the runtime path
+  calls them).
 * :mod:`.initial_states`: the randomized start of an episode.
 * :mod:`.options`: every option of every front, declared once; :mod:`.env_config` the
   validated options of one environment; :mod:`.plain_data` the options as plain data.

@@ -36,21 +36,21 @@ import numpy as np
 
 from flexmas_env.core import observations as _obs
 from flexmas_env.core import passes as _k
+from flexmas_env.core import score_pass as _ks
 from flexmas_env.core.env_config import EnvConfig, check_max_cycles
-from flexmas_env.core.initial_states import (
-    check_initial_states,
-    draw_episode,
-    initial_states,
-)
+from flexmas_env.core.initial_states import check_initial_states, start_episodes
 from flexmas_env.core.observations import OBS_LIMIT, ObservationLayout, ProtocolConstants
-from flexmas_env.core.reward import (
-    REWARD_TERMS,
-    VIBRATION_RATE_BOUND,
-    alpha_bounds,
-    cost_bounds,
-    step_penalty,
-    terminal_penalty,
+from flexmas_env.core.observing import ObservingMixin
+from flexmas_env.core.operands import (
+    EpisodeState,
+    Packed,
+    RateBuffers,
+    own,
+    plant_constants,
+    score_constants,
+    step_bounds,
 )
+from flexmas_env.core.reward import REWARD_TERMS, terminal_penalty
 from flexmas_env.core.simulator import NetworkSimulator
 from flexmas_env.physics.actuator import Actuator
 from flexmas_env.physics.arrays import fresh_arrays
@@ -87,14 +87,12 @@ INFO_KEYS = (
     "observation_clipped",
 )
 
-_SIG = {name: k for k, name in enumerate(_obs.SIGNAL_NAMES)}
-_THETA, _THETAD, _YTIP, _YDTIP, _XTIP = (
-    _SIG[k] for k in ("theta", "thetad", "y_tip", "yd_tip", "x_tip")
-)
 
-
-class NetworkEngine:
+class NetworkEngine(ObservingMixin):
     """``B`` copies of one ``N``-agent network: arrays in, arrays out.
+
+    The observations of the copies' current state, the global states and the profiles are
+    :class:`~flexmas_env.core.observing.ObservingMixin`'s.
 
     Parameters
     ----------
@@ -147,7 +145,6 @@ class NetworkEngine:
         self._inv_scale = 1.0 / layout.scale
         self._low, self._high = layout.low, layout.high
         self.consts = consts = ProtocolConstants.from_scenario(sc)
-        self._ref = consts.references  # (N, 2)
         self.h_lo = np.array(sc.h_lo, dtype=np.float64)
         self.h_hi = np.array(sc.h_hi, dtype=np.float64)
 
@@ -160,8 +157,26 @@ class NetworkEngine:
             disturbances=c.disturbances,
             uncertainties=c.uncertainties,
         )
-        self._init_bounds()
-        self._init_operands()
+        bounds = step_bounds(
+            self.sim, layout, sc, self.sample_time, c.reward_weights, c.param_spread
+        )
+        #: The state entries' bounds (S,).
+        self.zlim = bounds.zlim
+        #: Per-step bounds of the physical costs (N, 3) and the largest step cost (N,).
+        self.cost_bounds = bounds.cost_bounds
+        self.step_penalty = bounds.step_penalty
+
+        # --------------------------------- the compiled passes' records (.operands), packed
+        self._plant: Packed = tuple(plant_constants(consts, layout, self.sim.n_state, c.dt))
+        self._score: Packed = tuple(
+            score_constants(bounds, c.reward_weights, self.h_hi, self.h_lo, N, c.dt)
+        )
+        self._action_scale_k = own(self.action_scale)
+        self._rate = np.empty((N, B, 3))
+        self._acc = np.empty((N, B, 3))
+        self._pot = np.zeros((N, B))
+        self._kin = np.zeros((N, B))
+        self._no_raw = np.empty((0, N, self.n_obs))  # the step's observations: none raw
 
         # ------------------------------------------------------------ episode state
         self.held = np.zeros((B, N, 2))
@@ -173,64 +188,17 @@ class NetworkEngine:
         self._rngs: list[np.random.Generator | None] = [None] * B
         self._final: dict[int, tuple] = {}
         self.started = False
+        self._bind_records()
         check_initial_states(self)
 
-    def _init_bounds(self) -> None:
-        """The state bounds ``zlim``, the cost bounds and step penalties, and the energy
-        levels below which no state entry can be out of bounds."""
-        c, sc, sim, layout = self.config, self.config.scenario, self.sim, self.layout
-        S = sim.n_state
-        nq = S // 2
-        idx = layout.index
-        zlim = np.empty(S)
-        zlim[0] = OBS_LIMIT * self._scale[idx["theta"]]
-        zlim[1:nq] = OBS_LIMIT * self._scale[idx["y_tip"]]
-        zlim[nq] = OBS_LIMIT * self._scale[idx["thetad"]]
-        zlim[nq + 1 :] = OBS_LIMIT * self._scale[idx["yd_tip"]]
-        self.zlim = zlim
-        self._inv_zlim = 1.0 / zlim
-        #: Per-step bounds of the physical costs (N, 3) and the largest step cost (N,).
-        self.cost_bounds = cost_bounds(
-            alpha_bounds(sc.graph.Hbar, np.maximum(self.h_lo, self.h_hi)),
-            VIBRATION_RATE_BOUND,
-            self.sample_time,
+    def _bind_records(self) -> None:
+        """The records of the episode's arrays and of the cost rates' work arrays (packed),
+        built on construction and again on unpickling (the arrays are fresh then)."""
+        episode = EpisodeState(
+            self.held, self.last_trigger, self.sim.clocks, self.cycles, self._prev_rate
         )
-        self.step_penalty = step_penalty(self.cost_bounds, c.reward_weights)
-
-        # energy levels below which no node's y or yd can leave its bound (see kernels._score_copy);
-        # with a parameter spread the smallest stiffness and density factors are 1 - spread
-        shrink = 1.0 - c.param_spread / 100.0
-        lam = np.array([np.linalg.eigvalsh(m.K[1:, 1:])[0] for m in sim.models])
-        kv_min = sim.kinetic_diagonal[:, 1:].min(axis=1)
-        self._pot_limit = (0.5 * shrink * lam * zlim[1] ** 2)[:, None]  # (N, 1)
-        self._kin_limit = (0.5 * shrink * kv_min * zlim[nq + 1] ** 2)[:, None]
-
-
-    def _init_operands(self) -> None:
-        """The operands of the compiled passes and their scratch arrays."""
-        c, consts, N, B = self.config, self.consts, self.n_agents, self.num_envs
-        # operands of the compiled passes (flexmas_env.core.passes): private, writeable, C-order
-        # copies (numba types a read-only array apart, and checks it more slowly per call)
-        def own(x: np.ndarray) -> np.ndarray:
-            return np.array(x, dtype=np.float64, order="C", copy=True)
-
-        self._sig_idx = np.array([_THETA, _THETAD, _YTIP, _YDTIP, _obs.N_SIG])
-        self._length = own(consts.l)
-        self._ref_nb = own(consts.references)
-        self._ref_tip_n = own(self._ref[:, 1])
-        self._ref_theta_n = own(self._ref[:, 0])
-        self._weights = own(c.reward_weights.as_array())
-        self._h_hi_n = own(np.broadcast_to(self.h_hi, (N, 2)))
-        self._h_lo_n = own(np.broadcast_to(self.h_lo, (N, 2)))
-        self._pot_limit_n = own(self._pot_limit[:, 0])
-        self._kin_limit_n = own(self._kin_limit[:, 0])
-        self._Hbar_k = own(consts.Hbar)
-        self._bounds_k = own(self.cost_bounds)
-        self._action_scale_k = own(self.action_scale)
-        self._rate = np.empty((N, B, 3))
-        self._acc = np.empty((N, B, 3))
-        self._pot = np.zeros((N, B))
-        self._kin = np.zeros((N, B))
+        self._episode: Packed = tuple(episode)
+        self._work: Packed = tuple(RateBuffers(self._acc, self._rate, self._pot, self._kin))
 
     # ================================================================ properties
     @property
@@ -295,23 +263,13 @@ class NetworkEngine:
             raise ValueError(
                 f"engine: need {rows.size} seeds (one per reset copy), got {len(seeds)}"
             )
+        rngs = self._rngs
         for j, b in enumerate(rows):
             s = None if seeds is None else seeds[j]
-            if s is not None or self._rngs[b] is None:
-                self._rngs[b] = np.random.default_rng(s)
-        c = self.config
+            if s is not None or rngs[b] is None:
+                rngs[b] = np.random.default_rng(s)
         sim = self.sim
-        z0 = None
-        if c.randomized and rows.size:
-            draws = [draw_episode(self._rngs[b], c) for b in rows]  # per reset copy: its own rng
-            if c.param_spread > 0.0:
-                sim.set_parameters(mask, np.stack([d.parameters for d in draws]))
-            if c.randomize_disturbance_phase:
-                sim.set_disturbance_phase(mask, np.stack([d.phase for d in draws]))
-            if draws[0].theta is not None:
-                theta = np.stack([d.theta for d in draws])
-                amp = np.stack([d.amplitude for d in draws])
-                z0 = initial_states(sim.grid, theta, amp, sim.n_state)
+        z0 = start_episodes(sim, self.config, [self.generator(int(b)) for b in rows], mask)
         sim.reset(z0, mask)
         sel = slice(None) if mask is None else rows
         self.held[sel] = 0.0
@@ -326,10 +284,10 @@ class NetworkEngine:
         self._prev_rate[...] = self._rates()
         obs32, raw, ok = self._copies_ok()
         if not ok[sel].all():
-            b = int(rows[~ok[sel]][0])
+            first = int(rows[~ok[sel]][0])
             raise ValueError(
-                f"flexmas_v0: copy {b}: the initial state is outside the observation bounds "
-                f"({self._bound_detail(b, raw, obs32)})"
+                f"flexmas_v0: copy {first}: the initial state is outside the observation bounds "
+                f"({self._bound_detail(first, raw, obs32)})"
             )
         infos = self._reset_infos(raw)
         return obs32, infos
@@ -365,10 +323,6 @@ class NetworkEngine:
         self.cycles[rows] = 0
         for b in rows.tolist():
             self._final.pop(b, None)
-
-    def observe(self) -> np.ndarray:
-        """The scaled observations of every copy's current state, float32 ``(B, N, D)``."""
-        return self._observe_all()[0]
 
     def generator(self, copy: int) -> np.random.Generator:
         """Copy ``copy``'s random generator (seeded at its reset; drawn on by the modes)."""
@@ -462,7 +416,7 @@ class NetworkEngine:
         return obs32, rewards, terminated, truncated, infos
 
     def _take_actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Check the actions, clip them, trigger and hold (:func:`kernels.take_actions`).
+        """Check the actions, clip them, trigger and hold (:func:`.passes.take_actions`).
 
         Returns the triggers ``(B, N, 2)`` and their count per agent ``(B, N)``; refuses a
         wrong shape or dtype and NaN or inf before anything changed.
@@ -493,7 +447,7 @@ class NetworkEngine:
         return trig, ntrig
 
     def _finish(self, ntrig: np.ndarray) -> tuple:
-        """The end of the step in one pass (:func:`kernels.finish`): the last physics step's
+        """The end of the step in one pass (:func:`.passes.finish`): the last physics step's
         cost rates into the trapezoid sums, the observations, the bounded costs, the
         rewards, the margins and the bound checks (``cycles`` advance).
 
@@ -510,15 +464,11 @@ class NetworkEngine:
         margin = np.empty((B, N, 2))
         viol = np.empty((B, N, 2), dtype=bool)
         ok = np.empty(B, dtype=bool)
-        k_band, k_coef, kv, kv_coef = sim.vibration_operands()
+        observed = (obs32, self._no_raw, alpha, beta, ok)  # ObservationOutputs, packed
+        scores = (costs, rewards, margin, viol)  # ScoreOutputs, packed
         flags = _k.finish(
-            sim.rows, sim.n_state // 2, sim.signal_slot, _XTIP, _THETA, self._ref_tip_n,
-            self._ref_theta_n, k_band, k_coef, kv, kv_coef, self._acc, self._prev_rate,
-            self._pot, self._kin, self._sig_idx, self._length, self._ref_nb, self._Hbar_k,
-            self.held, self.last_trigger, sim.clocks, self.dt, self.layout.n_profile,
-            self._inv_scale, OBS_LIMIT, obs32, alpha, beta, 0.5 * self.dt, self._bounds_k,
-            ntrig, self._weights, self._h_hi_n, self._h_lo_n, self._pot_limit_n,
-            self._kin_limit_n, self._inv_zlim, costs, rewards, margin, viol, ok, self.cycles,
+            sim.rows, ntrig, self._plant, tuple(sim.vibration_operands()), self._work,
+            self._episode, self._score, observed, scores,
         )
         return obs32, alpha, beta, costs, rewards, margin, viol, ok, flags
 
@@ -571,7 +521,7 @@ class NetworkEngine:
         flat = beta.reshape(-1, *beta.shape[-2:])
         margin = np.empty(flat.shape)
         viol = np.empty(flat.shape, dtype=bool)
-        _k.margins(flat, self._h_hi_n, self._h_lo_n, margin, viol)
+        _ks.margins(flat, self._score, margin, viol)
         return margin.reshape(*lead, *margin.shape[1:]), viol.reshape(*lead, *viol.shape[1:])
 
     def _rates(self, acc: np.ndarray | None = None, twice: bool = False) -> np.ndarray:
@@ -581,76 +531,16 @@ class NetworkEngine:
         ``alpha1 = x(l) - a l theta_d`` and ``alpha2 = theta - a theta_d`` (6), from the
         boundary signals the step already computed; the energy's parts go to ``_pot``
         and ``_kin`` (they bound the state cheaply, see
-        :func:`~flexmas_env.core.passes._score_copy`).
+        :func:`~flexmas_env.core.score_pass.state_inside`).
         """
         sim = self.sim
         if acc is None:
             acc = np.zeros_like(self._rate)
-        _k.cost_rates(
-            sim.rows, sim.n_state // 2, sim.signal_slot, _XTIP, _THETA, self._ref_tip_n,
-            self._ref_theta_n, *sim.vibration_operands(), acc, twice, self._rate, self._pot,
-            self._kin,
-        )
+        work = self._work
+        if acc is not self._acc:
+            work = tuple(RateBuffers(acc, self._rate, self._pot, self._kin))
+        _k.cost_rates(sim.rows, self._plant, tuple(sim.vibration_operands()), work, twice)
         return self._rate
-
-    def _observe_all(
-        self, want_raw: bool = False
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Observations of every copy in one pass (:func:`flexmas_env.core.passes.observe`).
-
-        Returns ``obs32`` float32 ``(B, N, D)``, ``raw`` float64 ``(B, N, D)`` (``(0, N,
-        D)`` unless ``want_raw``), ``alpha`` and ``beta`` ``(B, N, 2)`` and ``inside``
-        ``(B,)`` (every entry finite and ``|obs| <= OBS_LIMIT``).
-        """
-        sim = self.sim
-        B, N, D = self.num_envs, self.n_agents, self.n_obs
-        obs = np.empty((B, N, D), dtype=np.float32)
-        raw = np.empty((B if want_raw else 0, N, D))
-        alpha = np.empty((B, N, 2))
-        beta = np.empty((B, N, 2))
-        inside = np.empty(B, dtype=bool)
-        _k.observe(
-            sim.rows, sim.n_state // 2, sim.signal_slot, self._sig_idx, self._length,
-            self._ref_nb, self._Hbar_k, self.held, self.last_trigger, sim.clocks, self.dt,
-            self.layout.n_profile, self._inv_scale, OBS_LIMIT, obs, raw, alpha, beta, inside,
-        )
-        return obs, raw, alpha, beta, inside
-
-    def _copies_ok(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The observations ``obs32``, ``raw`` and, per copy, whether every observation
-        and state entry is finite and inside its bounds ``(B,)`` (after :meth:`_rates`:
-        the state check uses the energy's parts, see :func:`~flexmas_env.core.passes._score_copy`).
-        """
-        sim = self.sim
-        obs32, raw, _, _, ok = self._observe_all(want_raw=True)
-        _k.states_inside(
-            sim.rows, sim.n_state, self._inv_zlim, self._pot, self._kin, self._pot_limit_n,
-            self._kin_limit_n, ok,
-        )
-        return obs32, raw, ok
-
-    def observe_states(self, z: np.ndarray) -> np.ndarray:
-        """Raw observations ``(M, N, D)`` of states ``z`` ``(M, N, S)`` at ``t = 0`` with
-        nothing held or triggered, through the step's own pass (:func:`kernels.observe`);
-        the engine's copies are not touched (the construction check of the starts)."""
-        sim = self.sim
-        M, N, S = z.shape
-        sig = np.einsum("nks,mns->nmk", sim.signal_maps, z)
-        rows = np.concatenate([z.transpose(1, 0, 2), np.zeros((N, M, 2)), sig], axis=2)
-        obs = np.empty((M, N, self.n_obs), dtype=np.float32)
-        raw = np.empty((M, N, self.n_obs))
-        zeros = np.zeros((M, N, 2))
-        _k.observe(
-            np.ascontiguousarray(rows), S // 2, sim.signal_slot, self._sig_idx, self._length,
-            self._ref_nb, self._Hbar_k, zeros, zeros.copy(), np.zeros(M, dtype=np.int64),
-            self.dt, self.layout.n_profile, self._inv_scale, OBS_LIMIT, obs, raw,
-            np.empty((M, N, 2)), np.empty((M, N, 2)), np.empty(M, dtype=bool),
-        )
-        return raw
-
-    def _observe(self) -> np.ndarray:
-        """Raw observations of every copy, a fresh float64 ``(B, N, D)`` array."""
-        return self._observe_all(want_raw=True)[1]
 
     def _culprits(
         self, reason: np.ndarray, raw: np.ndarray, obs32: np.ndarray, viol: np.ndarray
@@ -695,6 +585,7 @@ class NetworkEngine:
         """Name the first observation or state entry outside its bounds."""
         if copy is not None:
             raw, obs32, z = raw[copy], obs32[copy], self.sim.z[copy]
+        assert z is not None  # given with a copy's last data, or the copy's current state
         names = self.agents
         bad = ~((obs32 >= self._low) & (obs32 <= self._high))
         if bad.any():
@@ -708,47 +599,12 @@ class NetworkEngine:
         return f"{names[i]}: state entry {k} = {z[i, k]:.6g} outside +-{self.zlim[k]:g}"
 
     # ============================================================= construction
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        for key in ("_episode", "_work"):  # records of the arrays: rebuilt on unpickling
+            state.pop(key, None)
+        return state
+
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(fresh_arrays(state))
-
-    # ==================================================================== state
-    def state(self) -> np.ndarray:
-        """Global states of every copy for centralized critics, float32 ``(B, N * (26 + 2 n + 2))``.
-
-        Per agent: the 26 boundary observation entries (as observed), ``y`` and ``yd`` at nodes
-        1..n (scaled by the ``y_tip`` and ``yd_tip`` scales) and the backlash
-        states ``tau`` (scaled by the command scales).
-        """
-        sim = self.sim
-        nb = _obs.N_BOUNDARY
-        n = self.config.n_segments
-        idx = self.layout.index
-        obs = self._observe_all()[0]
-        z = sim.z
-        parts = [
-            obs[..., :nb],
-            z[..., 1 : n + 1] / self._scale[idx["y_tip"]],
-            z[..., n + 2 :] / self._scale[idx["yd_tip"]],
-            sim.actuator.tau / self._scale[_obs.SL_CMD],
-        ]
-        with np.errstate(invalid="ignore", over="ignore"):
-            st = np.concatenate(parts, axis=2).astype(np.float32)
-        return st.reshape(self.num_envs, -1)
-
-    def profiles(self, copy: int) -> dict[str, dict[str, np.ndarray | float]]:
-        """Per agent of copy ``copy``: grid ``s``, ``y``, ``yd`` (clamp node included),
-        ``theta`` and ``thetad``."""
-        sim = self.sim
-        y, yd = sim.profiles()
-        z = sim.z[copy]
-        nq = sim.n_state // 2
-        return {
-            name: {
-                "s": sim.grid[i].copy(),
-                "y": y[copy, i].copy(),
-                "yd": yd[copy, i].copy(),
-                "theta": float(z[i, 0]),
-                "thetad": float(z[i, nq]),
-            }
-            for i, name in enumerate(self.agents)
-        }
+        self._bind_records()

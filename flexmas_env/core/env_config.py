@@ -4,7 +4,8 @@ Every front (the PettingZoo env, the vector env, the SB3 ``VecEnv``) builds its
 :class:`~flexmas_env.core.engine.NetworkEngine` from an :class:`EnvConfig`, so the
 options are checked in one place. A bad value raises a ``ValueError`` that
 names the option and the allowed range; nothing is converted leniently (a
-string is not a number, a number is not a bool). What the options imply
+string is not a number, a number is not a bool, ``5.0`` is not an integer: each kind's rule
+is :mod:`flexmas_env.validation`'s). What the options imply
 together is checked when the engine is built
 (:func:`flexmas_env.core.initial_states.check_initial_states`): the episode's initial
 observation must lie inside the observation bounds for every seed (so that a
@@ -16,8 +17,7 @@ from __future__ import annotations
 
 import inspect
 import math
-import numbers
-from dataclasses import asdict, fields, make_dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -31,9 +31,11 @@ from flexmas_env.core.options import (
     Option,
 )
 from flexmas_env.core.reward import RewardWeights
+from flexmas_env.core.simulator import DEFAULT_SEGMENTS
 from flexmas_env.network.scenario import NetworkScenario
 from flexmas_env.network.scenario_data import scenario_from_data
 from flexmas_env.physics.disturbances import SinusoidalDisturbance
+from flexmas_env.validation import check_bool, check_choice, check_int, check_real
 
 __all__ = [
     "EnvConfig",
@@ -53,57 +55,17 @@ def _fail(text: str) -> ValueError:
     return ValueError(f"{_PREFIX}: {text}")
 
 
-def _check_bool(name: str, value: object) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise _fail(f"{name} must be a bool (True or False), got {value!r}")
-    return bool(value)
+def _where(name: str) -> str:
+    """The subject of a message about the option ``name``: ``"flexmas_v0: dt"``."""
+    return f"{_PREFIX}: {name}"
 
 
-def _is_integer(value: object) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
-def _check_int(name: str, value: object, minimum: int, maximum: int | None = None) -> int:
-    allowed = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
-    if not _is_integer(value) or value < minimum or (maximum is not None and value > maximum):
-        raise _fail(f"{name} must be an integer {allowed}, got {value!r}")
-    return int(value)
-
-
-def _check_float(name: str, value: object, allowed: str, unit: str = "") -> float:
-    """A real number (int or float, not bool or str), finite, with ``allowed`` '>0' or '>=0'."""
-    words = {">0": "> 0", ">=0": ">= 0"}[allowed]
-    unit_txt = f" [{unit}]" if unit else ""
-    msg = f"{name} must be a finite number {words}{unit_txt}, got {value!r}"
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise _fail(msg)
-    v = float(value)
-    if not (math.isfinite(v) and (v > 0 if allowed == ">0" else v >= 0)):
-        raise _fail(msg)
-    return v
-
-
-def _check_number(opt: Option, value: object) -> float:
-    """A float option: finite, above its lower bound, then below its upper bound."""
-    v = _check_float(opt.name, value, ">0" if opt.low_open else ">=0", opt.unit)
-    if not opt.in_bounds(v):
-        unit_txt = f" [{opt.unit}]" if opt.unit else ""
-        raise _fail(f"{opt.name} must be {opt.bounds_text()}{unit_txt}, got {v}")
-    return v
-
-
-def _check_choice(opt: Option, value: object) -> str | None:
-    if value is None and opt.optional:
-        return None
-    if value not in opt.choices:
-        if opt.optional:
-            raise _fail(f"{opt.name} must be None or one of {list(opt.choices)}, got {value!r}")
-        raise _fail(f"{opt.name} must be one of {opt.choices}, got {value!r}")
-    return value  # type: ignore[return-value]
+def _bound(x: float | None) -> int | None:
+    return None if x is None else int(x)
 
 
 def _check_scenario(opt: Option, value: object) -> NetworkScenario:
-    scenario = scenario_from_data(value, f"{_PREFIX}: {opt.name}")
+    scenario = scenario_from_data(value, _where(opt.name))
     if not isinstance(scenario, NetworkScenario):
         raise _fail(
             "scenario must be a flexmas_env.NetworkScenario (e.g. flexmas_env.paper_scenario()), "
@@ -112,45 +74,52 @@ def _check_scenario(opt: Option, value: object) -> NetworkScenario:
     return scenario
 
 
-def _check_weights(opt: Option, value: object) -> RewardWeights:
+def _check_weights(opt: Option, value: Any) -> RewardWeights:
     try:
         return RewardWeights.coerce(value)
     except ValueError as exc:
         raise _fail(str(exc)) from None
 
 
-def _check_option(opt: Option, value: object) -> Any:
-    """One option checked by its declaration (:mod:`flexmas_env.core.options`): the stored value."""
-    if value is None and opt.optional and opt.kind in ("int", "float"):
-        return None
+def _check_option(opt: Option, value: Any) -> Any:
+    """One option checked by its declaration (:mod:`flexmas_env.core.options`): the stored
+    value. The rule of each kind is :mod:`flexmas_env.validation`'s."""
+    where = _where(opt.name)
     if opt.kind == "int":
-        high = None if opt.high is None else int(opt.high)
-        return _check_int(opt.name, value, int(opt.low), high)  # type: ignore[arg-type]
+        return check_int(
+            value,
+            where,
+            low=_bound(opt.low),
+            high=_bound(opt.high),
+            high_open=opt.high_open,
+            optional=opt.optional,
+        )
     if opt.kind == "float":
-        return _check_number(opt, value)
+        return check_real(
+            value,
+            where,
+            low=opt.low,
+            high=opt.high,
+            low_open=opt.low_open,
+            high_open=opt.high_open,
+            unit=opt.unit,
+            optional=opt.optional,
+        )
     if opt.kind == "bool":
-        return _check_bool(opt.name, value)
+        return check_bool(value, where)
     if opt.kind == "choice":
-        return _check_choice(opt, value)
+        return check_choice(value, where, opt.choices, optional=opt.optional)
     if opt.kind == "weights":
         return _check_weights(opt, value)
     return _check_scenario(opt, value)
 
 
 def check_seed(seed: object) -> int | None:
-    """``None`` or an integer ``>= 0`` (not a bool, not a float); the project's own message.
-
-    A 0-d numpy array counts as its scalar (``np.array(3)`` is the seed 3).
-    """
-    if seed is None:
-        return None
-    if isinstance(seed, np.ndarray) and seed.ndim == 0:
-        if _is_integer(seed[()]) and seed[()] >= 0:
-            return int(seed[()])
-        raise _fail(f"seed must be None or an integer >= 0, got {seed!r}")
-    if not _is_integer(seed) or seed < 0:
-        raise _fail(f"seed must be None or an integer >= 0, got {seed!r}")
-    return int(seed)
+    """``None`` or an integer ``>= 0`` (:func:`flexmas_env.validation.check_int`: not a bool,
+    not a float); a 0-d numpy integer array counts as its scalar (``np.array(3)`` is 3)."""
+    if isinstance(seed, np.ndarray) and seed.ndim == 0 and seed.dtype.kind in "iu":
+        seed = seed[()]
+    return check_int(seed, _where("seed"), low=0, optional=True)
 
 
 #: The env options of the randomized scenario every learned-policy comparison uses (the
@@ -166,35 +135,62 @@ RANDOMIZED: dict[str, object] = {
 }
 
 
-class _EnvConfigMethods:
-    """What every :class:`EnvConfig` has besides its fields."""
+@dataclass(frozen=True, kw_only=True)
+class EnvConfig:
+    """The validated options of one environment (build it with :func:`make_config`).
 
-    __slots__ = ()
+    One field per stored option of :class:`~flexmas_env.core.options.EnvOptions` (every
+    option but ``horizon``, which is resolved into ``max_cycles``), with the option's name,
+    in its order, with its stored type and, where the option's default is a stored value,
+    its default; ``tests/core/test_env_config.py`` checks them against
+    :data:`~flexmas_env.core.options.OPTIONS`. The options are documented in
+    :mod:`flexmas_env.flexmas_v0` (section Arguments). :func:`make_config` (or
+    :meth:`from_kwargs`) checks every field; :meth:`kwargs` gives keyword arguments that
+    rebuild an equal config.
+    """
+
+    scenario: NetworkScenario
+    max_cycles: int
+    dt: float = 1e-3
+    frame_skip: int = 1
+    n_segments: int = DEFAULT_SEGMENTS
+    actuator_nonlinearity: bool = True
+    disturbances: bool = True
+    uncertainties: bool = True
+    reward_weights: RewardWeights
+    shared_reward: bool = False
+    terminate_on_violation: bool = True
+    init_angle: float = 0.0
+    init_deflection: float = 0.0
+    param_spread: float = 0.0
+    randomize_disturbance_phase: bool = False
+    observation_mode: str = "boundary"
+    render_mode: str | None = None
 
     @property
     def sample_time(self) -> float:
         """Env step [s], ``dt * frame_skip``."""
-        return self.dt * self.frame_skip  # type: ignore[attr-defined]
+        return self.dt * self.frame_skip
 
     @property
     def horizon(self) -> float:
         """Episode length [s], ``max_cycles * sample_time``."""
-        return self.max_cycles * self.sample_time  # type: ignore[attr-defined]
+        return self.max_cycles * self.sample_time
 
     @property
     def randomized(self) -> bool:
         """Whether a reset draws anything from the seed."""
         return (
-            self.init_angle > 0.0  # type: ignore[attr-defined]
-            or self.init_deflection > 0.0  # type: ignore[attr-defined]
-            or self.param_spread > 0.0  # type: ignore[attr-defined]
-            or self.randomize_disturbance_phase  # type: ignore[attr-defined]
+            self.init_angle > 0.0
+            or self.init_deflection > 0.0
+            or self.param_spread > 0.0
+            or self.randomize_disturbance_phase
         )
 
     def kwargs(self) -> dict:
         """Keyword arguments of ``parallel_env`` that rebuild this config."""
-        out = {f.name: getattr(self, f.name) for f in fields(self)}  # type: ignore[arg-type]
-        out["reward_weights"] = asdict(self.reward_weights)  # type: ignore[attr-defined]
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["reward_weights"] = asdict(self.reward_weights)
         return out
 
     @staticmethod
@@ -203,21 +199,7 @@ class _EnvConfigMethods:
         return make_config(**kwargs)
 
 
-#: The validated options of one environment: a frozen dataclass whose fields are the stored
-#: options of :class:`~flexmas_env.core.options.EnvOptions` (every option but ``horizon``, which
-#: is resolved into ``max_cycles``), in their order, with their stored types. Build it with
-#: :func:`make_config` (or ``EnvConfig.from_kwargs``), which checks every field;
-#: :meth:`kwargs` gives keyword arguments that rebuild an equal config.
-EnvConfig = make_dataclass(
-    "EnvConfig",
-    [(o.name, o.stored_type or o.type_hint) for o in OPTIONS if o.stored],
-    bases=(_EnvConfigMethods,),
-    namespace={"__module__": __name__, "__doc__": "The validated options of one environment."},
-    frozen=True,
-)
-
-
-def _max_cycles(horizon: object, max_cycles: object, sample_time: float) -> int:
+def _max_cycles(horizon: float | None, max_cycles: int | None, sample_time: float) -> int:
     """``max_cycles``, or the horizon in whole env steps (rounded up; default 20 s)."""
     if horizon is not None and max_cycles is not None:
         raise _fail(
@@ -225,9 +207,9 @@ def _max_cycles(horizon: object, max_cycles: object, sample_time: float) -> int:
             f"got horizon={horizon!r}, max_cycles={max_cycles!r}"
         )
     if max_cycles is not None:
-        out = int(max_cycles)  # type: ignore[call-overload]
+        out = int(max_cycles)
     else:
-        h = DEFAULT_HORIZON if horizon is None else float(horizon)  # type: ignore[arg-type]
+        h = DEFAULT_HORIZON if horizon is None else float(horizon)
         n = h / sample_time
         out = max(1, round(n) if abs(n - round(n)) <= 1e-9 * n else math.ceil(n))
     if out * sample_time > MAX_HORIZON * (1 + 1e-12):
@@ -271,7 +253,9 @@ def make_config(*args: Any, **kwargs: Any) -> EnvConfig:
     return EnvConfig(**values)
 
 
-make_config.__signature__ = inspect.signature(EnvOptions).replace(  # type: ignore[attr-defined]
+# make_config's signature is EnvOptions' (the options and their defaults, for help() and
+# for tests/core/test_options.py); set through the function's namespace.
+make_config.__dict__["__signature__"] = inspect.signature(EnvOptions).replace(
     return_annotation="EnvConfig"
 )
 
@@ -279,4 +263,4 @@ make_config.__signature__ = inspect.signature(EnvOptions).replace(  # type: igno
 def check_max_cycles(value: object) -> int:
     """A ``max_cycles`` set after construction: an integer >= 1."""
     opt = OPTION["max_cycles"]
-    return _check_int(opt.name, value, int(opt.low))
+    return check_int(value, _where(opt.name), low=_bound(opt.low))

@@ -1,8 +1,10 @@
 """Observations and rewards as readable formulas: the oracles of the engine's compiled passes.
 
 These are the readable oracles the tests check the compiled passes against; nothing in
-the runtime path calls them. The runtime path is :mod:`flexmas_env.core.passes` (the one
-implementation of the step's passes, run by :class:`flexmas_env.core.engine.NetworkEngine`);
+the runtime path calls them. The runtime path is the engine's compiled passes
+(:mod:`flexmas_env.core.passes` and the passes it calls, :mod:`.observation_pass` and
+:mod:`.score_pass`: the one implementation of each, run by
+:class:`flexmas_env.core.engine.NetworkEngine`);
 the layout, the constants and the weights both sides use are
 :mod:`flexmas_env.core.observations` and :mod:`flexmas_env.core.reward`.
 
@@ -14,7 +16,7 @@ Observations (docs/model.md sections 4-5; the entries are listed in
 * :func:`protocol_terms`: ``beta = Hbar alpha`` (7), ``betad = Hbar alphad``,
   ``Hbar beta``;
 * :func:`raw_observations`: every entry, unscaled (SI units), the compiled
-  :func:`flexmas_env.core.passes.observe` before its scaling.
+  :func:`flexmas_env.core.observation_pass.observe` before its scaling.
 
 Rewards (the terms of :mod:`flexmas_env.core.reward`), per agent and env step:
 

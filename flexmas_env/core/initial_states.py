@@ -3,7 +3,8 @@ construction-time check that no start can leave the observation bounds.
 
 :func:`draw_episode` draws one episode's start from a copy's own generator, in a fixed
 order (parameters, disturbance phases, angles and deflections); :func:`initial_states`
-turns angles and tip deflections into states at rest; :func:`check_initial_states`
+turns angles and tip deflections into states at rest; :func:`start_episodes` does both
+for the copies an engine resets and sets their parameters; :func:`check_initial_states`
 refuses, when an engine is built, options whose starts could leave the bounds.
 """
 
@@ -11,19 +12,27 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from flexmas_env.core.env_config import SPREAD_FIELDS, EnvConfig
 from flexmas_env.core.observations import OBS_LIMIT
+from flexmas_env.physics.disturbances import SinusoidalDisturbance
 from flexmas_env.physics.parameters import ManipulatorParams
 from flexmas_env.physics.step_blocks import PARAMETER_FIELDS
 
-if TYPE_CHECKING:  # the engine calls check_initial_states; only its type is named here
+if TYPE_CHECKING:  # the engine calls these; only the types are named here
     from flexmas_env.core.engine import NetworkEngine
+    from flexmas_env.core.simulator import NetworkSimulator
 
-__all__ = ["EpisodeDraw", "draw_episode", "initial_states", "check_initial_states"]
+__all__ = [
+    "EpisodeDraw",
+    "draw_episode",
+    "initial_states",
+    "start_episodes",
+    "check_initial_states",
+]
 
 
 @dataclass(frozen=True)
@@ -55,12 +64,13 @@ class EpisodeDraw:
     @property
     def manipulators(self) -> tuple[ManipulatorParams, ...] | None:
         """The spread parameters as ManipulatorParams per agent (None without a spread)."""
-        if self.parameters is None:
+        if self.parameters is None or self.base is None:
             return None
-        return tuple(
-            replace(p, **{f: float(v) for f, v in zip(PARAMETER_FIELDS, row, strict=True)})
-            for p, row in zip(self.base, self.parameters, strict=True)
-        )
+        out = []
+        for p, row in zip(self.base, self.parameters, strict=True):
+            changes: dict[str, Any] = dict(zip(PARAMETER_FIELDS, map(float, row), strict=True))
+            out.append(replace(p, **changes))
+        return tuple(out)
 
 
 #: Column of each of PARAMETER_FIELDS among the drawn factors (drawn in SPREAD_FIELDS order).
@@ -80,13 +90,18 @@ def draw_episode(rng: np.random.Generator, config: EnvConfig) -> EpisodeDraw:
     """
     sc = config.scenario
     N = sc.n_agents
-    params = phase = theta = amp = None
+    params: np.ndarray | None = None
+    phase: np.ndarray | None = None
+    theta: np.ndarray | None = None
+    amp: np.ndarray | None = None
     if config.param_spread > 0.0:
         s = config.param_spread / 100.0
         f = rng.uniform(1.0 - s, 1.0 + s, size=(N, len(SPREAD_FIELDS)))
         params = _spread_base(sc.manipulators) * f[:, _SPREAD_ORDER]
     if config.randomize_disturbance_phase:
-        phase = rng.uniform(0.0, 2.0 * np.pi, size=sc.disturbance.amplitude.shape)
+        d = sc.disturbance
+        assert isinstance(d, SinusoidalDisturbance)  # make_config refuses any other
+        phase = rng.uniform(0.0, 2.0 * np.pi, size=d.amplitude.shape)
     if config.init_angle > 0.0 or config.init_deflection > 0.0:
         theta = rng.uniform(-config.init_angle, config.init_angle, size=N)
         amp = rng.uniform(-config.init_deflection, config.init_deflection, size=N)
@@ -106,6 +121,40 @@ def initial_states(
     z[..., 0] = theta
     z[..., 1 : n + 1] = amplitude[..., None] * shape[None, :, 1:]
     return z
+
+
+def start_episodes(
+    sim: NetworkSimulator,
+    config: EnvConfig,
+    rngs: Sequence[np.random.Generator],
+    mask: np.ndarray | None,
+) -> np.ndarray | None:
+    """Draw the randomized starts of the copies being reset and set their parameters.
+
+    Each reset copy (those of ``mask``, all for None, in copy order) draws its episode from
+    its own generator ``rngs[j]`` (:func:`draw_episode`); their parameters and disturbance
+    phases go to ``sim``. Returns their initial states ``(M, N, S)`` for
+    :meth:`~flexmas_env.core.simulator.NetworkSimulator.reset`, or None (at rest at 0).
+    """
+    if not (config.randomized and len(rngs)):
+        return None
+    draws = [draw_episode(rng, config) for rng in rngs]  # per reset copy: its own rng
+    if config.param_spread > 0.0:
+        sim.set_parameters(mask, _stack([d.parameters for d in draws]))
+    if config.randomize_disturbance_phase:
+        sim.set_disturbance_phase(mask, _stack([d.phase for d in draws]))
+    if draws[0].theta is None:
+        return None
+    theta = _stack([d.theta for d in draws])
+    amp = _stack([d.amplitude for d in draws])
+    return initial_states(sim.grid, theta, amp, sim.n_state)
+
+
+def _stack(values: Sequence[np.ndarray | None]) -> np.ndarray:
+    """The copies' draws of one randomization stacked (its option is on: none is None)."""
+    arrays = [v for v in values if v is not None]
+    assert len(arrays) == len(values)
+    return np.stack(arrays)
 
 
 def check_initial_states(engine: NetworkEngine) -> None:

@@ -3,7 +3,7 @@
 Every agent observes one float32 vector. Its entries, their units, the scale
 that brings them to numbers of order one and the (finite) bounds of the
 observation space are fixed by :func:`build_layout`. The engine's compiled pass
-(:func:`flexmas_env.core.passes.observe`, the one implementation) computes the
+(:func:`flexmas_env.core.observation_pass.observe`, the one implementation) computes the
 *unscaled* entries (SI units) from the simulator's boundary signals and the protocol
 terms of docs/model.md sections 4-5;
 :func:`flexmas_env.core.formulas.raw_observations` states them readably (the tests'

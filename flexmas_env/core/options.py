@@ -21,12 +21,10 @@ Adding an option is one field here plus its use in the engine.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any
 
-import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from flexmas_env.core.observations import OBSERVATION_MODES
@@ -34,6 +32,7 @@ from flexmas_env.core.reward import RewardWeights
 from flexmas_env.core.simulator import DEFAULT_SEGMENTS, MAX_SEGMENTS
 from flexmas_env.network.scenario import NetworkScenario
 from flexmas_env.physics.beam import MIN_SEGMENTS
+from flexmas_env.validation import check_int, in_range, range_text
 
 __all__ = [
     "AUTORESET_MODES",
@@ -118,7 +117,7 @@ class EnvOptions:
     scenario: NetworkScenario | str | Mapping[str, Any] | None = _option(
         None,
         "scenario",
-        'NetworkScenario or plain data (flexmas_env.core.plain_data); "paper"',
+        'NetworkScenario or plain data (core.plain_data); "paper"',
         default_text="the paper scenario",
         cli=False,
         stored_type="NetworkScenario",
@@ -249,25 +248,17 @@ class Option:
         return "--" + self.name.replace("_", "-")
 
     def bounds_text(self) -> str:
-        """The allowed numbers: ``> 0``, ``>= 1``, ``in [4, 500]``, ``in [0, 100)``."""
+        """The allowed numbers: ``> 0``, ``>= 1``, ``in [4, 500]``, ``in [0, 100)``
+        (:func:`flexmas_env.validation.range_text`, as the messages say them)."""
         if self.low is None:
             return ""
-        if self.high is None:
-            return f"{'>' if self.low_open else '>='} {_num(self.low)}"
-        return (
-            f"in {'(' if self.low_open else '['}{_num(self.low)}, {_num(self.high)}"
-            f"{')' if self.high_open else ']'}"
-        )
+        return range_text(self.low, self.high, low_open=self.low_open, high_open=self.high_open)
 
     def in_bounds(self, value: float) -> bool:
         """Whether the number ``value`` lies inside the bounds (a NaN never does)."""
-        if math.isnan(value):
-            return False
-        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
-            return False
-        if self.high is not None and (value >= self.high if self.high_open else value > self.high):
-            return False
-        return True
+        return in_range(
+            value, self.low, self.high, low_open=self.low_open, high_open=self.high_open
+        )
 
     def default_words(self) -> str:
         """The default as the help texts say it: ``on``, ``off``, ``20``, ``1e-3``, ..."""
@@ -379,7 +370,7 @@ VECTOR_OPTIONS = ("num_envs", "autoreset_mode", "render_copy")
 def check_autoreset_mode(value: object) -> str:
     """``"next_step"`` or ``"same_step"`` from the enum or one of its spellings; else one line."""
     try:
-        name = _NAMES.get(value)  # type: ignore[call-overload]
+        name = _NAMES.get(value)
     except TypeError:  # unhashable
         name = None
     if name is None:
@@ -392,22 +383,13 @@ def check_autoreset_mode(value: object) -> str:
 
 
 def check_num_envs(value: object) -> int:
-    """``num_envs``: an integer >= 1 (not a bool, not a float)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"vector_env: num_envs must be an integer >= 1, got {value!r}")
-    return int(value)
+    """``num_envs``: an integer >= 1 (:func:`flexmas_env.validation.check_int`)."""
+    return check_int(value, "vector_env: num_envs", low=1)
 
 
 def check_render_copy(value: object, num_envs: int) -> int:
-    if (
-        isinstance(value, (bool, np.bool_))
-        or not isinstance(value, (int, np.integer))
-        or not 0 <= value < num_envs
-    ):
-        raise ValueError(
-            f"vector_env: render_copy must be an integer in [0, {num_envs}) (a copy), got {value!r}"
-        )
-    return int(value)
+    """``render_copy``: a copy's index, an integer in ``[0, num_envs)``."""
+    return check_int(value, "vector_env: render_copy", low=0, high=num_envs, high_open=True)
 
 
 def check_vector_options(options: Mapping[str, Any]) -> dict[str, Any]:

@@ -7,7 +7,7 @@ into the keyword arguments of :func:`flexmas_env.parallel_env` (or
 :func:`flexmas_env.vector_env`), and :func:`env_kwargs_to_data` goes back.
 
 The scenario as data: :mod:`flexmas_env.network.scenario_data` (:func:`scenario_from_data`,
-:func:`scenario_to_data`, re-exported here) lists its forms; objects are accepted
+:func:`scenario_to_data`, used here) lists its forms; objects are accepted
 everywhere too, so the functions are no-ops on keyword arguments that already hold
 objects.
 
@@ -15,7 +15,8 @@ The options and their kinds are declared once in :mod:`flexmas_env.core.options`
 (:data:`ENV_OPTIONS` is their names). Every error is a ``ValueError`` whose message
 starts with the path of the field (``env_config.dt: ...``). Nothing is converted
 leniently: a number field takes an int or a float (``5`` and ``5.0``), an integer field
-an int; a string (``"5"``) or a bool (``true``) is refused in either.
+an int (``5.0`` is refused); a string (``"5"``) or a bool (``true``) is refused in either
+(the rules of :mod:`flexmas_env.validation`, the same as the keyword arguments').
 
 This module imports nothing of Ray.
 """
@@ -23,8 +24,6 @@ This module imports nothing of Ray.
 from __future__ import annotations
 
 import dataclasses
-import math
-import numbers
 from collections.abc import Mapping
 from typing import Any
 
@@ -38,6 +37,7 @@ from flexmas_env.network.scenario_data import (
     scenario_from_data,
     scenario_to_data,
 )
+from flexmas_env.validation import check_real, is_real
 
 __all__ = [
     "ENV_OPTIONS",
@@ -103,8 +103,8 @@ def env_kwargs_from_data(
         }
     for key in _FLOAT_OPTIONS:
         v = kwargs.get(key)
-        if isinstance(v, numbers.Real) and not isinstance(v, bool) and not math.isfinite(v):
-            raise _fail(f"env_config.{key}", f"must be finite, got {v!r}")
+        if is_real(v):  # named by its path even with check=False; the range is make_config's
+            check_real(v, f"env_config.{key}:")
     if check:
         env_kw = {k: v for k, v in kwargs.items() if k in ENV_OPTIONS}
         try:
@@ -124,7 +124,11 @@ def env_kwargs_to_data(kwargs: Mapping[str, Any]) -> dict[str, Any]:
     for key, value in kwargs.items():
         if key == "scenario":
             out[key] = scenario_to_data(scenario_from_data(value))
-        elif key == "reward_weights" and dataclasses.is_dataclass(value):
+        elif (
+            key == "reward_weights"
+            and dataclasses.is_dataclass(value)
+            and not isinstance(value, type)
+        ):
             out[key] = dataclasses.asdict(value)
         else:
             out[key] = _plain_scalar(value)

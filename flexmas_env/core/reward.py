@@ -16,8 +16,9 @@ with the vibration energy ``E_vib = 1/2 int (T y'^2 + EI y''^2) ds + 1/2 int rho
 bounds the terms are the raw integrals, bit for bit)
 (elastic plus vibrational kinetic; the rigid rotation is not vibration). The
 integrals use the trapezoid rule over the physics steps (``dt``) of the env
-step. The engine's compiled passes (:func:`flexmas_env.core.passes.cost_rates`,
-:func:`~flexmas_env.core.passes.finish`) are the one implementation of the terms and the
+step. The engine's compiled passes (:func:`flexmas_env.core.passes.cost_rates` and
+:func:`~flexmas_env.core.passes.finish`, which scores a step with
+:mod:`flexmas_env.core.score_pass`) are the one implementation of the terms and the
 reward; :mod:`flexmas_env.core.formulas` states them readably (the tests' oracles).
 
 Default weights and why (measured on the paper scenario, 20 s, all six agents

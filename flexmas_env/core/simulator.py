@@ -28,8 +28,10 @@ Copies are independent
   :attr:`NetworkSimulator.times`); :meth:`NetworkSimulator.reset` with a
   ``mask`` restarts some copies while the others go on (autoreset).
 * **Parameters**: :meth:`NetworkSimulator.set_parameters` gives copies their own
-  manipulator parameters (e.g. a randomized spread). Their step blocks are built in
-  batches by :func:`step_blocks` (the one construction of every block: the matrices
+  manipulator parameters (e.g. a randomized spread; :mod:`flexmas_env.core.copy_parameters`).
+  Their step blocks are built in batches by
+  :func:`~flexmas_env.physics.step_blocks.write_step_blocks` (the one construction of every
+  block: the matrices
   of all sets assembled at once, one ``scipy.linalg.expm`` per set) and held once, in
   the simulator's per-copy store (no cache keeps a second copy; a copy whose
   parameters do not change keeps its blocks). The step is then one batched
@@ -50,36 +52,35 @@ stored; :meth:`NetworkSimulator.profiles` puts it back).
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, Protocol, cast
 
 import numpy as np
 
 from flexmas_env.core import passes as _k
+from flexmas_env.core.copy_parameters import CopyParametersMixin
 from flexmas_env.network.scenario import NetworkScenario
 from flexmas_env.physics.actuator import Actuator
-from flexmas_env.physics.arrays import aligned, fresh_arrays, store_empty
-from flexmas_env.physics.beam import (
-    MIN_SEGMENTS,
-    SIGNAL_NAMES,
-    beam_geometry,
-    discretize,
-)
+from flexmas_env.physics.arrays import aligned, fresh_arrays
+from flexmas_env.physics.beam import MIN_SEGMENTS, SIGNAL_NAMES, discretize
 from flexmas_env.physics.energies import EnergyMixin
-from flexmas_env.physics.parameters import ManipulatorParams, check_int, check_range
-from flexmas_env.physics.step_blocks import (
-    BLOCK_CHUNK,
-    N_SIGNALS,
-    PARAMETER_FIELDS,
-    check_parameter_array,
-    energy_basis,
-    parameter_array,
-    step_block,
-    write_step_blocks,
-)
+from flexmas_env.physics.parameters import check_int, check_range
+from flexmas_env.physics.step_blocks import N_SIGNALS, step_block
 
 _SIG = {name: k for k, name in enumerate(SIGNAL_NAMES)}
+
+
+class _Sinusoid(Protocol):
+    """What the simulator reads of a sinusoidal disturbance (any disturbance with
+    ``at_times`` and ``phase``, e.g. :class:`~flexmas_env.physics.disturbances.
+    SinusoidalDisturbance`): ``offset + sum_k amplitude sin(omega t + phase)``."""
+
+    offset: np.ndarray
+    amplitude: np.ndarray
+    omega: np.ndarray
+    phase: np.ndarray
+
+    def at_times(self, t: np.ndarray) -> np.ndarray: ...
 
 __all__ = [
     "NetworkSimulator",
@@ -94,7 +95,8 @@ DEFAULT_SEGMENTS = 20
 #: shows n = 160 resolving every quantity to 0.01 %.
 MAX_SEGMENTS = 500
 
-class NetworkSimulator(EnergyMixin):
+
+class NetworkSimulator(CopyParametersMixin, EnergyMixin):
     """``B`` independent copies of an ``N``-agent network, stepped exactly.
 
     Parameters
@@ -169,19 +171,19 @@ class NetworkSimulator(EnergyMixin):
                 [step_block(p, n, self.dt, gains[i]) for i, p in enumerate(scenario.manipulators)]
             )
         )
-        self._Gc: np.ndarray | None = None  # per-copy blocks (N, B, S + 2, X) once needed
-        self._coef: np.ndarray | None = None  # per-copy (N, B, 6): PARAMETER_FIELDS
-        self._names: dict[tuple[int, int], str] = {}  # (agent, copy): a name not the scenario's
+        self._Gc = None  # per-copy blocks (N, B, S + 2, X) once needed (.copy_parameters)
+        self._coef = None  # per-copy (N, B, 6): PARAMETER_FIELDS
+        self._names = {}  # (agent, copy): a name not the scenario's
         self._signal_maps = np.stack([m.signals for m in self.models])  # (N, nsig, S)
         self._M = np.stack([m.M for m in self.models])
         self._K = np.stack([m.K for m in self.models])
         self._C = np.stack([m.C for m in self.models])
         self._kv_diag = np.stack([np.diag(m.kinetic_vib) for m in self.models])[:, None, :]
         self._grid = np.stack([m.s for m in self.models])  # (N, n + 1)
-        self._basis: dict[str, np.ndarray] | None = None
+        self._basis = None
         # the vibration energy's operands (see vibration_operands), built on first use
-        self._vib_shared: tuple[np.ndarray, ...] | None = None
-        self._vib_basis: tuple[np.ndarray, np.ndarray] | None = None
+        self._vib_shared = None
+        self._vib_per_copy = None
 
         self.actuator = Actuator.from_params(
             scenario.actuators, batch_size=B, nonlinear=actuator_nonlinearity
@@ -193,10 +195,13 @@ class NetworkSimulator(EnergyMixin):
         self._k_uniform = True
         d = self.disturbance
         self._sinusoidal = hasattr(d, "at_times") and hasattr(d, "phase")
+        #: The disturbance when it is sinusoidal (tabulated; per-copy phases), else None.
+        self._sinusoid = cast(_Sinusoid, d) if self._sinusoidal else None
         # per-copy disturbance phases (B, N, 2, K), or None while the scenario's are shared
         self._phase: np.ndarray | None = None
-        if self._sinusoidal and np.ndim(d.phase) == 4:
-            self._phase = np.array(np.broadcast_to(d.phase, (B, *d.phase.shape[-3:])))
+        if self._sinusoid is not None and np.ndim(self._sinusoid.phase) == 4:
+            ph = self._sinusoid.phase
+            self._phase = np.array(np.broadcast_to(ph, (B, *ph.shape[-3:])))
         self._time_invariant_f = bool(getattr(self.uncertainty, "time_invariant", False))
         # the paper's uncertainty is evaluated inside the step's pass; any other is called
         coef = getattr(self.uncertainty, "kernel_coef", None)
@@ -249,16 +254,6 @@ class NetworkSimulator(EnergyMixin):
     def z_nb(self) -> np.ndarray:
         """State in the internal ``(N, B, 2 n + 2)`` layout (read-only view)."""
         v = self._buf[..., : self.n_state]
-        v.flags.writeable = False
-        return v
-
-    @property
-    def signals(self) -> np.ndarray:
-        """Boundary signals of the current state, ``(B, N, n_signals)`` (view, read-only).
-
-        Order: :data:`flexmas_env.physics.beam.SIGNAL_NAMES`.
-        """
-        v = self._buf[..., self.n_state + 2 :].transpose(1, 0, 2)
         v.flags.writeable = False
         return v
 
@@ -322,23 +317,6 @@ class NetworkSimulator(EnergyMixin):
     def grid(self) -> np.ndarray:
         """Grid of each agent, ``(N, n + 1)`` [m], clamp node included."""
         return self._grid
-
-    @property
-    def per_copy_parameters(self) -> bool:
-        """Whether some copy has parameters of its own (:meth:`set_parameters`)."""
-        return self._Gc is not None
-
-    def _copies(self, mask: np.ndarray | None) -> np.ndarray | slice:
-        """Indices of the copies selected by a boolean mask ``(B,)`` (all for None)."""
-        if mask is None:
-            return slice(None)
-        m = np.asarray(mask)
-        if m.dtype != bool or m.shape != (self.batch_size,):
-            raise ValueError(
-                f"simulator: mask must be a boolean array of shape ({self.batch_size},), "
-                f"got {m.dtype} {m.shape}"
-            )
-        return np.flatnonzero(m)
 
     def reset(self, z0: np.ndarray | None = None, mask: np.ndarray | None = None) -> None:
         """Set the state (default: all zero), the actuators and the clock of some copies.
@@ -424,175 +402,6 @@ class NetworkSimulator(EnergyMixin):
         self._k_uniform = bool(np.all(self._k == self._k[0]))
         self.actuator._tau[rows] = state["tau"]
 
-    def set_parameters(
-        self,
-        mask: np.ndarray | None,
-        manipulators: Sequence[Sequence[ManipulatorParams]] | np.ndarray | None,
-    ) -> None:
-        """Give the selected copies their own manipulator parameters.
-
-        Parameters
-        ----------
-        mask : ndarray of bool, shape (B,), or None (all copies)
-        manipulators : sequence of M sequences of N ManipulatorParams, ndarray, or None
-            ``manipulators[j][i]`` for agent ``i`` of the ``j``-th selected copy
-            (in copy order); or an array ``(M, N, 6)`` of the :data:`PARAMETER_FIELDS`
-            values (rho [kg/m], m [kg], Ih [kg m^2], EI [N m^2], T [N], c [N s/m^2]);
-            None restores the scenario's parameters. The link lengths must be the
-            scenario's (the grid and the signal stencils depend on them).
-
-        Notes
-        -----
-        The blocks of the selected copies are computed by :func:`step_blocks` in batches
-        and written straight into the simulator's per-copy store (one array ``(N, B, S +
-        2, S + 2 + n_signals)``), the only place they are held: no cache keeps a second
-        copy, and the parameters are kept as an array ``(N, B, 6)``, not as objects. A
-        copy-agent whose parameters do not change keeps its block (re-running the same
-        seeds computes no matrix exponential), equal parameter sets within one call share
-        one computation, and the scenario's own parameters take the shared block. Call it
-        before :meth:`reset` of the same copies. The state is not touched.
-        """
-        idx = self._copies(mask)
-        rows = np.arange(self.batch_size)[idx]
-        N = self.n_agents
-        if manipulators is None:
-            if self._Gc is None:
-                return
-            self._Gc[:, rows] = self._G[:, None]
-            self._coef[:, rows] = self._coef_rows(self.scenario.manipulators)[:, None, :]
-            self._rename(rows, None)
-            return
-        names = None
-        if isinstance(manipulators, np.ndarray):
-            coef = np.asarray(manipulators, dtype=float)
-            if coef.shape != (rows.size, N, len(PARAMETER_FIELDS)):
-                raise ValueError(
-                    f"simulator: a parameter array must have shape "
-                    f"{(rows.size, N, len(PARAMETER_FIELDS))}, got {coef.shape}"
-                )
-            check_parameter_array(coef, self.scenario.manipulators)
-        else:
-            base = [list(ps) for ps in manipulators]
-            if len(base) != rows.size or any(len(ps) != N for ps in base):
-                raise ValueError(
-                    f"simulator: manipulators must hold {rows.size} sequences of {N} "
-                    "ManipulatorParams (one per selected copy and agent)"
-                )
-            for j, ps in enumerate(base):
-                for i, p in enumerate(ps):
-                    if not isinstance(p, ManipulatorParams):
-                        raise ValueError(
-                            f"simulator: manipulators[{j}][{i}] must be a ManipulatorParams, "
-                            f"got {type(p).__name__}"
-                        )
-                    if p.l != self.scenario.manipulators[i].l:
-                        raise ValueError(
-                            f"simulator: {p.name}: field 'l' must stay "
-                            f"{self.scenario.manipulators[i].l} (the grid depends on it), "
-                            f"got {p.l}"
-                        )
-            coef = np.array([self._coef_rows(ps) for ps in base]).reshape(
-                rows.size, N, len(PARAMETER_FIELDS)
-            )
-            names = [[p.name for p in ps] for ps in base]
-        fresh = self._Gc is None
-        if fresh:
-            self._new_store(rows)
-        self._write_blocks(rows, coef.transpose(1, 0, 2), keep_unchanged=not fresh)
-        self._coef[:, rows] = coef.transpose(1, 0, 2)
-        self._rename(rows, names)
-
-    def _rename(self, rows: np.ndarray, names: list[list[str]] | None) -> None:
-        """Record the agent names of the copies ``rows`` where they differ from the scenario's."""
-        own = [p.name for p in self.scenario.manipulators]
-        for j, b in enumerate(rows.tolist()):
-            for i, name in enumerate(own):
-                given = name if names is None else names[j][i]
-                if given == name:
-                    self._names.pop((i, b), None)
-                else:
-                    self._names[(i, b)] = given
-
-    def _new_store(self, rows: np.ndarray) -> None:
-        """Allocate the per-copy block store; the copies outside ``rows`` get the shared
-        blocks (those of ``rows`` are written next), so no full-size temporary is made."""
-        N, B = self.n_agents, self.batch_size
-        self._Gc = store_empty((N, B, *self._G.shape[1:]))
-        others = np.setdiff1d(np.arange(B), rows)
-        for i in range(N):  # one agent at a time: no (N, B, ...) broadcast temporary
-            self._Gc[i, others] = self._G[i]
-        self._coef = np.empty((N, B, len(PARAMETER_FIELDS)))
-        self._coef[...] = self._coef_rows(self.scenario.manipulators)[:, None, :]
-        self._names = {}
-        self._basis = self._build_basis()
-
-    def _write_blocks(self, rows: np.ndarray, coef: np.ndarray, keep_unchanged: bool) -> None:
-        """Write the blocks of ``coef[i, j]`` ``(N, M, 6)`` at (agent ``i``, copy ``rows[j]``).
-
-        Blocks whose parameters equal the copy's current ones are kept (unless
-        ``keep_unchanged`` is False: a new store's slots hold nothing yet); the others
-        come from :func:`step_blocks`, once per distinct parameter set of the call, in
-        batches of :data:`BLOCK_CHUNK`, written straight into the store where the
-        copies of a batch are consecutive (through one batch-sized buffer otherwise).
-        """
-        G = self._Gc
-        shared = self._coef_rows(self.scenario.manipulators)
-        for i, p in enumerate(self.scenario.manipulators):
-            geo = beam_geometry(p.l, self.n_segments)
-            todo = np.ones(rows.size, dtype=bool)
-            if keep_unchanged:
-                todo &= np.any(coef[i] != self._coef[i, rows], axis=1)
-            is_shared = np.all(coef[i] == shared[i], axis=1) & todo
-            if is_shared.any():
-                G[i, rows[is_shared]] = self._G[i]
-                todo &= ~is_shared
-            if not todo.any():
-                continue
-            sets, first, inverse = np.unique(
-                coef[i, todo], axis=0, return_index=True, return_inverse=True
-            )
-            order = np.argsort(first)  # in copy order: consecutive copies stay consecutive
-            sets, first = sets[order], first[order]
-            targets = rows[todo]
-            slots = targets[first]
-            for c0 in range(0, len(sets), BLOCK_CHUNK):
-                c1 = min(c0 + BLOCK_CHUNK, len(sets))
-                b = slots[c0:c1]
-                if b[-1] - b[0] == c1 - c0 - 1:  # consecutive copies: a slice of the store
-                    out = G[i, b[0] : b[-1] + 1]
-                    write_step_blocks(geo, sets[c0:c1], self.dt, self._gains[i], out)
-                else:
-                    G[i, b] = write_step_blocks(geo, sets[c0:c1], self.dt, self._gains[i])
-            if len(sets) < targets.size:  # copies given a set another copy of the call has
-                rank = np.empty(len(order), dtype=np.int64)
-                rank[order] = np.arange(len(order))
-                src = slots[rank[np.ravel(inverse)]]
-                dup = src != targets
-                for b, s in zip(targets[dup].tolist(), src[dup].tolist(), strict=True):
-                    G[i, b] = G[i, s]
-
-    @staticmethod
-    def _coef_rows(manipulators: Sequence[ManipulatorParams]) -> np.ndarray:
-        return parameter_array(manipulators)
-
-    def _build_basis(self) -> dict[str, np.ndarray]:
-        per_agent = [energy_basis(p, self.n_segments) for p in self.scenario.manipulators]
-        return {k: np.stack([b[k] for b in per_agent]) for k in per_agent[0]}
-
-    def copy_parameters(self, copy: int) -> tuple[ManipulatorParams, ...]:
-        """The manipulator parameters of one copy (the scenario's unless set)."""
-        if self._coef is None:
-            return tuple(self.scenario.manipulators)
-        b = int(copy)
-        return tuple(
-            dataclasses.replace(
-                p,
-                name=self._names.get((i, b), p.name),
-                **{f: float(v) for f, v in zip(PARAMETER_FIELDS, self._coef[i, b], strict=True)},
-            )
-            for i, p in enumerate(self.scenario.manipulators)
-        )
-
     def set_disturbance_phase(self, mask: np.ndarray | None, phase: np.ndarray) -> None:
         """Give the selected copies their own phases of the sinusoidal disturbance.
 
@@ -602,13 +411,13 @@ class NetworkSimulator(EnergyMixin):
         phase : ndarray, shape (M, N, 2, K) or (N, 2, K)
             Phases [rad] of the selected copies (``K`` components per input).
         """
-        d = self.disturbance
-        if d is None:
+        d = self._sinusoid
+        if self.disturbance is None:
             return
-        if not self._sinusoidal:
+        if d is None:
             raise ValueError(
                 "simulator: disturbance phases need a SinusoidalDisturbance, got "
-                f"{type(d).__name__}"
+                f"{type(self.disturbance).__name__}"
             )
         idx = self._copies(mask)
         shape = d.amplitude.shape
@@ -686,6 +495,7 @@ class NetworkSimulator(EnergyMixin):
     def _nonlinear_now(self) -> np.ndarray:
         """The nonlinear uncertainty at each copy's current time, ``(B, N, 2)``."""
         unc = self.uncertainty
+        assert unc is not None  # called only with an uncertainty
         sig = self.signals
         if self._time_invariant_f or self._k_uniform:
             return unc.nonlinear(sig, int(self._k[0]) * self.dt)
@@ -703,31 +513,33 @@ class NetworkSimulator(EnergyMixin):
         while the clocks agree; with per-copy phases or clocks it is evaluated per
         copy; any other callable ``d(t)`` is called once per distinct time.
         """
-        d = self.disturbance
-        if self._phase is not None:
-            t = (self._k + 0.5) * self.dt
-            arg = d.omega * t[:, None, None, None] + self._phase
-            val = d.offset + np.sum(d.amplitude * np.sin(arg), axis=-1)
-            return val.transpose(1, 0, 2)
-        if self._sinusoidal:
+        sd = self._sinusoid
+        if sd is not None:  # per-copy phases need a sinusoid
+            if self._phase is not None:
+                t = (self._k + 0.5) * self.dt
+                arg = sd.omega * t[:, None, None, None] + self._phase
+                val = sd.offset + np.sum(sd.amplitude * np.sin(arg), axis=-1)
+                return val.transpose(1, 0, 2)
             if self._k_uniform:
                 k = int(self._k[0])
                 if not (self._dchunk_start <= k < self._dchunk_start + len(self._dchunk)):
                     ks = np.arange(k, k + self._DCHUNK)
-                    table = np.asarray(d.at_times((ks + 0.5) * self.dt), float)
+                    table = np.asarray(sd.at_times((ks + 0.5) * self.dt), dtype=np.float64)
                     self._dchunk = [self._as_nb2(row) for row in table]
                     self._dchunk_start = k
                 return self._dchunk[k - self._dchunk_start]
             ks, inv = np.unique(self._k, return_inverse=True)
-            table = np.asarray(d.at_times((ks + 0.5) * self.dt), float)  # (U, N, 2)
+            table = np.asarray(sd.at_times((ks + 0.5) * self.dt), dtype=np.float64)  # (U, N, 2)
             return table[inv].transpose(1, 0, 2)
+        d = self.disturbance
+        assert d is not None  # called only with a disturbance
         if self._k_uniform:
-            return self._as_nb2(np.asarray(d(self.t + 0.5 * self.dt), float))
+            return self._as_nb2(np.asarray(d(self.t + 0.5 * self.dt), dtype=np.float64))
         out = np.empty((self.n_agents, self.batch_size, 2))
         ks, inv = np.unique(self._k, return_inverse=True)
-        for j, k in enumerate(ks):  # the slower path: one call per distinct time
+        for j, kj in enumerate(ks.tolist()):  # the slower path: one call per distinct time
             rows = np.flatnonzero(inv == j)
-            val = np.asarray(d(int(k) * self.dt + 0.5 * self.dt), float)
+            val = np.asarray(d(int(kj) * self.dt + 0.5 * self.dt), dtype=np.float64)
             full = np.broadcast_to(self._as_nb2(val), out.shape)
             out[:, rows] = full[:, rows]
         return out
@@ -758,7 +570,10 @@ class NetworkSimulator(EnergyMixin):
         state = self.__dict__.copy()
         state["_dchunk"] = []  # a cache: rebuilt on demand
         state["_dchunk_start"] = 0
+        state["_vib_per_copy"] = None  # views of the coefficients: rebuilt on demand
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(fresh_arrays(state))
+        self._vib_per_copy = None  # the coefficients are fresh arrays: views of them anew
+

@@ -55,7 +55,7 @@ __all__ = [
 ]
 
 #: The fronts' ``metadata`` (PettingZoo's keys; the vector env adds ``autoreset_mode``).
-METADATA = {
+METADATA: dict[str, Any] = {
     "name": "flexmas_v0",
     "render_modes": list(RENDER_MODES),
     "render_fps": 30,
@@ -233,13 +233,12 @@ class Front:
         return self.layout.unscale(obs)
 
     # ============================================================ render, close
-    def _get_renderer(self) -> BeamRenderer:
+    def _get_renderer(self, mode: str) -> BeamRenderer:
+        """The renderer (made at the first call, drawing in ``mode``, the ``render_mode``)."""
         if self._renderer is None:
             eng = self._engine
             consts = eng.consts
-            self._renderer = BeamRenderer(
-                eng.agents, consts.l, consts.references[:, 0], mode=self.render_mode
-            )
+            self._renderer = BeamRenderer(eng.agents, consts.l, consts.references[:, 0], mode=mode)
         return self._renderer
 
     def _draw(self, b: int) -> np.ndarray | None:
@@ -252,7 +251,7 @@ class Front:
             )
             return None
         eng = self._engine
-        return self._get_renderer().draw(
+        return self._get_renderer(self.render_mode).draw(
             eng.profiles(b), eng.last_triggered[b], eng.counts[b], float(eng.times[b])
         )
 
@@ -282,6 +281,11 @@ class BatchedFront(Front):
 
     _single_observation_spaces: dict[str, gymnasium.spaces.Box]
     _single_action_spaces: dict[str, gymnasium.spaces.Box]
+    # set by the subclass (the vector env) or taken over from the env a wrapper wraps
+    num_envs: int
+    autoreset_mode: str
+    single_state_names: tuple[str, ...]
+    single_state_space: gymnasium.spaces.Box
 
     def _init_wrapper(self, env: Any) -> None:
         """A wrapper's static attributes, taken over from the batched front ``env`` it wraps
@@ -398,6 +402,7 @@ class Autoreset:
             if restart is not None and mask.any():
                 robs, rinfo = restart(mask)
                 if obs is not None:
+                    assert robs is not None  # a layer passing obs restarts its rows
                     obs[mask] = robs[mask]
                 rew[mask] = 0.0
                 term[mask] = False
@@ -412,9 +417,14 @@ class Autoreset:
         finals = {k: infos[k].copy() for k in keys}
         final_obs = None
         if mask.any():
-            final_obs = obs.copy() if final is None else final()
+            if final is None:
+                assert obs is not None  # without final(), the final observation is obs's
+                final_obs = obs.copy()
+            else:
+                final_obs = final()
             robs, rinfo = restart(mask)
             if obs is not None:
+                assert robs is not None  # a layer passing obs restarts its rows
                 obs[mask] = robs[mask]
             for k in keys:
                 infos[k][mask] = rinfo[k][mask]

@@ -249,7 +249,7 @@ from collections.abc import Mapping
 
 import gymnasium
 import numpy as np
-from pettingzoo import ParallelEnv
+from pettingzoo import ParallelEnv  # type: ignore[import-untyped]  # PettingZoo has no types
 
 from flexmas_env.core.engine import (
     NetworkEngine,
@@ -466,7 +466,7 @@ class FlexMASParallelEnv(Front, ParallelEnv):
         return self._draw(0)
 
     def _render_human_in_step(self) -> None:
-        r = self._get_renderer()
+        r = self._get_renderer("human")
         if not (r.has_figure and r.headless):  # headless: nothing to show between frames
             self.render()
 

@@ -18,8 +18,16 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # matplotlib is imported lazily, at the first draw
+    from matplotlib.backend_bases import FigureCanvasBase
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.text import Text
 
 __all__ = ["BeamRenderer", "beam_points", "NON_INTERACTIVE_BACKENDS"]
 
@@ -86,12 +94,12 @@ class BeamRenderer:
         self.mode = mode
         self.gain = float(deflection_gain)
         self.size = size
-        self._fig = None
-        self._canvas = None
+        self._fig: Figure | None = None
+        self._canvas: FigureCanvasBase | None = None
         self._artists: list[dict] = []
         self._headless = True
         self._pyplot = False
-        self._title = None
+        self._title: Text | None = None
 
     # ---------------------------------------------------------------- set-up
     @property
@@ -117,12 +125,13 @@ class BeamRenderer:
                     import matplotlib.pyplot as plt
 
                     plt.ion()
-                    self._fig = plt.figure(figsize=figsize, dpi=dpi)  # a new figure per env
+                    fig = plt.figure(figsize=figsize, dpi=dpi)  # a new figure per env
+                    self._fig = fig
                     self._pyplot = True
-                    manager = getattr(self._fig.canvas, "manager", None)
+                    manager = getattr(fig.canvas, "manager", None)
                     if manager is not None:
                         manager.set_window_title("flexmas_v0")
-                    self._canvas = self._fig.canvas
+                    self._canvas = fig.canvas
                     # pyplot may have fallen back to Agg (no display behind the backend)
                     backend = str(matplotlib.get_backend()).lower()
                     self._headless = backend in NON_INTERACTIVE_BACKENDS
@@ -140,10 +149,9 @@ class BeamRenderer:
 
             self._fig = Figure(figsize=figsize, dpi=dpi)
             self._canvas = FigureCanvasAgg(self._fig)
-        self._build_axes()
+        self._build_axes(self._fig)
 
-    def _build_axes(self) -> None:
-        fig = self._fig
+    def _build_axes(self, fig: Figure) -> None:
         n = len(self.names)
         cols = min(3, n)
         rows = int(math.ceil(n / cols))
@@ -171,7 +179,7 @@ class BeamRenderer:
     # ------------------------------------------------------------------ draw
     def draw(
         self,
-        profiles: dict[str, dict[str, np.ndarray]],
+        profiles: Mapping[str, Mapping[str, np.ndarray | float]],
         triggered: np.ndarray,
         counts: np.ndarray,
         time: float,
@@ -195,18 +203,19 @@ class BeamRenderer:
         """
         if self._fig is None:
             self._make_figure()
-        self._title.set_text(
+        title, canvas = self._title, self._canvas
+        assert title is not None and canvas is not None  # made with the figure
+        title.set_text(
             f"t = {time:.3f} s   deflection x{self.gain:g}   "
             "red: trigger (tip = input 1, hub = input 2)"
         )
         for i, name in enumerate(self.names):
             p = profiles[name]
             art = self._artists[i]
-            x, y = beam_points(p["s"], p["y"], float(p["theta"]), self.gain)
+            s = np.asarray(p["s"])
+            x, y = beam_points(s, np.asarray(p["y"]), float(p["theta"]), self.gain)
             th = float(p["theta"])
-            art["rigid"].set_data(
-                [0.0, p["s"][-1] * math.cos(th)], [0.0, p["s"][-1] * math.sin(th)]
-            )
+            art["rigid"].set_data([0.0, s[-1] * math.cos(th)], [0.0, s[-1] * math.sin(th)])
             art["beam"].set_data(x, y)
             art["tip"].set_data([x[-1]], [y[-1]])
             art["tip"].set_color(_FIRED if triggered[i, 0] else _IDLE)
@@ -214,17 +223,26 @@ class BeamRenderer:
             stats = f"theta {float(p['theta']):+.3f} rad  triggers {counts[i, 0]} / {counts[i, 1]}"
             art["title"].set_text(f"{name}\n{stats}")
         if self.mode == "rgb_array":
-            self._canvas.draw()
-            buf = np.asarray(self._canvas.buffer_rgba())
+            agg = self._agg(canvas)
+            agg.draw()
+            buf = np.asarray(agg.buffer_rgba())
             return np.ascontiguousarray(buf[..., :3])
         if self._headless:
-            self._canvas.draw()
+            canvas.draw()
         else:
             import matplotlib.pyplot as plt
 
-            self._canvas.draw_idle()
+            canvas.draw_idle()
             plt.pause(1e-3)
         return None
+
+    @staticmethod
+    def _agg(canvas: FigureCanvasBase) -> FigureCanvasAgg:
+        """``rgb_array``'s canvas: always the private Agg canvas (no pyplot in that mode)."""
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        assert isinstance(canvas, FigureCanvasAgg)
+        return canvas
 
     def close(self) -> None:
         """Close the window (human mode) and drop the figure."""

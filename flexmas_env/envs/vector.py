@@ -150,7 +150,7 @@ class FlexMASVectorEnv(BatchedFront):
         self.single_state_names, self.single_state_space = state_names_and_space(engine)
         self._render_copy = render_copy
         self._autoreset = Autoreset(autoreset_mode, B)
-        self._obs = None
+        self._obs: np.ndarray | None = None
 
     # ================================================================ properties
     @property
@@ -174,6 +174,7 @@ class FlexMASVectorEnv(BatchedFront):
                 )
             return [check_seed(s) for s in seed]
         s = check_seed(seed)
+        assert s is not None  # seed is not None here
         return [s + k for k in range(B)]
 
     def reset_arrays(

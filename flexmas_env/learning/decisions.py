@@ -20,6 +20,7 @@ from flexmas_env.core.observations import OBS_LIMIT
 from flexmas_env.reference.interface import VARIANTS
 from flexmas_env.reference.law import CommandLaw
 from flexmas_env.reference.triggers import send_on_delta
+from flexmas_env.validation import check_real
 
 if TYPE_CHECKING:  # the wrapper builds its logic from itself; only its type is named here
     from flexmas_env.learning.modes import ModeVectorEnv
@@ -56,6 +57,15 @@ _LAW_MODES = ("trigger", "residual", "safe-trigger", "threshold")
 _RULE_MODES = ("threshold", "residual")
 RULE_MODES = _RULE_MODES  # public: training.run_config derives its flag modes from it
 _FLAGS = np.array([-1.0, 1.0], dtype=np.float32)
+
+
+def _the_bound(
+    mode: str, bound: tuple[np.ndarray, np.ndarray] | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(c S, r)`` of a mode that needs them (``safe-trigger``, ``threshold``, ``residual``)."""
+    if bound is None:
+        raise ValueError(f"modes: mode {mode!r} needs its bound (c S, r), got None")
+    return bound
 
 
 def decide(
@@ -109,7 +119,8 @@ def decide(
     B, N = action.shape[:2]
     if mode in _RULE_MODES:
         f = np.power(10.0, np.clip(action[..., -2:], -1.0, 1.0, dtype=np.float64))
-        flags = send_on_delta(held - v, held, bound[0] * f, bound[1] * f)
+        c_abs, r = _the_bound(mode, bound)
+        flags = send_on_delta(held - v, held, c_abs * f, r * f)
         forced = np.zeros((B, N, 2), dtype=bool)
         if force is not None and force.any():
             forced[force] = ~flags[force]
@@ -117,7 +128,7 @@ def decide(
     else:
         flags = action[..., -2:] > 0.0
         if mode == "safe-trigger":
-            forced = send_on_delta(held - v, held, bound[0], bound[1])
+            forced = send_on_delta(held - v, held, *_the_bound(mode, bound))
             forced &= ~flags
             flags = flags | forced
         else:
@@ -207,10 +218,20 @@ class ModeLogic:
         self._inv_extra_scale = 1.0 / np.asarray(template.observation_scale[self.D :])
         self.bound = template.bound  # safe-trigger's and the rule modes' (c S, r), or None
         self.residual_fraction = template.residual_fraction
+        fraction = self.residual_fraction
         self._residual_step = (
-            self.residual_fraction * self.action_scale if self.mode == "residual" else None
+            fraction * self.action_scale
+            if self.mode == "residual" and fraction is not None
+            else None
         )
         self._i_time = template.venv.observation_index["time"]
+
+    @property
+    def _law(self) -> CommandLaw:
+        """The command law (every mode but ``full``, which has none)."""
+        if self.law is None:
+            raise RuntimeError(f"modes: mode {self.mode!r} has no command law")
+        return self.law
 
     def _alloc(self, B: int) -> None:
         N = self.n_agents
@@ -233,14 +254,14 @@ class ModeLogic:
     def restart(self, mask: np.ndarray) -> None:
         """The copies ``mask`` start an episode: their law and hold restart (before their
         new observation is evaluated)."""
-        self.law.reset(mask=mask)
+        self._law.reset(mask=mask)
         self.held[mask] = 0.0
         self.k[mask] = 0
         self.first[mask] = True
 
     def evaluate(self, obs: np.ndarray) -> None:
         """``v_k, s_k = law(obs_k)`` on the plain observations ``(B, N, D)``."""
-        self.v, self.s = self.law(obs)
+        self.v, self.s = self._law(obs)
 
     def extend(
         self, obs: np.ndarray, v: np.ndarray | None = None, s: np.ndarray | None = None
@@ -287,7 +308,7 @@ class ModeLogic:
         )
         self.first = np.zeros(self.batch_size, dtype=bool)
         self.k += 1
-        self.law.advance()  # the adaptive laws over the sample
+        self._law.advance()  # the adaptive laws over the sample
         return act, cmd, forced
 
     # ----------------------------------------------------------- an evaluator's
@@ -344,9 +365,7 @@ class ModeLogic:
 
 
 def _positive_float(name: str, value: Any, upper: float = math.inf) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"modes: {name} must be a number in (0, {upper:g}], got {value!r}")
-    v = float(value)
-    if not (math.isfinite(v) and 0.0 < v <= upper):
-        raise ValueError(f"modes: {name} must be a number in (0, {upper:g}], got {value!r}")
-    return v
+    """A mode option: a finite real number in ``(0, upper]``
+    (:func:`flexmas_env.validation.check_real`)."""
+    high = None if math.isinf(upper) else upper
+    return check_real(value, f"modes: {name}", low=0.0, high=high, low_open=True)

@@ -38,8 +38,8 @@ bit for bit ``send-on-delta-practical`` (:class:`PaperETCController` with
 policy (action means 0) is the best hand-designed trigger and learning is measured
 against it (``residual`` adds a command correction to the same transmissions).
 One policy step is one decision: the action is held for
-``decision_interval`` seconds (default :data:`DEFAULT_DECISION_INTERVAL`, 10 ms: a whole
-number ``K`` of samples), the rule decides at every sample, and the step's reward
+``decision_interval`` seconds (default :data:`~.decisions.DEFAULT_DECISION_INTERVAL`, 10 ms:
+a whole number ``K`` of samples), the rule decides at every sample, and the step's reward
 is the sum over its samples (the discount ``gamma`` is per decision: ``gamma**(1/K)``
 per sample). A decision is shorter when a copy's episode ends inside it (the step
 stops at that sample for every copy), and a step that restarts a copy
@@ -123,36 +123,9 @@ ending step's values are in ``infos["final_info"]``):
 
 Defaults (and why)
 ------------------
-* :data:`DEFAULT_RESIDUAL_FRACTION` ``= 0.1``: the correction is at most a tenth
-  of the action scale (2.1 N, 2.5 N m on the paper scenario), the size of the
-  law's own command after its transient (the paper run's ``v`` has rms 2.6 N /
-  1.9 N m after the first second): enough to reshape the steady command, not
-  enough to overrule the law's transient (``|v|`` up to 387 N / 212 N m).
-* ``safe-trigger``'s bound ``c_s S + r_s |vartheta_{k-1}|``: by default
-  (:data:`DEFAULT_SAFE_FACTOR`) twice the tuned send-on-delta values, so the bound
-  alone (a policy that never transmits) is the tuned rule at twice its thresholds:
-  its event count is the floor no policy of this mode can go below
-  (``python benchmarks/safe_trigger_floor.py`` prints it; docs/learning.md). With
-  ``e_max`` given instead, the bound is absolute: ``|e_k| >= e_max`` (the old default,
-  :data:`DEFAULT_E_MAX_FRACTION` ``= 0.1`` of the action scale, gives a floor of
-  1.125 times the paper's practical trigger's events on the randomized scenario).
-* The old default bound ``e_max = 0.1 * action_scale`` (2.11 N, 2.53 N m on the paper
-  scenario): the size of the paper run's command after its transient (rms 2.6 N /
-  1.9 N m, median 1.5 N / 1.0 N m after the first second; the paper trigger fires
-  at a median error of 1.7 N / 1.0 N m), so the hold error never exceeds the
-  command's own size, where the paper's trigger lets it reach 34 N / 4.5 N m
-  after the transient. Measured on the paper run (20 s, seed 0, practical law):
-  the paper's trigger or-ed with this bound transmits 13 % / 10 % more than alone
-  (4189 / 5351 events against 3721 / 4870, inputs 1 / 2, all agents) with the same
-  tracking (integral of ``sum_i |alpha|``: 1.309 / 0.736 against 1.319 / 0.740);
-  a policy that never transmits (the bound alone, a send-on-delta rule) gets
-  4079 / 6436 events with the same tracking and no constraint violation, so even
-  a degenerate policy is a working controller. (0.2 gives 4361 / 7184 events to
-  that policy and a larger steady error: a larger bound is not fewer events.)
-  It is an engineering bound on the hold error, not a theorem's: Theorem 1 does
-  not hold with the paper's first gain set (:mod:`flexmas_env.reference.theorem`).
-  The error is the raw ``vartheta - v``, as the paper's triggers use it, also
-  where both commands are beyond the action scale.
+The defaults of ``residual_fraction`` and of ``safe-trigger``'s bound (``safe_c``, ``safe_r``,
+``e_max``), and the reasons for them: :mod:`flexmas_env.learning.mode_setup`, which checks
+the options and resolves them.
 
 Autoreset
 ---------
@@ -170,32 +143,29 @@ twin that continues bit for bit.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium
 import numpy as np
 
-from flexmas_env.core.observations import MAX_HORIZON, OBS_LIMIT
 from flexmas_env.envs.base import Autoreset, BatchedFront
 from flexmas_env.envs.vector import vector_env
 from flexmas_env.learning.decisions import (
-    _RULE_MODES,
-    COMMAND_LAWS,
-    DEFAULT_DECISION_INTERVAL,
-    DEFAULT_E_MAX_FRACTION,
-    DEFAULT_RESIDUAL_FRACTION,
-    DEFAULT_SAFE_FACTOR,
     MODE_INFO_KEYS,
     MODE_OPTIONS,
     MODES,
-    S_SCALE,
+    RULE_MODES,
     ModeLogic,
-    _positive_float,
+)
+from flexmas_env.learning.mode_setup import (
+    check_mode_options,
+    check_start_time,
+    extended_spaces,
+    extra_entries,
+    resolve_options,
 )
 from flexmas_env.learning.staggered_starts import StartPool
-from flexmas_env.reference.gains import tuned_send_on_delta_params
 from flexmas_env.reference.interface import InterfaceSpec
 from flexmas_env.reference.law import CommandLaw
 
@@ -225,17 +195,18 @@ class ModeVectorEnv(BatchedFront):
         The variant of the command law (default ``"practical"``); not for ``full``.
     residual_fraction : float, optional
         ``residual`` only: the correction is ``residual_fraction * action_scale * c``,
-        ``c`` in ``[-1, 1]``; in ``(0, 1]``, default :data:`DEFAULT_RESIDUAL_FRACTION`.
+        ``c`` in ``[-1, 1]``; in ``(0, 1]``, default
+        :data:`~.decisions.DEFAULT_RESIDUAL_FRACTION`.
     e_max : float or array_like, shape (2,) or (N, 2), optional
         ``safe-trigger`` only: an absolute bound on ``|vartheta - v|`` per input, in the
         command's units [N, N m], > 0, instead of the mixed bound (not with ``safe_c``).
     safe_c, safe_r : float or array_like, shape (2,) or (N, 2), optional
         ``safe-trigger`` only: the mixed bound ``|vartheta - v| >= c_s S + r_s |vartheta|``;
         ``c_s`` > 0 (a fraction of the action scale), ``r_s`` >= 0, each at most 10;
-        default :data:`DEFAULT_SAFE_FACTOR` times the tuned send-on-delta values.
+        default :data:`~.decisions.DEFAULT_SAFE_FACTOR` times the tuned send-on-delta values.
     decision_interval : float, optional
         ``threshold`` and ``residual``: how long one decision holds [s], a whole number of samples
-        from one sample to 1 s; default :data:`DEFAULT_DECISION_INTERVAL`.
+        from one sample to 1 s; default :data:`~.decisions.DEFAULT_DECISION_INTERVAL`.
     start_time_max : float, optional
         Staggered starts (module docstring): each episode starts at a ``t0`` uniform in
         ``[0, start_time_max]`` [s] (0, the default: at ``t = 0``); ``start_time_max``
@@ -290,7 +261,7 @@ class ModeVectorEnv(BatchedFront):
         self.decision_samples = 1
         self.decision_interval: float | None = None
         self.law: CommandLaw | None = None
-        self.start_time_max = self._check_start_time(start_time_max)
+        self.start_time_max = check_start_time(start_time_max, venv.horizon)
         extra_names, extra_scale = self._init_law(
             venv, command_law, base_names, base_scale, idx, residual_fraction, e_max, safe_c,
             safe_r, decision_interval,
@@ -319,7 +290,7 @@ class ModeVectorEnv(BatchedFront):
         decision_interval: float | None,
     ) -> str | None:
         """Refuse a bad env, mode or an option the mode does not take; the command law
-        (``"practical"`` by default, None in ``full``)."""
+        (``"practical"`` by default, None in ``full``): :func:`.mode_setup.check_mode_options`."""
         if isinstance(venv, ModeVectorEnv):
             raise ValueError("modes: venv is a ModeVectorEnv already; wrap the vector env itself")
         for attr in ("reset_arrays", "step_arrays", "num_envs", "possible_agents"):
@@ -328,32 +299,9 @@ class ModeVectorEnv(BatchedFront):
                     f"modes: venv must be a flexmas vector env (flexmas_env.vector_env), "
                     f"got {type(venv).__name__} without {attr!r}"
                 )
-        if not isinstance(mode, str) or mode not in MODES:
-            raise ValueError(f"modes: mode must be one of {MODES}, got {mode!r}")
-        if mode == "full" and command_law is not None:
-            raise ValueError("modes: command_law does not apply to mode 'full' (no command law)")
-        if mode != "residual" and residual_fraction is not None:
-            raise ValueError(f"modes: residual_fraction applies to mode 'residual', not {mode!r}")
-        for name, val in (("e_max", e_max), ("safe_c", safe_c), ("safe_r", safe_r)):
-            if mode != "safe-trigger" and val is not None:
-                raise ValueError(f"modes: {name} applies to mode 'safe-trigger', not {mode!r}")
-        if e_max is not None and (safe_c is not None or safe_r is not None):
-            raise ValueError("modes: give e_max (an absolute bound) or safe_c/safe_r, not both")
-        if mode not in _RULE_MODES and decision_interval is not None:
-            raise ValueError(
-                f"modes: decision_interval applies to modes 'threshold' and 'residual', not "
-                f"{mode!r}"
-            )
-        if command_law is None and mode != "full":
-            command_law = "practical"
-        if command_law is not None and (
-            not isinstance(command_law, str) or command_law not in COMMAND_LAWS
-        ):
-            raise ValueError(
-                f"modes: command_law must be one of {COMMAND_LAWS}, got {command_law!r}"
-            )
-
-        return command_law
+        return check_mode_options(
+            mode, command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval
+        )
 
     def _init_law(
         self,
@@ -370,41 +318,27 @@ class ModeVectorEnv(BatchedFront):
     ) -> tuple[tuple[str, ...], np.ndarray]:
         """The command law, the mode's bound or rule and decision interval; returns the
         extra observation entries' names and scales."""
-        mode, N = self.mode, self.n_agents
+        mode = self.mode
         if mode == "full":
             extra_names: tuple[str, ...] = ()
             extra_scale = np.zeros(0)
             self._n_act = 4
         else:
+            assert command_law is not None  # check_mode_options: every mode but full has one
             spec = InterfaceSpec.from_env(venv)
             self.law = CommandLaw(spec, variant=command_law)
             cmd_scale = base_scale[[idx["cmd1"], idx["cmd2"]]]
-            extra_names = ("err1", "err2", "s1", "s2")
-            scales = [cmd_scale, np.array(S_SCALE)]
-            if mode == "residual":
-                extra_names += ("law1", "law2")
-                scales.append(cmd_scale)
-            extra_scale = np.concatenate(scales)
-            clash = sorted(set(extra_names) & set(base_names))
-            if clash:
-                raise ValueError(f"modes: the env's observation has entries named {clash} already")
+            extra_names, extra_scale = extra_entries(mode, cmd_scale, base_names)
             self._n_act = 2 if mode in ("trigger", "safe-trigger", "threshold") else 4
-            if mode == "residual":
-                f = DEFAULT_RESIDUAL_FRACTION if residual_fraction is None else residual_fraction
-                self.residual_fraction = _positive_float("residual_fraction", f, 1.0)
-            if mode == "safe-trigger":
-                if e_max is not None:
-                    self.e_max = self._check_e_max(e_max)
-                    self.bound = (self.e_max, np.zeros((N, 2)))
-                else:
-                    tuned = tuned_send_on_delta_params(N)
-                    c = self._check_rule("safe_c", safe_c, DEFAULT_SAFE_FACTOR * tuned.c, True)
-                    r = self._check_rule("safe_r", safe_r, DEFAULT_SAFE_FACTOR * tuned.r, False)
-                    self.bound = (c * self.action_scale, r)
-            if mode in _RULE_MODES:
-                tuned = tuned_send_on_delta_params(N)
-                self.bound = (tuned.c * self.action_scale, np.array(tuned.r))
-                self._set_decision_interval(decision_interval)
+            opts = resolve_options(
+                mode, self.n_agents, self.action_scale, self.sample_time, residual_fraction,
+                e_max, safe_c, safe_r, decision_interval,
+            )
+            self.residual_fraction = opts.residual_fraction
+            self.e_max = opts.e_max
+            self.bound = opts.bound
+            self.decision_samples = opts.decision_samples
+            self.decision_interval = opts.decision_interval
         return extra_names, extra_scale
 
     def _init_spaces(
@@ -416,106 +350,20 @@ class ModeVectorEnv(BatchedFront):
         extra_scale: np.ndarray,
     ) -> None:
         """The observation names, scales and index, and the per-copy and batched spaces."""
-        B, D = self.num_envs, self._D
         self.observation_names = base_names + extra_names
         self.observation_scale = np.concatenate([base_scale, extra_scale])
         self.observation_scale.flags.writeable = False
         self.observation_index = {n: k for k, n in enumerate(self.observation_names)}
         self.extra_observation_names = extra_names
-        self.single_obs_dim = D + len(extra_names)
-        lim = np.full(len(extra_names), OBS_LIMIT, dtype=np.float32)
-        lo = np.concatenate([base_obs.low, -lim]).astype(np.float32)
-        hi = np.concatenate([base_obs.high, lim]).astype(np.float32)
+        self.single_obs_dim = self._D + len(extra_names)
+        single_obs, single_act, obs, act = extended_spaces(
+            base_obs, len(extra_names), self._n_act, self.num_envs
+        )
         agents = self.possible_agents
-        single_act = gymnasium.spaces.Box(-1.0, 1.0, shape=(self._n_act,), dtype=np.float32)
-        self._single_observation_spaces = dict.fromkeys(
-            agents, gymnasium.spaces.Box(lo, hi, dtype=np.float32)
-        )
+        self._single_observation_spaces = dict.fromkeys(agents, single_obs)
         self._single_action_spaces = dict.fromkeys(agents, single_act)
-        self._observation_spaces = dict.fromkeys(
-            agents,
-            gymnasium.spaces.Box(
-                np.broadcast_to(lo, (B, lo.size)),
-                np.broadcast_to(hi, (B, hi.size)),
-                dtype=np.float32,
-            ),
-        )
-        self._action_spaces = dict.fromkeys(
-            agents, gymnasium.spaces.Box(-1.0, 1.0, shape=(B, self._n_act), dtype=np.float32)
-        )
-
-    def _check_rule(self, name: str, value: Any, default: np.ndarray, strict: bool) -> np.ndarray:
-        """``safe_c`` / ``safe_r``: a number or an array (2,) or (N, 2), in (0, 10] / [0, 10]."""
-        N = self.n_agents
-        if value is None:
-            return np.array(default, dtype=np.float64)
-        msg = (
-            f"modes: {name} must be a number in {'(0, 10]' if strict else '[0, 10]'} or an "
-            f"array of them of shape (2,) or ({N}, 2), got {value!r}"
-        )
-        if isinstance(value, (bool, str)):
-            raise ValueError(msg)
-        try:
-            a = np.array(value, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(msg) from None
-        ok = np.isfinite(a) & (a <= 10.0) & ((a > 0.0) if strict else (a >= 0.0))
-        if a.shape not in ((), (2,), (N, 2)) or not np.all(ok):
-            raise ValueError(msg)
-        return np.broadcast_to(a, (N, 2)).copy()
-
-    def _set_decision_interval(self, value: Any) -> None:
-        """A whole number of samples, from one sample to 1 s."""
-        dt = self.sample_time
-        if value is None:
-            value = max(DEFAULT_DECISION_INTERVAL, dt)
-        msg = (
-            f"modes: decision_interval must be a number of seconds in [{dt:g}, 1], a whole "
-            f"number of samples of {dt:g} s, got {value!r}"
-        )
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ValueError(msg)
-        k = float(value) / dt
-        K = round(k) if math.isfinite(k) else 0
-        if not (1 <= K and K * dt <= 1.0 + 1e-12 and abs(k - K) <= 1e-9 * max(1.0, k)):
-            raise ValueError(msg)
-        self.decision_samples = K
-        self.decision_interval = K * dt
-
-    def _check_start_time(self, value: Any) -> float:
-        """``start_time_max``: seconds in ``[0, 20000 - horizon]`` (0: every episode at t = 0)."""
-        if value is None:
-            return 0.0
-        top = MAX_HORIZON - self.venv.horizon
-        msg = f"modes: start_time_max must be a number of seconds in [0, {top:.10g}], got {value!r}"
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ValueError(msg)
-        v = float(value)
-        if not (math.isfinite(v) and 0.0 <= v <= top):
-            raise ValueError(msg)
-        return v
-
-    def _check_e_max(self, e_max: Any) -> np.ndarray:
-        N = self.n_agents
-        if e_max is None:
-            return DEFAULT_E_MAX_FRACTION * self.action_scale
-        if isinstance(e_max, bool):
-            raise ValueError(f"modes: e_max must be > 0 in the command's units, got {e_max!r}")
-        try:
-            a = np.array(e_max, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"modes: e_max must be a number or an array of shape (2,) or ({N}, 2), got "
-                f"{e_max!r}"
-            ) from None
-        if a.shape not in ((), (2,), (N, 2)):
-            raise ValueError(
-                f"modes: e_max must be a number or an array of shape (2,) or ({N}, 2), got "
-                f"shape {a.shape}"
-            )
-        if not (np.all(np.isfinite(a)) and np.all(a > 0.0)):
-            raise ValueError(f"modes: e_max must be finite and > 0 [N, N m], got {e_max!r}")
-        return np.broadcast_to(a, (N, 2)).copy()
+        self._observation_spaces = dict.fromkeys(agents, obs)
+        self._action_spaces = dict.fromkeys(agents, act)
 
     # ================================================================ properties
     @property
@@ -525,8 +373,12 @@ class ModeVectorEnv(BatchedFront):
 
     @property
     def render_mode(self) -> str | None:
-        """The vector env's ``render_mode``."""
+        """The vector env's ``render_mode`` (settable: it sets the vector env's)."""
         return self.venv.render_mode
+
+    @render_mode.setter
+    def render_mode(self, value: str | None) -> None:
+        self.venv.render_mode = value
 
     @property
     def render_copy(self) -> int:
@@ -685,27 +537,25 @@ class ModeVectorEnv(BatchedFront):
             raise ValueError("modes: actions must be finite (NaN and inf are refused)")
         K = self.decision_samples
         if K == 1 or self._autoreset.pending.any():  # a restarting step is one sample (above)
-            out = self._sample(A, True)
-            if self.mode in _RULE_MODES:
-                out[4]["samples"] = np.ones(B, dtype=np.int64)
-            return out
+            rew, term, trunc, infos = self._sample(A)
+            ext = self._extended(infos)
+            if self.mode in RULE_MODES:
+                infos["samples"] = np.ones(B, dtype=np.int64)
+            return ext, rew, term, trunc, infos
         total = np.zeros((B, N))
         for j in range(K):
-            last = j == K - 1
-            ext, rew, term, trunc, infos = self._sample(A, last)
+            rew, term, trunc, infos = self._sample(A)
             total += rew
-            if not last and (term | trunc).any():  # a copy ended: the decision stops here
-                ext = self.logic.extend(self._obs)
-                self._autoreset.finish(infos, ext)
+            if j == K - 1 or (term | trunc).any():  # its last sample, or a copy ended in it
                 break
+        ext = self._extended(infos)
         infos["samples"] = np.full(B, j + 1, dtype=np.int64)
         return ext, total, term, trunc, infos
 
-    def _sample(
-        self, A: np.ndarray, extend: bool
-    ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def _sample(self, A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One sample of a mode with a law: decide, advance the law, step the env, restart
-        and stagger ended copies, evaluate the law on the new observation."""
+        and stagger ended copies, evaluate the law on the new observation; the rewards,
+        flags and infos."""
         logic = self.logic
         v = logic.v
         # a staggered episode's first sample is not a fresh start (nothing forced there)
@@ -724,11 +574,14 @@ class ModeVectorEnv(BatchedFront):
             self._t0_steps[restarted] = 0
         self._obs = obs
         self._evaluate(obs)
-        if not extend:
-            return None, rew, term, trunc, infos
-        ext = logic.extend(obs)
+        return rew, term, trunc, infos
+
+    def _extended(self, infos: dict[str, Any]) -> np.ndarray:
+        """The last sample's extended observation (with the law's ``v, s`` of it); in
+        ``same_step`` also the final observation of a step where no copy restarted."""
+        ext = self.logic.extend(self._obs)
         self._autoreset.finish(infos, ext)
-        return ext, rew, term, trunc, infos
+        return ext
 
     def _restart(self, mask: np.ndarray) -> tuple[None, dict[str, np.ndarray]]:
         """The autoreset's ``restart``: the law and the hold of the copies ``mask`` (their
@@ -739,8 +592,10 @@ class ModeVectorEnv(BatchedFront):
     def _final(self, infos: dict[str, Any]) -> np.ndarray:
         """``same_step``: the env's final observation extended with the law's ``v, s`` of it
         (the values the next decision would have used)."""
+        law = self.law
+        assert law is not None  # only a mode with a command law extends its observations
         final_obs = infos["final_observation"]
-        return self.logic.extend(final_obs, *self.law(final_obs))
+        return self.logic.extend(final_obs, *law(final_obs))
 
     # ============================================================ render, close
     def render(self, *args: Any, **kwargs: Any) -> np.ndarray | None:

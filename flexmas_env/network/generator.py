@@ -74,7 +74,6 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
-import numbers
 from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import Any
@@ -89,12 +88,8 @@ from flexmas_env.physics.disturbances import (
     paper_disturbance,
     paper_uncertainty,
 )
-from flexmas_env.physics.parameters import (
-    ActuatorParams,
-    ManipulatorParams,
-    check_finite,
-    check_int,
-)
+from flexmas_env.physics.parameters import ActuatorParams, ManipulatorParams
+from flexmas_env.validation import check_choice, check_int, check_real, field_of
 
 __all__ = [
     "random_scenario",
@@ -170,7 +165,7 @@ class CycledUncertainty:
                 f"CycledUncertainty: field 'base' needs a linear_gain of shape (P, 2, n_signals), "
                 f"got {gain.shape}"
             )
-        check_int("CycledUncertainty", "n_agents", self.n_agents, 1)
+        check_int(self.n_agents, field_of("CycledUncertainty", "n_agents"), low=1)
         tiled = gain[_cycle(self.n_agents, gain.shape[0])]
         tiled.flags.writeable = False
         object.__setattr__(self, "_gain", tiled)
@@ -202,27 +197,16 @@ class CycledUncertainty:
             return NotImplemented
         return self.n_agents == other.n_agents and self.base == other.base
 
-    __hash__ = None  # type: ignore[assignment]
-
 
 # ------------------------------------------------------------------ validation
 def _check_fraction(field: str, value: object, *, open_low: bool = False) -> float:
-    # a number, not a string or a bool (no lenient conversion)
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{_WHO}: field {field!r} must be a real number, got {value!r}")
-    v = check_finite(_WHO, field, value)
-    ok = (0.0 < v if open_low else 0.0 <= v) and v <= 1.0
-    if not ok:
-        interval = "(0, 1]" if open_low else "[0, 1]"
-        raise ValueError(f"{_WHO}: field {field!r} must be in {interval}, got {v}")
-    return v
+    """A finite real number in ``[0, 1]`` (``(0, 1]`` with ``open_low``)."""
+    return check_real(value, field_of(_WHO, field), low=0.0, high=1.0, low_open=open_low)
 
 
 def _check_integer(field: str, value: object, minimum: int) -> int:
-    # an int or numpy integer: not a bool, a float (12.0) or a string
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{_WHO}: field {field!r} must be an integer >= {minimum}, got {value!r}")
-    return check_int(_WHO, field, value, minimum)
+    """An integer ``>= minimum`` (not a bool, a float such as 12.0 or a string)."""
+    return check_int(value, field_of(_WHO, field), low=minimum)
 
 
 # ------------------------------------------------------------------- the graph
@@ -450,7 +434,6 @@ def random_scenario(
     >>> sc = random_scenario(12, seed=3)
     >>> env = flexmas_env.parallel_env(scenario=sc)
 
-    Long for its docstring (every option and the order of the draws); the code is under 30 lines.
     """
     n = _check_integer("n_agents", n_agents, 1)
     seed_ = _check_integer("seed", seed, 0)
@@ -461,12 +444,27 @@ def random_scenario(
     attempts = _check_integer("max_attempts", max_attempts, 1)
     _check_disturbance_indices(disturbance_indices)
     label = _label(name, n, seed_)
+    return _paper_network(n, seed_, p, q, k, limit, attempts, disturbance_indices, label)
 
+
+def _paper_network(
+    n: int,
+    seed: int,
+    p: float,
+    q: float,
+    k: int,
+    limit: float,
+    attempts: int,
+    disturbance_indices: str,
+    label: str,
+) -> NetworkScenario:
+    """:func:`random_scenario` of checked arguments: the accepted graph drawn from
+    ``default_rng(seed)`` with the paper's plants, bounds, leader and disturbances."""
     base = paper_scenario()
     manipulators, actuators = _paper_plants(base, n)
     lengths = np.array([m.l for m in manipulators])
     h = np.minimum(np.asarray(base.h_lo), np.asarray(base.h_hi))  # (2,)
-    rng = np.random.default_rng(seed_)
+    rng = np.random.default_rng(seed)
     graph = _accepted_graph(rng, n, p, q, k, lengths, base.theta_d, h, limit, attempts)
     disturbance, uncertainty = _disturbance_and_uncertainty(n, disturbance_indices, base.n_agents)
     return NetworkScenario(
@@ -503,11 +501,7 @@ def _leader_links(n: int, leader_links: int | None) -> int:
 
 def _check_disturbance_indices(value: object) -> None:
     """ValueError unless ``value`` is one of :data:`DISTURBANCE_INDICES`."""
-    if not isinstance(value, str) or value not in DISTURBANCE_INDICES:
-        raise ValueError(
-            f"{_WHO}: field 'disturbance_indices' must be one of {DISTURBANCE_INDICES}, "
-            f"got {value!r}"
-        )
+    check_choice(value, field_of(_WHO, "disturbance_indices"), DISTURBANCE_INDICES)
 
 
 def _label(name: object, n: int, seed: int) -> str:

@@ -36,12 +36,13 @@ definite, and ``Hbar = A (Hu^T D + D Hu) A`` is positive definite as well.
 
 from __future__ import annotations
 
-import operator
 from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from flexmas_env.validation import check_int, check_real_array, readonly
 
 __all__ = ["SignedDigraph", "paper_graph", "agent_name"]
 
@@ -55,26 +56,10 @@ def _names(indices: Iterable[int]) -> str:
     return ", ".join(agent_name(int(k)) for k in indices)
 
 
-def _readonly(x: np.ndarray) -> np.ndarray:
-    x.flags.writeable = False
-    return x
-
-
 def _as_float_array(name: str, value: object) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=np.float64, copy=True)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be an array of real numbers, got {value!r}") from exc
-    return arr
-
-
-def _as_int(what: str, value: object) -> int:
-    if isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{what} must be an integer, got {value!r}")
-    try:
-        return operator.index(value)  # type: ignore[arg-type]
-    except TypeError as exc:
-        raise ValueError(f"{what} must be an integer, got {value!r}") from exc
+    """A private float64 copy of an array of real numbers (no strings, no bools:
+    :func:`flexmas_env.validation.check_real_array`); NaN and infinities are the caller's."""
+    return np.array(check_real_array(value, name, finite=False), dtype=np.float64, copy=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -207,7 +192,7 @@ class SignedDigraph:
         }
         for name, value in values.items():
             if isinstance(value, np.ndarray):
-                _readonly(value)
+                value = readonly(value)
             object.__setattr__(self, name, value)
 
     @classmethod
@@ -233,12 +218,12 @@ class SignedDigraph:
         -------
         SignedDigraph
         """
-        n = _as_int("n_agents", n_agents)
+        n = check_int(n_agents, "n_agents")
         if n < 1:
             raise ValueError(f"the graph needs at least one agent (N >= 1), got N = {n}")
 
         def agent(value: object, what: str) -> int:
-            k = _as_int(what, value)
+            k = check_int(value, what)
             if not 1 <= k <= n:
                 raise ValueError(f"{what} must be an agent number in 1..{n}, got {k}")
             return k - 1
@@ -252,7 +237,7 @@ class SignedDigraph:
                 raise ValueError(f"an edge must be a triple (j, i, sign), got {edge!r}") from exc
             j = agent(j_raw, f"edge {edge!r}: sender j")
             i = agent(i_raw, f"edge {edge!r}: receiver i")
-            sign = _as_int(f"edge {edge!r}: sign", s_raw)
+            sign = check_int(s_raw, f"edge {edge!r}: sign")
             if sign not in (1, -1):
                 raise ValueError(f"edge {edge!r}: sign must be +1 or -1, got {sign}")
             if i == j:
@@ -354,7 +339,7 @@ class SignedDigraph:
             0-based indices ``j``, ascending. The leader is not included (see
             :attr:`pinned`).
         """
-        k = _as_int("agent index", i)
+        k = check_int(i, "agent index")
         if not 0 <= k < self.n_agents:
             raise ValueError(f"agent index must be in 0..{self.n_agents - 1}, got {k}")
         return tuple(int(j) for j in np.flatnonzero(self.W[k]))

@@ -7,8 +7,6 @@ parameters) gives variants, validated again on construction.
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
@@ -21,7 +19,8 @@ from flexmas_env.physics.disturbances import (
     paper_disturbance,
     paper_uncertainty,
 )
-from flexmas_env.physics.parameters import ActuatorParams, ManipulatorParams, check_range
+from flexmas_env.physics.parameters import ActuatorParams, ManipulatorParams
+from flexmas_env.validation import check_real, field_of
 
 __all__ = [
     "NetworkScenario",
@@ -102,14 +101,7 @@ class NetworkScenario:
                         f"{agent_name(i)}: field {fld!r} must hold {cls.__name__} "
                         f"instances, got {type(item).__name__} at index {i}"
                     )
-        theta_d = self.theta_d
-        if isinstance(theta_d, (bool, np.bool_)) or not isinstance(theta_d, numbers.Real):
-            raise ValueError(
-                f"scenario: field 'theta_d' must be a real number [rad], got {theta_d!r}"
-            )
-        theta_d = float(theta_d)
-        if not math.isfinite(theta_d):
-            raise ValueError(f"scenario: field 'theta_d' must be finite, got {theta_d}")
+        theta_d = check_real(self.theta_d, field_of("scenario", "theta_d"), unit="rad")
         object.__setattr__(self, "theta_d", theta_d)
         for fld in ("h_lo", "h_hi"):
             pair = getattr(self, fld)
@@ -121,13 +113,9 @@ class NetworkScenario:
             pair = tuple(pair)
             if len(pair) != 2:
                 raise ValueError(f"scenario: field {fld!r} needs 2 values (m = 1, 2), got {pair!r}")
-            for k, v in enumerate(pair):
-                if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
-                    raise ValueError(
-                        f"scenario: field '{fld}[{k}]' must be a real number > 0, got {v!r}"
-                    )
             pair = tuple(
-                check_range("scenario", f"{fld}[{k}]", v, ">0") for k, v in enumerate(pair)
+                check_real(v, field_of("scenario", f"{fld}[{k}]"), low=0.0, low_open=True)
+                for k, v in enumerate(pair)
             )
             object.__setattr__(self, fld, pair)
         if self.disturbance is not None and not callable(self.disturbance):

@@ -5,7 +5,7 @@ scenario: ``env_config`` of :mod:`flexmas_env.core.plain_data`,
 :func:`flexmas_env.core.env_config.make_config`)
 accepts these forms; :func:`scenario_from_data` turns them into a
 :class:`~flexmas_env.network.scenario.NetworkScenario` and :func:`scenario_to_data` goes back.
-:mod:`flexmas_env.core.plain_data` re-exports both.
+:mod:`flexmas_env.core.plain_data` uses both for the scenario of an ``env_config``.
 
 The scenario as data (:func:`scenario_from_data`)
 -------------------------------------------------
@@ -59,9 +59,10 @@ of fields. A callable without an importable name raises a ``ValueError`` naming 
 
 Every error is a ``ValueError`` whose message starts with the path of the field
 (``scenario.graph.edges[2]: ...``). Nothing is converted leniently: a number field
-takes an int or a float (``5`` and ``5.0``), an integer field an int; a string
-(``"5"``) or a bool (``true``) is refused in either. A user factory or callable that
-raises is reported the same way (its exception type and message, one line).
+takes a finite int or float (``5`` and ``5.0``), an integer field an int (``5.0`` is
+refused); a string (``"5"``) or a bool (``true``) is refused in either: the rules of
+:mod:`flexmas_env.validation`, the same as the keyword arguments'. A user factory or
+callable that raises is reported the same way (its exception type and message, one line).
 
 This module imports nothing of Ray and nothing of the env:
 :mod:`flexmas_env.core.env_config` imports it.
@@ -71,7 +72,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import numbers
 import re
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -95,6 +95,7 @@ from flexmas_env.physics.disturbances import (
     paper_uncertainty,
 )
 from flexmas_env.physics.parameters import ActuatorParams, ManipulatorParams
+from flexmas_env.validation import check_int, check_real, check_real_array
 
 __all__ = [
     "scenario_from_data",
@@ -199,34 +200,24 @@ def _call(fn: Any, what: str, where: str, **kwargs: Any) -> Any:
 
 
 # ============================================================== numbers
-def _is_number(value: Any) -> bool:
-    """An int or a float (numpy's too), not a bool and not a string."""
-    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
 def _number(value: Any, where: str) -> Any:
-    if not _is_number(value):
-        raise _fail(
-            where, f"must be a number (an int or a float, not a string or a bool), got {value!r}"
-        )
+    """``value`` unchanged if it is a finite real number (:func:`check_real`), the message
+    naming the path ``where``."""
+    check_real(value, f"{where}:")
     return value
 
 
-def _integer(value: Any, where: str) -> Any:
-    if not _is_int(value):
-        raise _fail(where, f"must be an integer (not a float, a string or a bool), got {value!r}")
-    return value
+def _integer(value: Any, where: str, low: int | None = None) -> int:
+    """``value`` as an int if it is an integer ``>= low`` (:func:`check_int`: not a float, a
+    string or a bool), the message naming the path ``where``."""
+    return check_int(value, f"{where}:", low=low)
 
 
 def _numbers(value: Any, where: str) -> None:
-    """Every leaf of a (nested) list, or of an array, is a number (no str, no bool)."""
+    """Every leaf of a (nested) list, or an array, is a finite real number (no str, no
+    bool), each leaf named by its path."""
     if isinstance(value, np.ndarray):
-        if value.dtype.kind not in "iuf":
-            raise _fail(where, f"must hold numbers, got an array of dtype {value.dtype}")
+        check_real_array(value, f"{where}:")
         return
     if isinstance(value, (list, tuple)):
         for k, v in enumerate(value):
@@ -285,7 +276,9 @@ def _params(cls: type, data: Any, index: int, where: str, allowed: Sequence[str]
         raise _wrap(where, exc) from None
 
 
-def _param_list(cls: type, data: Any, where: str, n: int | None) -> tuple:
+def _param_list(
+    cls: type[ManipulatorParams] | type[ActuatorParams], data: Any, where: str, n: int | None
+) -> tuple:
     allowed = _MANIP_FIELDS if cls is ManipulatorParams else _ACT_FIELDS
     if isinstance(data, (cls, Mapping)):  # one entry for every agent
         if n is None:
@@ -439,9 +432,10 @@ def _uncertainty_from_data(data: Any, where: str, n: int) -> Any:
                 kw = {k: v for k, v in data.items() if k != "type"}
                 kw.setdefault("n_agents", n)
                 for k, v in kw.items():
-                    (_integer if k == "n_agents" else _number)(v, f"{where}.{k}")
-                if kw["n_agents"] < 1:
-                    raise _fail(f"{where}.n_agents", f"must be >= 1, got {kw['n_agents']}")
+                    if k == "n_agents":
+                        _integer(v, f"{where}.{k}", low=1)
+                    else:
+                        _number(v, f"{where}.{k}")
                 return PaperUncertainty(**kw)
             if kind == "cycled":
                 _check_keys(data, ("type", "base", "n_agents"), where)
@@ -640,7 +634,8 @@ def _generated_data(scenario: NetworkScenario) -> dict[str, Any] | None:
     n, seed = int(m.group(1)), int(m.group(2))
     if n != scenario.n_agents:
         return None
-    for extra in ({}, {"disturbance_indices": "cycle"}):
+    extras: tuple[dict[str, Any], ...] = ({}, {"disturbance_indices": "cycle"})
+    for extra in extras:
         try:
             candidate = random_scenario(n, seed, **extra)
         except ValueError:

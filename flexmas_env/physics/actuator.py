@@ -28,6 +28,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from flexmas_env.physics import pointwise as _kernels
 from flexmas_env.physics.parameters import ActuatorParams
@@ -191,8 +192,8 @@ class Actuator:
                 raise ValueError(
                     f"Actuator.from_params: entry {k} must be an ActuatorParams, got {ap!r}"
                 )
-        params = {name: np.array([getattr(ap, name) for ap in seq]) for name in _FIELDS}
-        return cls(**params, batch_size=batch_size, nonlinear=nonlinear)
+        p, Br, Bl, uL, uR = (np.array([getattr(ap, name) for ap in seq]) for name in _FIELDS)
+        return cls(p, Br, Bl, uL, uR, batch_size=batch_size, nonlinear=nonlinear)
 
     # ------------------------------------------------------------------ state
     @property
@@ -262,7 +263,7 @@ class Actuator:
         _kernels.actuate(v, self._tau, self.stacked, self.nonlinear, out)
         return out
 
-    def _coerce(self, v: object) -> np.ndarray:
+    def _coerce(self, v: ArrayLike) -> np.ndarray:
         try:
             arr = np.asarray(v, dtype=np.float64)
             return np.broadcast_to(arr, self.shape)

@@ -52,6 +52,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from flexmas_env.physics.parameters import ManipulatorParams, check_int
 
@@ -259,12 +260,12 @@ def beam_geometry(l: float, n: int) -> BeamGeometry:
 
 def assemble(
     geo: BeamGeometry,
-    rho: np.ndarray,
-    m: np.ndarray,
-    Ih: np.ndarray,
-    EI: np.ndarray,
-    T: np.ndarray,
-    c: np.ndarray,
+    rho: ArrayLike,
+    m: ArrayLike,
+    Ih: ArrayLike,
+    EI: ArrayLike,
+    T: ArrayLike,
+    c: ArrayLike,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mass, damping and stiffness matrices of ``K`` parameter sets on one geometry.
 

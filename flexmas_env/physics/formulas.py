@@ -9,6 +9,11 @@ the runtime path calls them. The runtime path is :mod:`flexmas_env.physics.point
   NumPy on arrays of any shape (the compiled piece is
   :func:`flexmas_env.physics.pointwise.backlash`, run by
   :class:`flexmas_env.physics.actuator.Actuator` and by the simulator's pass);
+* :func:`paper_nonlinear`: the paper's nonlinear uncertainty (the compiled piece is
+  :func:`flexmas_env.physics.pointwise.paper_nonlinear`);
+* :func:`vibration_energy`: the vibration energy of a state as the quadratic forms of the
+  semi-discrete matrices (the compiled pass is
+  :func:`flexmas_env.physics.pointwise.vibration_energy`, on banded stiffness matrices);
 * :func:`continuous_system`: one agent's first-order system ``zd = A z + Bz F`` from its
   semi-discrete matrices, written out (the step blocks of
   :func:`flexmas_env.physics.step_blocks.step_blocks` are its exact ZOH step);
@@ -24,7 +29,16 @@ from flexmas_env.physics.beam import SIGNAL_NAMES, BeamModel
 from flexmas_env.physics.parameters import ManipulatorParams
 from flexmas_env.physics.step_blocks import augmented_matrices
 
-__all__ = ["backlash", "saturate", "continuous_system", "zoh_step_matrices"]
+__all__ = [
+    "backlash",
+    "saturate",
+    "paper_nonlinear",
+    "vibration_energy",
+    "continuous_system",
+    "zoh_step_matrices",
+]
+
+_SIG = {name: k for k, name in enumerate(SIGNAL_NAMES)}
 
 
 def backlash(
@@ -86,6 +100,53 @@ def saturate(
         Saturated input, shape ``broadcast(tau, uL, uR)``.
     """
     return np.minimum(np.maximum(tau, uL, out=out), uR, out=out)
+
+
+def paper_nonlinear(signals: np.ndarray, coef: np.ndarray) -> np.ndarray:
+    """The paper's nonlinear uncertainty ``[c1 sin(x(l)) xd(l), c2 sin(theta thetad)]``.
+
+    Parameters
+    ----------
+    signals : ndarray, shape (..., N, n_signals)
+        Boundary signals (:data:`flexmas_env.physics.beam.SIGNAL_NAMES` order).
+    coef : ndarray, shape (N, 2)
+        Per agent ``c1`` [N s/m] (the paper's 0.2) and ``c2`` [N m] (the paper's ``0.1 i``).
+
+    Returns
+    -------
+    ndarray, shape (..., N, 2)
+        The tip force [N] and the hub torque [N m] of the uncertainty's nonlinear part.
+    """
+    x, xd = signals[..., _SIG["x_tip"]], signals[..., _SIG["xd_tip"]]
+    theta, thetad = signals[..., _SIG["theta"]], signals[..., _SIG["thetad"]]
+    out = np.empty(signals.shape[:-1] + (2,))
+    out[..., 0] = np.sin(x) * xd * coef[:, 0]
+    out[..., 1] = np.sin(theta * thetad) * coef[:, 1]
+    return out
+
+
+def vibration_energy(model: BeamModel, z: np.ndarray) -> np.ndarray:
+    """The vibration energy ``1/2 q' K q + 1/2 qd' Kv qd`` of one agent's states [J].
+
+    The elastic energy ``1/2 int (T y'^2 + EI y''^2) ds`` and the vibrational kinetic
+    energy ``1/2 int rho yd^2 ds`` of the discretization (``K`` has the rigid rotation as
+    its zero mode; ``Kv`` is :attr:`~flexmas_env.physics.beam.BeamModel.kinetic_vib`).
+
+    Parameters
+    ----------
+    model : BeamModel
+    z : ndarray, shape (..., 2 n + 2)
+        States ``[q, qd]``.
+
+    Returns
+    -------
+    ndarray, shape (...)
+    """
+    nq = model.n_dof
+    q, qd = z[..., :nq], z[..., nq:]
+    elastic = np.einsum("...i,ij,...j->...", q, model.K, q)
+    kinetic = np.einsum("...i,ij,...j->...", qd, model.kinetic_vib, qd)
+    return 0.5 * elastic + 0.5 * kinetic
 
 
 def continuous_system(

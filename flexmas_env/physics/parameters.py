@@ -2,55 +2,44 @@
 
 Frozen dataclasses, validated on construction: a bad value raises a
 :class:`ValueError` that names the agent (``name``), the field and the allowed
-range. ``dataclasses.replace`` gives variants (and re-validates).
+range (the rules of :mod:`flexmas_env.validation`: a string or a bool is not a
+number). ``dataclasses.replace`` gives variants (and re-validates).
 
 Units are SI throughout: m, kg, N, N m, s.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
+from types import MappingProxyType
+from typing import Any
 
-import numpy as np
+from flexmas_env import validation
+from flexmas_env.validation import field_of
 
-__all__ = ["ManipulatorParams", "ActuatorParams", "check_finite", "check_range", "check_int"]
+__all__ = ["ManipulatorParams", "ActuatorParams", "check_range", "check_int"]
+
+#: The ranges of :func:`check_range`, as bounds of :func:`flexmas_env.validation.check_real`.
+_BOUNDS: MappingProxyType[str, dict[str, Any]] = MappingProxyType(
+    {
+        ">0": {"low": 0.0, "low_open": True},
+        ">=0": {"low": 0.0},
+        "<0": {"high": 0.0, "high_open": True},
+        "<=0": {"high": 0.0},
+    }
+)
 
 
 def check_int(name: str, field: str, value: object, minimum: int) -> int:
-    """Return ``value`` as an int or raise ``ValueError`` unless it is an integer >= minimum."""
-    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
-    if isinstance(value, float) and value.is_integer():
-        ok = True
-    if not ok or int(value) < minimum:
-        raise ValueError(f"{name}: field {field!r} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
+    """``value`` as an int: an integer ``>= minimum`` (:func:`flexmas_env.validation.check_int`:
+    not a bool, not a float), the message naming the agent ``name`` and the field."""
+    return validation.check_int(value, field_of(name, field), low=minimum)
 
 
-def check_finite(name: str, field: str, value: float) -> float:
-    """Return ``float(value)`` or raise ``ValueError`` if it is NaN or infinite."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: field {field!r} must be a real number, got {value!r}") from exc
-    if not math.isfinite(v):
-        raise ValueError(f"{name}: field {field!r} must be finite, got {v}")
-    return v
-
-
-def check_range(name: str, field: str, value: float, allowed: str) -> float:
-    """Check ``value`` against ``allowed`` (one of ``'>0'``, ``'>=0'``, ``'<0'``, ``'<=0'``)."""
-    v = check_finite(name, field, value)
-    ok = {
-        ">0": v > 0,
-        ">=0": v >= 0,
-        "<0": v < 0,
-        "<=0": v <= 0,
-    }[allowed]
-    if not ok:
-        words = {">0": "> 0", ">=0": ">= 0", "<0": "< 0", "<=0": "<= 0"}[allowed]
-        raise ValueError(f"{name}: field {field!r} must be {words}, got {v}")
-    return v
+def check_range(name: str, field: str, value: object, allowed: str) -> float:
+    """``value`` as a float: a finite real number in ``allowed`` (one of ``'>0'``, ``'>=0'``,
+    ``'<0'``, ``'<=0'``), the message naming the agent ``name`` and the field."""
+    return validation.check_real(value, field_of(name, field), **_BOUNDS[allowed])
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,9 @@ passes of :mod:`flexmas_env.core.passes` and called by the modules of its concep
   quadratic forms in the banded stiffness matrices (:mod:`flexmas_env.physics.energies`).
 
 Plain IEEE double precision in the order written (no ``fastmath``); compiled on first
-use and cached on disk (``cache=True``). The readable NumPy formulas the tests check the
-actuator's pieces against are in :mod:`flexmas_env.physics.formulas`.
+use and cached on disk (``cache=True``). The readable NumPy formulas the tests check these
+pieces against (the backlash and saturation, the nonlinear uncertainty, the vibration
+energy) are in :mod:`flexmas_env.physics.formulas`.
 """
 
 from __future__ import annotations

@@ -30,7 +30,6 @@ from scipy.linalg import expm
 from flexmas_env.physics.beam import (
     SIGNAL_NAMES,
     BeamGeometry,
-    BeamModel,
     assemble,
     beam_geometry,
     discretize,

@@ -29,11 +29,6 @@ from .formulas import (
     sliding_variable,
 )
 from .gains import (
-    PAPER_EVENT_COUNTS,
-    PAPER_MAX_RATES,
-    PAPER_N_SAMPLES,
-    PAPER_TABLE1,
-    PAPER_THEOREM_NUMBERS,
     RBF_INPUT_NAMES,
     ControllerGains,
     Etc39Params,
@@ -57,6 +52,13 @@ from .interface import (
     as_interface_spec,
 )
 from .law import CommandLaw
+from .paper_numbers import (
+    PAPER_EVENT_COUNTS,
+    PAPER_MAX_RATES,
+    PAPER_N_SAMPLES,
+    PAPER_TABLE1,
+    PAPER_THEOREM_NUMBERS,
+)
 from .theorem import (
     XI_TERM_NAMES,
     TheoremCheck,

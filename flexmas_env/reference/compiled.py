@@ -41,15 +41,20 @@ compiles for a few seconds and stores the result in ``__pycache__``).
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Callable
+from typing import Any, NamedTuple, cast
 
 import numba
 import numpy as np
-from llvmlite import ir
+from llvmlite import ir  # type: ignore[import-untyped]  # llvmlite ships no type information
 from numba import types
 from numba.extending import intrinsic
 
 __all__ = [
+    "LawConstants",
+    "LawBuffers",
+    "HoldArrays",
+    "TriggerInputs",
     "fma",
     "pairwise_sum",
     "pairwise_dot",
@@ -60,19 +65,144 @@ __all__ = [
     "law_advance",
     "hold_and_act",
     "paper_trigger_step",
+    "paper_controller_tail",
 ]
 
-#: numba options of every kernel: compiled once per machine; float division by 0 gives
-#: inf/nan as in NumPy (not Python's ZeroDivisionError).
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+# Every kernel is compiled with cache=True (once per machine), nogil and error_model="numpy"
+# (a float division by 0 gives inf/nan as in NumPy, not Python's ZeroDivisionError).
 
 #: Accumulators of the linear map (:func:`linear_map`).
 _LANES = 8
 
+#: A record as the plain tuple of its fields, the form the kernels take and name again on
+#: entry (``c = LawConstants(*law)``): numba types a named tuple at every call by encoding
+#: its names (about 0.3 us + 0.04 us per field), a plain tuple by a cached fingerprint.
+Packed = tuple[Any, ...]
+
+
+class LawConstants(NamedTuple):
+    """The command law's constants (built once by :class:`~flexmas_env.reference.law.CommandLaw`).
+
+    Attributes
+    ----------
+    obs_scale : ndarray, shape (D,)
+        ``raw = obs * obs_scale``.
+    n_agents : int
+        Agents per copy ``N`` (row ``r = b N + i``).
+    Mlin, plan : ndarray, shapes (N, 16, D) and int64 (16, 1 + C)
+        Per-agent linear maps and their :func:`linear_plan`.
+    i_beta, i_time : int
+        Columns of ``beta1`` (``beta2`` follows) and of ``time``.
+    c_hi, c_lo : ndarray, shape (N, 2)
+        ``pi / (2 h^2)`` of the barrier's upper / lower branch.
+    arg_max : float
+        Cap of the barrier's argument.
+    vfac : ndarray, shape (2,)
+        ``1 / S`` of the command coordinate (0: no command input).
+    CsT, neg_inv_b2 : ndarray, shapes (2, 5, P) and (2, P)
+        Scaled RBF centres (coordinate before node) and ``-1 / b^2``.
+    neg_rate_dt : ndarray, shape (N, 2, 2)
+        ``-[sigma, varpi] T``.
+    decay_rate, phi_floor, varrho_floor : float
+        ``phi(t) = max(exp(-decay_rate t), phi_floor)``, ``varrho`` likewise.
+    node_mask : ndarray, shape (2, P)
+        1 for a real RBF node, 0 for padding (read when ``use_mask``).
+    use_mask : bool
+    """
+
+    obs_scale: np.ndarray
+    n_agents: int
+    Mlin: np.ndarray
+    plan: np.ndarray
+    i_beta: int
+    i_time: int
+    c_hi: np.ndarray
+    c_lo: np.ndarray
+    arg_max: float
+    vfac: np.ndarray
+    CsT: np.ndarray
+    neg_inv_b2: np.ndarray
+    neg_rate_dt: np.ndarray
+    decay_rate: float
+    phi_floor: float
+    varrho_floor: float
+    node_mask: np.ndarray
+    use_mask: bool
+
+
+class LawBuffers(NamedTuple):
+    """The command law's state and its last call's work, as ``M = B N`` rows (built per
+    allocation of ``B`` copies).
+
+    Attributes
+    ----------
+    E : ndarray, shape (M, 2, P + 1)
+        ``[What, Dhat]``.
+    v_prev : ndarray, shape (M, 2)
+        ``v_{k-1}``.
+    F : ndarray, shape (M, 2, P + 1)
+        The features ``[Phi, s / (|s| + phi)]`` (``[:, :, :P]`` first holds their
+        exponentials, the padded nodes not yet masked).
+    v, s : ndarray, shape (M, 2)
+        The raw command ``v_k`` [N, N m] and the sliding variable ``s_k``.
+    lin : ndarray, shape (M, 16)
+        The linear map (rows 4-13, ``Xbar / S``, get ``v_{k-1} / S`` in their command
+        slots 8 and 13).
+    arg : ndarray, shape (M, 2)
+        The barrier's argument ``min(c beta^2, arg_max)``, then its cosine.
+    d2 : ndarray, shape (M, 2, P)
+        ``-|Xbar / S - C|^2 / b^2`` (exp it next).
+    z, em1 : ndarray, shape (M, 2, 2)
+        ``-[sigma, varpi] T varrho(t)`` and its ``expm1``.
+    t_copy : ndarray, shape (B,)
+        Each copy's time [s].
+    phi_row : ndarray, shape (M,)
+        ``phi(t)`` of each row's copy.
+    """
+
+    E: np.ndarray
+    v_prev: np.ndarray
+    F: np.ndarray
+    v: np.ndarray
+    s: np.ndarray
+    lin: np.ndarray
+    arg: np.ndarray
+    d2: np.ndarray
+    z: np.ndarray
+    em1: np.ndarray
+    t_copy: np.ndarray
+    phi_row: np.ndarray
+
+
+class HoldArrays(NamedTuple):
+    """The controller's hold (built per reset of the controller): ``held`` (B, N, 2) the raw
+    held command ``vartheta`` [N, N m] (in/out), ``e`` (B, N, 2) the trigger's error
+    ``vartheta_{k-1} - v_k`` (out), ``counts`` int64 (M, 2) the events (in/out) and
+    ``inv_scale`` (N, 2) ``1 / action_scale``."""
+
+    held: np.ndarray
+    e: np.ndarray
+    counts: np.ndarray
+    inv_scale: np.ndarray
+
+
+class TriggerInputs(NamedTuple):
+    """The operands of :func:`paper_trigger_step` after ``e`` and ``s``, in its order
+    (what :class:`~flexmas_env.reference.triggers.PaperDynamicETC` hands out per sample)."""
+
+    g: np.ndarray
+    gamma: np.ndarray
+    t: np.ndarray
+    amplitude: float
+    decay: float
+    phibar: np.ndarray
+    dt_deltabar: np.ndarray
+    g_max: float
+    force: np.ndarray
+
 
 @intrinsic
-def fma(typingctx: Any, a: Any, b: Any, c: Any) -> Any:
-    """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``), float64 (for kernels only)."""
+def _fma(typingctx: Any, a: Any, b: Any, c: Any) -> Any:
     sig = types.float64(types.float64, types.float64, types.float64)
 
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
@@ -83,7 +213,13 @@ def fma(typingctx: Any, a: Any, b: Any, c: Any) -> Any:
     return sig, codegen
 
 
-@numba.njit(**_JIT)
+#: ``fma(a, b, c)``: ``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``), float64, for
+#: kernels only (typed as its call in a kernel; numba's stub types it as the definition,
+#: the typing context included).
+fma = cast(Callable[[float, float, float], float], _fma)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def pairwise_sum(a: np.ndarray) -> float:
     """NumPy's pairwise summation of a 1-D float64 array (``np.add.reduce``'s order).
 
@@ -123,7 +259,7 @@ def pairwise_sum(a: np.ndarray) -> float:
     return pairwise_sum(a[:n2]) + pairwise_sum(a[n2:])
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def pairwise_dot(a: np.ndarray, b: np.ndarray, r: int, m: int) -> float:
     """:func:`pairwise_sum` of the products ``a[r, m] * b[r, m]`` (3-D float64 arrays of
     the same shape), without storing them; eight entries (the paper's 7 RBF nodes and
@@ -188,7 +324,7 @@ def linear_plan(Mlin: np.ndarray) -> np.ndarray:
     return plan
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def linear_map(
     Mlin: np.ndarray,
     i: int,
@@ -247,7 +383,7 @@ def linear_map(
             out[r, q] = acc
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _decaying(rate: float, floor: float, t: float) -> float:
     """``max(exp(-rate t), floor)`` as :meth:`ControllerGains.phi` computes it."""
     v = math.exp(-rate * t)
@@ -256,95 +392,38 @@ def _decaying(rate: float, floor: float, t: float) -> float:
     return v
 
 
-@numba.njit(**_JIT)
-def law_front(
-    obs: np.ndarray,
-    scaled: bool,
-    obs_scale: np.ndarray,
-    N: int,
-    Mlin: np.ndarray,
-    plan: np.ndarray,
-    i_beta: int,
-    i_time: int,
-    c_hi: np.ndarray,
-    c_lo: np.ndarray,
-    arg_max: float,
-    vfac: np.ndarray,
-    v_prev: np.ndarray,
-    CsT: np.ndarray,
-    neg_inv_b2: np.ndarray,
-    neg_rate_dt: np.ndarray,
-    decay_rate: float,
-    phi_floor: float,
-    varrho_floor: float,
-    lin: np.ndarray,
-    arg: np.ndarray,
-    d2: np.ndarray,
-    z: np.ndarray,
-    t_copy: np.ndarray,
-    phi_row: np.ndarray,
-) -> None:
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def law_front(obs: np.ndarray, scaled: bool, law: Packed, bufs: Packed) -> None:
     """Steps 1-2 up to the transcendental functions, for every row.
 
     One pass over the rows computes everything NumPy's ``cos``, ``exp`` and ``expm1``
-    then take, so each observation row is read once; the function is long for its
-    parameter list (the body is about 50 lines).
+    then take, so each observation row is read once.
 
     Parameters
     ----------
     obs : ndarray, shape (M, D), float32 or float64
         Observation rows (scaled, or raw SI values when ``scaled`` is False).
     scaled : bool
-    obs_scale : ndarray, shape (D,)
-        ``raw = obs * obs_scale``.
-    N : int
-        Agents per copy.
-    Mlin : ndarray, shape (N, 16, D)
-        Per-agent linear maps (:class:`~flexmas_env.reference.law.CommandLaw`).
-    plan : ndarray of int64, shape (16, 1 + C)
-        :func:`linear_plan` of ``Mlin``.
-    i_beta, i_time : int
-        Columns of ``beta1`` (``beta2`` follows) and of ``time``.
-    c_hi, c_lo : ndarray, shape (N, 2)
-        ``pi / (2 h^2)`` of the barrier's upper / lower branch.
-    arg_max : float
-        Cap of the barrier's argument.
-    vfac : ndarray, shape (2,)
-        ``1 / S`` of the command coordinate (0: no command input).
-    v_prev : ndarray, shape (M, 2)
-        ``v_{k-1}``.
-    CsT, neg_inv_b2 : ndarray, shapes (2, 5, P) and (2, P)
-        Scaled RBF centres (coordinate before node) and ``-1 / b^2``.
-    neg_rate_dt : ndarray, shape (N, 2, 2)
-        ``-[sigma, varpi] T``.
-    decay_rate, phi_floor, varrho_floor : float
-        ``phi(t) = max(exp(-decay_rate t), phi_floor)``, ``varrho`` likewise.
-    lin : ndarray, shape (M, 16)
-        Out: the linear map (rows 4-13, ``Xbar / S``, get ``v_{k-1} / S`` in
-        their command slots 8 and 13).
-    arg : ndarray, shape (M, 2)
-        Out: the barrier's argument ``min(c beta^2, arg_max)`` (cos it next).
-    d2 : ndarray, shape (M, 2, P)
-        Out: ``-|Xbar / S - C|^2 / b^2`` (exp it next).
-    z : ndarray, shape (M, 2, 2)
-        Out: ``-[sigma, varpi] T varrho(t)`` (expm1 it next).
-    t_copy : ndarray, shape (B,)
-        Out: each copy's time [s].
-    phi_row : ndarray, shape (M,)
-        Out: ``phi(t)`` of each row's copy.
-
-    Long for its argument list and its docstring (the law's equations it evaluates, numba takes
-    arrays, not objects); the code is about 40 lines.
+    law : LawConstants
+    bufs : LawBuffers
+        Reads ``v_prev``; out: ``lin``, ``arg`` (cos it next), ``d2`` (exp it next),
+        ``z`` (expm1 it next), ``t_copy`` and ``phi_row``.
     """
+    c = LawConstants(*law)
+    w = LawBuffers(*bufs)
+    N = c.n_agents
+    obs_scale, i_time, vfac = c.obs_scale, c.i_time, c.vfac
+    c_hi, c_lo, CsT, neg_inv_b2, neg_rate_dt = c.c_hi, c.c_lo, c.CsT, c.neg_inv_b2, c.neg_rate_dt
+    v_prev, lin, arg, d2, z, phi_row = w.v_prev, w.lin, w.arg, w.d2, w.z, w.phi_row
     D = obs.shape[1]
     P = CsT.shape[2]
     x = np.empty(D)
     lanes = np.empty(_LANES)
     for b in range(obs.shape[0] // N):
         t = obs[b * N, i_time] * obs_scale[i_time] if scaled else obs[b * N, i_time]
-        t_copy[b] = t
-        ph = _decaying(decay_rate, phi_floor, t)
-        rho = _decaying(decay_rate, varrho_floor, t)
+        w.t_copy[b] = t
+        ph = _decaying(c.decay_rate, c.phi_floor, t)
+        rho = _decaying(c.decay_rate, c.varrho_floor, t)
         for i in range(N):
             r = b * N + i
             if scaled:
@@ -354,15 +433,15 @@ def law_front(
                 for k in range(D):
                     x[k] = obs[r, k]
             phi_row[r] = ph
-            linear_map(Mlin, i, plan, x, lin, r, lanes)
+            linear_map(c.Mlin, i, c.plan, x, lin, r, lanes)
             for m in range(2):
                 lin[r, 8 + 5 * m] = v_prev[r, m] * vfac[m]
-                beta = x[i_beta + m]
-                c = c_hi[i, m] if beta > 0.0 else c_lo[i, m]
-                a = c * beta
+                beta = x[c.i_beta + m]
+                cb = c_hi[i, m] if beta > 0.0 else c_lo[i, m]
+                a = cb * beta
                 a *= beta
-                if a > arg_max:
-                    a = arg_max
+                if a > c.arg_max:
+                    a = c.arg_max
                 arg[r, m] = a
                 x0, x1, x2 = lin[r, 4 + 5 * m], lin[r, 5 + 5 * m], lin[r, 6 + 5 * m]
                 x3, x4 = lin[r, 7 + 5 * m], lin[r, 8 + 5 * m]
@@ -378,7 +457,7 @@ def law_front(
                 z[r, m, 1] = neg_rate_dt[i, m, 1] * rho
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def law_finish(
     lin: np.ndarray,
     cos_arg: np.ndarray,
@@ -392,24 +471,10 @@ def law_finish(
 ) -> None:
     """The rest of steps 1-2: ``v_k`` and ``s_k`` from the front's outputs.
 
-    Parameters
-    ----------
-    lin : ndarray, shape (M, 16)
-        :func:`law_front`'s linear map.
-    cos_arg : ndarray, shape (M, 2)
-        ``cos`` of the barrier's argument.
-    phi_row : ndarray, shape (M,)
-        ``phi(t)`` per row.
-    node_mask : ndarray, shape (2, P)
-        1 for a real RBF node, 0 for padding (read when ``use_mask``).
-    use_mask : bool
-    E : ndarray, shape (M, 2, P + 1)
-        ``[What, Dhat]``.
-    F : ndarray, shape (M, 2, P + 1)
-        In: ``[:, :, :P]`` the exponentials of the features; out: the features
-        ``[Phi, s / (|s| + phi)]`` (the padded nodes masked).
-    v, s : ndarray, shape (M, 2)
-        Out: the raw command ``v_k`` [N, N m] and the sliding variable ``s_k``.
+    The arguments are the :class:`LawBuffers` and :class:`LawConstants` fields of their
+    names (``cos_arg``: ``arg`` after its cosine); ``F`` holds the exponentials of the
+    features in ``[:, :, :P]`` and gets the features ``[Phi, s / (|s| + phi)]`` (the padded
+    nodes masked); out: ``v``, ``s``.
     """
     M = lin.shape[0]
     P = F.shape[2] - 1
@@ -428,7 +493,7 @@ def law_finish(
             s[r, m] = sm
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def law_advance(
     E: np.ndarray,
     F: np.ndarray,
@@ -448,22 +513,9 @@ def law_advance(
     features ``[Phi, s / (|s| + phi)]``, so that ``g s F`` is ``T E(zeta)`` times
     the forcing of (27)-(28).
 
-    Parameters
-    ----------
-    E : ndarray, shape (M, 2, P + 1)
-        In/out: the estimates.
-    F : ndarray, shape (M, 2, P + 1)
-        The features of this sample (overwritten by ``g s F``).
-    s : ndarray, shape (M, 2)
-        ``s_k``.
-    z, em1 : ndarray, shape (M, 2, 2)
-        ``-[sigma, varpi] T varrho(t)`` and its ``expm1``.
-    neg_rate_dt : ndarray, shape (N, 2, 2)
-        ``-[sigma, varpi] T``.
-    N : int
-        Agents per copy.
-    v, v_prev : ndarray, shape (M, 2)
-        ``v_k``; out: ``v_prev = v``.
+    The arguments are the :class:`LawBuffers` and :class:`LawConstants` fields of their
+    names (``N`` the agents per copy): ``E`` in/out, ``F`` overwritten by ``g s F``, out
+    ``v_prev = v``.
     """
     P = E.shape[2] - 1
     for b in range(E.shape[0] // N):
@@ -491,7 +543,7 @@ def law_advance(
                 v_prev[r, m] = v[r, m]
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def hold_and_act(
     held: np.ndarray,
     v: np.ndarray,
@@ -503,22 +555,10 @@ def hold_and_act(
 ) -> None:
     """Step 3's hold and step 5: ``vartheta = v`` where transmitted, counts, the actions.
 
-    Parameters
-    ----------
-    held : ndarray, shape (M, 2)
-        In/out: the raw held command ``vartheta`` [N, N m].
-    v : ndarray, shape (M, 2)
-        ``v_k``.
-    trig : ndarray of bool, shape (M, 2)
-        The transmit decisions.
-    counts : ndarray of int64, shape (M, 2)
-        In/out: events.
-    inv_scale : ndarray, shape (N, 2)
-        ``1 / action_scale``.
-    N : int
-        Agents per copy.
-    act : ndarray of float32, shape (M, 4)
-        Out: ``[clip(vartheta / scale, -1, 1), +-1 flags]``.
+    ``held``, ``counts``, ``inv_scale`` are the :class:`HoldArrays` fields (``held`` as
+    rows (M, 2)), ``v`` ``v_k`` (M, 2), ``trig`` the transmit decisions (M, 2) bool, ``N``
+    the agents per copy; out ``act`` float32 (M, 4): ``[clip(vartheta / scale, -1, 1),
+    +-1 flags]``.
     """
     for r in range(held.shape[0]):
         i = r - (r // N) * N if N > 1 else 0
@@ -537,7 +577,7 @@ def hold_and_act(
             act[r, m] = c
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def paper_trigger_step(
     e: np.ndarray,
     s: np.ndarray,
@@ -606,65 +646,51 @@ def paper_trigger_step(
                 g[b, i, m] = gn
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def paper_controller_tail(
-    lin: np.ndarray,
-    cos_arg: np.ndarray,
-    phi_row: np.ndarray,
-    node_mask: np.ndarray,
-    use_mask: bool,
-    E: np.ndarray,
-    F: np.ndarray,
-    v: np.ndarray,
-    s: np.ndarray,
-    held: np.ndarray,
-    e: np.ndarray,
-    g: np.ndarray,
-    gamma: np.ndarray,
-    t: np.ndarray,
-    amplitude: float,
-    decay: float,
-    phibar: np.ndarray,
-    dt_deltabar: np.ndarray,
-    g_max: float,
-    force: np.ndarray,
+    law: Packed,
+    bufs: Packed,
+    hold: Packed,
+    trigger: Packed,
     trig: np.ndarray,
-    z: np.ndarray,
-    em1: np.ndarray,
-    neg_rate_dt: np.ndarray,
-    v_prev: np.ndarray,
-    counts: np.ndarray,
-    inv_scale: np.ndarray,
     act: np.ndarray,
 ) -> None:
     """Steps 2 (end) to 5 of the controller with the paper's trigger, in one call.
 
     :func:`law_finish`, ``e = vartheta - v``, :func:`paper_trigger_step`,
     :func:`law_advance` and :func:`hold_and_act` in the controller's order, the
-    same functions (compiled into this one): the arguments are theirs, with
-    ``held``, ``e``, ``g``, ``trig`` of shape (B, N, 2), ``counts`` (M, 2) and
-    ``act`` (M, 4).
+    same functions (compiled into this one), on the records ``law``
+    (:class:`LawConstants`), ``bufs`` (:class:`LawBuffers`), ``hold``
+    (:class:`HoldArrays`) and ``trigger`` (:class:`TriggerInputs`); out ``trig`` (B, N, 2)
+    and ``act`` (M, 4).
     """
-    law_finish(lin, cos_arg, phi_row, node_mask, use_mask, E, F, v, s)
+    c = LawConstants(*law)
+    w = LawBuffers(*bufs)
+    h = HoldArrays(*hold)
+    tr = TriggerInputs(*trigger)
+    law_finish(w.lin, w.arg, w.phi_row, c.node_mask, c.use_mask, w.E, w.F, w.v, w.s)
+    held, e = h.held, h.e
     B, N = held.shape[0], held.shape[1]
-    v3 = v.reshape((B, N, 2))
+    v3 = w.v.reshape((B, N, 2))
     for b in range(B):
         for i in range(N):
             for m in range(2):
                 e[b, i, m] = held[b, i, m] - v3[b, i, m]
     paper_trigger_step(
         e,
-        s.reshape((B, N, 2)),
-        g,
-        gamma,
-        t,
-        amplitude,
-        decay,
-        phibar,
-        dt_deltabar,
-        g_max,
-        force,
+        w.s.reshape((B, N, 2)),
+        tr.g,
+        tr.gamma,
+        tr.t,
+        tr.amplitude,
+        tr.decay,
+        tr.phibar,
+        tr.dt_deltabar,
+        tr.g_max,
+        tr.force,
         trig,
     )
-    law_advance(E, F, s, z, em1, neg_rate_dt, N, v, v_prev)
-    hold_and_act(held.reshape((B * N, 2)), v, trig.reshape((B * N, 2)), counts, inv_scale, N, act)
+    law_advance(w.E, w.F, w.s, w.z, w.em1, c.neg_rate_dt, N, w.v, w.v_prev)
+    hold_and_act(
+        held.reshape((B * N, 2)), w.v, trig.reshape((B * N, 2)), h.counts, h.inv_scale, N, act
+    )

@@ -31,12 +31,12 @@ decisions taken where the paper is open) (:func:`sliding_variable`, :func:`barri
 :func:`robust_term`, :func:`control_law`, :func:`leaky_step`,
 :func:`network_inputs`), the readable reference that the unit tests check by
 hand and against which they check the controller sample by sample. The
-controller itself runs compiled kernels (:mod:`.kernels`: one loop over the
+controller itself runs compiled kernels (:mod:`.compiled`: one loop over the
 ``B * N`` agent-copies per step, with NumPy's ``cos``, ``exp`` and ``expm1``
 between them, and every sum in the order NumPy's matrix product, ``einsum`` and
 ``add.reduce`` used before, so that the published runs are unchanged bit for bit);
 with the paper's trigger the steps after the transcendental functions are one
-kernel call (:func:`.kernels.paper_controller_tail`).
+kernel call (:func:`.compiled.paper_controller_tail`).
 
 Order of operations at sample ``k`` (docs/model.md section 6.2)
 ---------------------------------------------------------------
@@ -63,7 +63,7 @@ is a keyword option that can be given on its own (:class:`ControllerOptions`);
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -208,23 +208,15 @@ class PaperETCController:
 
     def _views(self) -> None:
         """Row views (M, 2) of the held commands and the counts (the kernels' layout), and
-        the fused kernel's arguments other than the trigger's and the actions."""
+        the fused kernel's record of the hold (:class:`~.compiled.HoldArrays`, packed)."""
         self._held_rows = self._held.reshape(-1, 2)
         self._counts_rows = self._counts.reshape(-1, 2)
-        law = self.law
-        self._tail_head = (*law._finish_args, self._held, self._e)
-        self._tail_rest = (
-            law._z,
-            law._em1,
-            law._neg_rate_dt,
-            law._v_prev,
-            self._counts_rows,
-            self._inv_action_scale,
-        )
+        hold = _k.HoldArrays(self._held, self._e, self._counts_rows, self._inv_action_scale)
+        self._hold: _k.Packed = tuple(hold)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for key in ("_held_rows", "_counts_rows", "_tail_head", "_tail_rest"):
+        for key in ("_held_rows", "_counts_rows", "_hold"):
             state.pop(key, None)
         return state
 
@@ -335,7 +327,7 @@ class PaperETCController:
         """Steps 1-5 on observation rows (M, D): actions (B, N, 4) float32 (a new array).
 
         With the paper's trigger (:class:`~.triggers.PaperDynamicETC`) steps 2-5 run
-        in one kernel (:func:`.kernels.paper_controller_tail`); with any other
+        in one kernel (:func:`.compiled.paper_controller_tail`); with any other
         trigger the law, the trigger object and the hold are called in turn. The
         two give the same numbers (the fused kernel is made of the same functions).
         """
@@ -345,11 +337,13 @@ class PaperETCController:
         if self._fused:
             law._front(obs, scaled)
             trig = self._trig = np.empty(self._e.shape, dtype=bool)
+            trigger = cast(PaperDynamicETC, self.trigger)  # exactly that class (_fused)
             _k.paper_controller_tail(
-                *self._tail_head,
-                *self.trigger._fused_inputs(law._t_copy, self.sample_time),
+                law._consts,
+                law._buffers,
+                self._hold,
+                trigger._fused_inputs(law._t_copy, self.sample_time),  # a TriggerInputs
                 trig,
-                *self._tail_rest,
                 act.reshape(law._M, 4),
             )
             law._called = True

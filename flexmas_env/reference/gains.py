@@ -1,9 +1,10 @@
-"""Gains and trigger parameters of the paper's reference controller, and the paper's numbers.
+"""Gains and trigger parameters of the paper's reference controller.
 
-This module is the one place where the numbers of the reference controller
-live. Every number carries a comment with its source: the paper's section 4
-and equation (the paper is cited in ``docs/model.md``, References), or the
-section of ``docs/model.md`` that fixes it.
+This module is the one place where the numbers the reference controller runs with
+live (the numbers the paper prints for its results are
+:mod:`flexmas_env.reference.paper_numbers`). Every number carries a comment with its
+source: the paper's section 4 and equation (the paper is cited in ``docs/model.md``,
+References), or the section of ``docs/model.md`` that fixes it.
 
 Shapes
 ------
@@ -14,7 +15,9 @@ hub torque ``u2`` [N m]). Trigger parameter sets hold ``(2,)`` arrays (the same
 value for every agent, as the paper's ``I6`` factors say) or ``(N, 2)`` arrays;
 :meth:`PaperDynamicETCParams.broadcast` and friends give the ``(N, 2)`` form.
 
-All arrays stored in the frozen dataclasses are read-only.
+All arrays stored in the frozen dataclasses are read-only (private copies), and every
+value is checked by the rules of :mod:`flexmas_env.validation` (an array of real numbers:
+no strings, no bools; ``n_agents`` an integer).
 """
 
 from __future__ import annotations
@@ -23,9 +26,11 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from types import MappingProxyType
-from typing import TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
+
+from flexmas_env.validation import check_int, check_real, check_real_array, readonly
 
 __all__ = [
     "ControllerGains",
@@ -42,74 +47,43 @@ __all__ = [
     "default_rbf",
     "rbf_features",
     "RBF_INPUT_NAMES",
-    "PAPER_N_SAMPLES",
-    "PAPER_EVENT_COUNTS",
-    "PAPER_MAX_RATES",
-    "PAPER_TABLE1",
-    "PAPER_THEOREM_NUMBERS",
 ]
 
 PAPER_N_AGENTS = 6
 
 # --------------------------------------------------------------------------------------
-# validation helpers
+# the shapes of the stored arrays
 # --------------------------------------------------------------------------------------
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)  # always a private copy
-    a.setflags(write=False)
-    return a
-
-
-def _finite(name: str, a: np.ndarray) -> None:
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {a!r}")
-
-
-def _positive(name: str, a: np.ndarray, strict: bool = True) -> None:
-    bad = (a <= 0) if strict else (a < 0)
-    if np.any(bad):
-        words = "> 0" if strict else ">= 0"
-        raise ValueError(f"{name} must be {words} everywhere, got {a!r}")
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only private float copy of ``a``."""
+    return readonly(np.array(a, dtype=float))
 
 
 def _per_agent(name: str, value: object, n: int, strict: bool = True) -> np.ndarray:
-    """Coerce a scalar or an ``(N,)`` array to a read-only ``(N,)`` float array."""
-    a = np.asarray(value, dtype=float)
-    if a.ndim == 0:
-        a = np.full(n, float(a))
-    if a.shape != (n,):
-        raise ValueError(f"{name} must be a scalar or have shape ({n},), got shape {a.shape}")
-    _finite(name, a)
-    _positive(name, a, strict)
-    return _readonly(a)
+    """A scalar or an ``(N,)`` array, finite, ``> 0`` (``>= 0`` unless ``strict``), as a
+    read-only ``(N,)`` float array."""
+    a = check_real_array(value, name, shapes=[(n,)], broadcast=(n,), low=0.0, low_open=strict)
+    return _frozen(a)
 
 
 def _per_agent_input(name: str, value: object, n: int, strict: bool = True) -> np.ndarray:
-    """Coerce a scalar, a ``(2,)`` or an ``(N, 2)`` array to a read-only ``(N, 2)`` array."""
-    a = np.asarray(value, dtype=float)
-    if a.ndim == 0 or a.shape == (2,):
-        a = np.broadcast_to(a, (n, 2))
-    if a.shape != (n, 2):
-        raise ValueError(
-            f"{name} must be a scalar or have shape (2,) or ({n}, 2), got shape {a.shape}"
-        )
-    _finite(name, a)
-    _positive(name, a, strict)
-    return _readonly(a)
+    """A scalar, a ``(2,)`` or an ``(N, 2)`` array, finite, ``> 0`` (``>= 0`` unless
+    ``strict``), as a read-only ``(N, 2)`` float array."""
+    a = check_real_array(
+        value, name, shapes=[(2,), (n, 2)], broadcast=(n, 2), low=0.0, low_open=strict
+    )
+    return _frozen(np.broadcast_to(a, (n, 2)))
 
 
 def _per_input(name: str, value: object, strict: bool = True) -> np.ndarray:
-    """Coerce a trigger parameter to a read-only ``(2,)`` or ``(N, 2)`` float array."""
-    a = np.asarray(value, dtype=float)
-    if a.ndim == 0:
-        a = np.full(2, float(a))
-    if not (a.shape == (2,) or (a.ndim == 2 and a.shape[1] == 2 and a.shape[0] >= 1)):
-        raise ValueError(f"{name} must have shape (2,) or (N, 2), got shape {a.shape}")
-    _finite(name, a)
-    _positive(name, a, strict)
-    return _readonly(a)
+    """A trigger parameter: a scalar, a ``(2,)`` or an ``(N, 2)`` array, finite, ``> 0``
+    (``>= 0`` unless ``strict``), as a read-only ``(2,)`` or ``(N, 2)`` float array."""
+    a = check_real_array(
+        value, name, shapes=[(2,), ("N", 2)], broadcast=(2,), low=0.0, low_open=strict
+    )
+    return _frozen(a)
 
 
 # --------------------------------------------------------------------------------------
@@ -199,9 +173,9 @@ def default_rbf() -> tuple[
         zero = _RBF_ZERO_INPUT[m]
         if zero is not None:
             unit[zero] = 0.0
-        centres.append(_readonly(c[:, None] * unit[None, :] * s[None, :] + 0.0))
-        widths.append(_readonly(np.full(_RBF_N_NODES, _RBF_WIDTH)))
-        scales.append(_readonly(s))
+        centres.append(_frozen(c[:, None] * unit[None, :] * s[None, :] + 0.0))
+        widths.append(_frozen(np.full(_RBF_N_NODES, _RBF_WIDTH)))
+        scales.append(_frozen(s))
     return (
         (centres[0], centres[1]),
         (widths[0], widths[1]),
@@ -315,9 +289,7 @@ class ControllerGains:
     rbf_scales: tuple[np.ndarray, np.ndarray] = field(default_factory=_default_scales)
 
     def __post_init__(self) -> None:
-        k = np.asarray(self.k, dtype=float)
-        if k.ndim != 2 or k.shape[1] != 2 or k.shape[0] < 1:
-            raise ValueError(f"k must have shape (N, 2), got shape {k.shape}")
+        k = check_real_array(self.k, "k", shapes=[("N", 2)])
         n = k.shape[0]
         set_ = object.__setattr__
         set_(self, "k", _per_agent_input("k", k, n))
@@ -326,30 +298,22 @@ class ControllerGains:
         for name in ("mu", "nu"):
             set_(self, name, _per_agent(name, getattr(self, name), n))
         for name, strict in (("decay_rate", True), ("phi_floor", False), ("varrho_floor", False)):
-            v = float(getattr(self, name))
-            if not math.isfinite(v) or (v <= 0 if strict else v < 0):
-                raise ValueError(f"{name} must be {'> 0' if strict else '>= 0'}, got {v}")
-            set_(self, name, v)
+            set_(self, name, check_real(getattr(self, name), name, low=0.0, low_open=strict))
         if len(self.rbf_centres) != 2 or len(self.rbf_widths) != 2 or len(self.rbf_scales) != 2:
             raise ValueError("rbf_centres, rbf_widths and rbf_scales need one entry per input (2)")
         centres, widths, scales = [], [], []
         for m in range(2):
-            c = np.asarray(self.rbf_centres[m], dtype=float)
-            w = np.asarray(self.rbf_widths[m], dtype=float)
-            s = np.asarray(self.rbf_scales[m], dtype=float)
-            if c.ndim != 2 or c.shape[1] != 5 or c.shape[0] < 1:
-                raise ValueError(f"rbf_centres[{m}] must have shape (P, 5), got {c.shape}")
-            if w.shape != (c.shape[0],):
-                raise ValueError(f"rbf_widths[{m}] must have shape ({c.shape[0]},), got {w.shape}")
-            if s.shape != (5,):
-                raise ValueError(f"rbf_scales[{m}] must have shape (5,), got {s.shape}")
-            _finite(f"rbf_centres[{m}]", c)
-            for nm, a in ((f"rbf_widths[{m}]", w), (f"rbf_scales[{m}]", s)):
-                _finite(nm, a)
-                _positive(nm, a)
-            centres.append(_readonly(c))
-            widths.append(_readonly(w))
-            scales.append(_readonly(s))
+            c = check_real_array(self.rbf_centres[m], f"rbf_centres[{m}]", shapes=[("P", 5)])
+            p = c.shape[0]
+            w = check_real_array(
+                self.rbf_widths[m], f"rbf_widths[{m}]", shapes=[(p,)], low=0.0, low_open=True
+            )
+            s = check_real_array(
+                self.rbf_scales[m], f"rbf_scales[{m}]", shapes=[(5,)], low=0.0, low_open=True
+            )
+            centres.append(_frozen(c))
+            widths.append(_frozen(w))
+            scales.append(_frozen(s))
         set_(self, "rbf_centres", tuple(centres))
         set_(self, "rbf_widths", tuple(widths))
         set_(self, "rbf_scales", tuple(scales))
@@ -389,7 +353,7 @@ class ControllerGains:
         j = m - 1
         return rbf_features(X, self.rbf_centres[j], self.rbf_widths[j], self.rbf_scales[j])
 
-    def replace(self, **changes: object) -> ControllerGains:
+    def replace(self, **changes: Any) -> ControllerGains:
         """A copy with some fields changed (re-validated)."""
         return replace(self, **changes)
 
@@ -414,9 +378,7 @@ def paper_gains(n_agents: int = PAPER_N_AGENTS, *, generic: bool = False) -> Con
     ControllerGains
         With the default RBF design of :func:`default_rbf`.
     """
-    n = int(n_agents)
-    if n != n_agents or n < 1:
-        raise ValueError(f"n_agents must be a positive integer, got {n_agents!r}")
+    n = check_int(n_agents, "paper_gains: n_agents", low=1)
     if n != PAPER_N_AGENTS and not generic:
         raise ValueError(
             f"the paper gives gains for {PAPER_N_AGENTS} agents, got n_agents={n}; "
@@ -432,11 +394,11 @@ def paper_gains(n_agents: int = PAPER_N_AGENTS, *, generic: bool = False) -> Con
     k = np.stack([agent1_then_rest(25.0, 100.0), agent1_then_rest(2.0, 4.0)], axis=1)
     # paper section 4: kappa1 = diag{7.5, 30, ...}, kappa2 = diag{5, 10, ...}
     kappa = np.stack([agent1_then_rest(7.5, 30.0), agent1_then_rest(5.0, 10.0)], axis=1)
-    kappabar = (30.0, 5.0)  # paper section 4: kappabar1 = 30 I6, kappabar2 = 5 I6
+    kappabar = np.array((30.0, 5.0))  # paper section 4: kappabar1 = 30 I6, kappabar2 = 5 I6
     mu = agent1_then_rest(10.0, 20.0)  # paper section 4: mu = diag{10, 20, 20, 20, 20, 20}
-    nu = 2.0  # paper section 4: nu = 2 I6
-    sigma = (1.0, 2.0)  # paper section 4: sigma1 = 1 I6, sigma2 = 2 I6
-    varpi = (5.0, 0.1)  # paper section 4: varpi1 = 5 I6, varpi2 = 0.1 I6
+    nu = np.array(2.0)  # paper section 4: nu = 2 I6
+    sigma = np.array((1.0, 2.0))  # paper section 4: sigma1 = 1 I6, sigma2 = 2 I6
+    varpi = np.array((5.0, 0.1))  # paper section 4: varpi1 = 5 I6, varpi2 = 0.1 I6
     # The output bounds h1 = 25, h2 = 26 of (8) are NOT here: they belong to the scenario
     # (flexmas_env.network.scenario.paper_scenario: NetworkScenario.h_lo / h_hi), which the env and
     # the controller both read.
@@ -462,14 +424,16 @@ def paper_gains(n_agents: int = PAPER_N_AGENTS, *, generic: bool = False) -> Con
 _P = TypeVar("_P", bound="_TriggerParams")
 
 
+@dataclass(frozen=True, eq=False)
 class _TriggerParams:
     """Shared behaviour of the trigger parameter sets (``(2,)`` or ``(N, 2)`` arrays)."""
 
-    _STRICT: Mapping[str, bool] = MappingProxyType({})
+    #: Per field, whether it must be ``> 0`` (True, the default) or may be 0 (False).
+    _STRICT: ClassVar[Mapping[str, bool]] = MappingProxyType({})
 
     def __post_init__(self) -> None:
         shapes = set()
-        for f in fields(self):  # type: ignore[arg-type]
+        for f in fields(self):
             a = _per_input(f.name, getattr(self, f.name), self._STRICT.get(f.name, True))
             object.__setattr__(self, f.name, a)
             shapes.add(a.shape)
@@ -480,7 +444,7 @@ class _TriggerParams:
     @property
     def n_agents(self) -> int | None:
         """``N`` if some parameter is ``(N, 2)``, else None (same value for every agent)."""
-        for f in fields(self):  # type: ignore[arg-type]
+        for f in fields(self):
             a = getattr(self, f.name)
             if a.ndim == 2:
                 return int(a.shape[0])
@@ -492,18 +456,13 @@ class _TriggerParams:
         Raises ``ValueError`` if the set already holds ``(N, 2)`` arrays with
         another ``N``.
         """
-        n = int(n_agents)
-        if n < 1:
-            raise ValueError(f"n_agents must be >= 1, got {n_agents!r}")
+        n = check_int(n_agents, f"{type(self).__name__}.broadcast: n_agents", low=1)
         own = self.n_agents
         if own is not None and own != n:
             raise ValueError(f"{type(self).__name__} is for {own} agents, not {n}")
         return replace(
             self,
-            **{
-                f.name: np.broadcast_to(getattr(self, f.name), (n, 2))
-                for f in fields(self)  # type: ignore[arg-type]
-            },
+            **{f.name: np.broadcast_to(getattr(self, f.name), (n, 2)) for f in fields(self)},
         )
 
 
@@ -608,6 +567,11 @@ class SendOnDeltaParams(_TriggerParams):
     _STRICT = MappingProxyType({"r": False})
 
 
+def _pair(input1: float, input2: float) -> np.ndarray:
+    """A trigger parameter of the two inputs, the same for every agent: shape ``(2,)``."""
+    return np.array((input1, input2))
+
+
 def _maybe_broadcast(params: _P, n_agents: int | None) -> _P:
     return params if n_agents is None else params.broadcast(n_agents)
 
@@ -619,11 +583,11 @@ def paper_trigger_params(n_agents: int | None = None) -> PaperDynamicETCParams:
     """
     return _maybe_broadcast(
         PaperDynamicETCParams(
-            gamma=(5.0, 0.8),  # paper section 4, (29)-(32): gamma1 = 5 I6, gamma2 = 0.8 I6
-            deltabar=(2.0, 1.0),  # paper section 4: deltabar1 = 2 I6, deltabar2 = 1 I6
-            g0=(1.5, 0.5),  # paper section 4: g1(0) = 1.5 I6, g2(0) = 0.5 I6
-            phibar_amplitude=(2.0, 2.0),  # paper section 4: phibar_mi = 2 e^{-0.5 t}
-            phibar_decay=(0.5, 0.5),  # paper section 4: phibar_mi = 2 e^{-0.5 t}
+            gamma=_pair(5.0, 0.8),  # paper section 4, (29)-(32): gamma1 = 5 I6, gamma2 = 0.8 I6
+            deltabar=_pair(2.0, 1.0),  # paper section 4: deltabar1 = 2 I6, deltabar2 = 1 I6
+            g0=_pair(1.5, 0.5),  # paper section 4: g1(0) = 1.5 I6, g2(0) = 0.5 I6
+            phibar_amplitude=_pair(2.0, 2.0),  # paper section 4: phibar_mi = 2 e^{-0.5 t}
+            phibar_decay=_pair(0.5, 0.5),  # paper section 4: phibar_mi = 2 e^{-0.5 t}
         ),
         n_agents,
     )
@@ -637,11 +601,11 @@ def paper_alt_trigger_params(n_agents: int | None = None) -> PaperDynamicETCPara
     """
     return _maybe_broadcast(
         PaperDynamicETCParams(
-            gamma=(1.0, 0.6),  # paper section 4, Theorem-1 check: gamma_1i = 1, gamma_2i = 0.6
-            deltabar=(5.0, 1.5),  # paper section 4, Theorem-1 check: deltabar_1i = 5, 2i = 1.5
-            g0=(1.5, 0.5),  # same as the default set (paper section 4)
-            phibar_amplitude=(2.0, 2.0),  # same as the default set: phibar = 2 e^{-0.5 t}
-            phibar_decay=(0.5, 0.5),
+            gamma=_pair(1.0, 0.6),  # paper section 4, Theorem-1 check: gamma_1i = 1, gamma_2i = 0.6
+            deltabar=_pair(5.0, 1.5),  # paper section 4, Theorem-1 check: deltabar_1i = 5, 2i = 1.5
+            g0=_pair(1.5, 0.5),  # same as the default set (paper section 4)
+            phibar_amplitude=_pair(2.0, 2.0),  # same as the default set: phibar = 2 e^{-0.5 t}
+            phibar_decay=_pair(0.5, 0.5),
         ),
         n_agents,
     )
@@ -655,11 +619,11 @@ def paper_etc39_params(n_agents: int | None = None) -> Etc39Params:
     """
     return _maybe_broadcast(
         Etc39Params(
-            pi=(20.0, 20.0),  # docs/model.md section 6: pi = pibar = 20, both inputs
-            pibar=(20.0, 20.0),
-            omega=(0.2, 0.3),  # docs/model.md section 6: omega = epsbar = 0.2 / 0.3
-            epsbar=(0.2, 0.3),
-            n0=(1.5, 0.5),  # paper section 4: n1(0) = 1.5 I6, n2(0) = 0.5 I6
+            pi=_pair(20.0, 20.0),  # docs/model.md section 6: pi = pibar = 20, both inputs
+            pibar=_pair(20.0, 20.0),
+            omega=_pair(0.2, 0.3),  # docs/model.md section 6: omega = epsbar = 0.2 / 0.3
+            epsbar=_pair(0.2, 0.3),
+            n0=_pair(1.5, 0.5),  # paper section 4: n1(0) = 1.5 I6, n2(0) = 0.5 I6
         ),
         n_agents,
     )
@@ -669,9 +633,9 @@ def paper_etc43_params(n_agents: int | None = None) -> Etc43Params:
     """Parameters of the comparison trigger [43] (paper section 4, docs/model.md section 6)."""
     return _maybe_broadcast(
         Etc43Params(
-            o=(5.0, 0.8),  # paper section 4: o1 = 5 I6, o2 = 0.8 I6
-            eps=(5.0, 0.8),  # paper section 4: varepsilon1 = 5 I6, varepsilon2 = 0.8 I6
-            epsdecay=(0.5, 0.5),  # paper section 4: epsilon1 = epsilon2 = 0.5 I6
+            o=_pair(5.0, 0.8),  # paper section 4: o1 = 5 I6, o2 = 0.8 I6
+            eps=_pair(5.0, 0.8),  # paper section 4: varepsilon1 = 5 I6, varepsilon2 = 0.8 I6
+            epsdecay=_pair(0.5, 0.5),  # paper section 4: epsilon1 = epsilon2 = 0.5 I6
         ),
         n_agents,
     )
@@ -693,52 +657,6 @@ TUNED_SEND_ON_DELTA: Mapping[str, tuple[float, float]] = MappingProxyType(
 def tuned_send_on_delta_params(n_agents: int | None = None) -> SendOnDeltaParams:
     """The tuned mixed send-on-delta rule (:data:`TUNED_SEND_ON_DELTA`)."""
     return _maybe_broadcast(
-        SendOnDeltaParams(c=TUNED_SEND_ON_DELTA["c"], r=TUNED_SEND_ON_DELTA["r"]), n_agents
+        SendOnDeltaParams(c=_pair(*TUNED_SEND_ON_DELTA["c"]), r=_pair(*TUNED_SEND_ON_DELTA["r"])),
+        n_agents,
     )
-
-
-# --------------------------------------------------------------------------------------
-# the paper's printed numbers (docs/model.md section 7; paper section 4)
-# --------------------------------------------------------------------------------------
-
-#: Samples the paper's rates refer to (paper section 4: "209/20000"): 20 s at 1 ms.
-PAPER_N_SAMPLES: int = 20000
-
-#: Events per agent (agents 1..6) over PAPER_N_SAMPLES samples, paper section 4.
-PAPER_EVENT_COUNTS: Mapping[str, tuple[int, ...]] = MappingProxyType(
-    {
-        "input1": (112, 209, 138, 132, 110, 183),
-        "input2": (200, 216, 159, 161, 135, 195),
-    }
-)
-
-#: Maximum event rate over agents [%], paper section 4: 209/20000 and 216/20000.
-PAPER_MAX_RATES: Mapping[str, float] = MappingProxyType({"input1": 1.045, "input2": 1.08})
-
-#: Table 1 (agent 1): (events of input 1, events of input 2, max rate [%]), keyed by the
-#: trigger names of :func:`flexmas_env.reference.triggers.make_trigger`. The rate is
-#: agent 1's larger count over 20000 (287/20000 = 1.435 %, 271/20000 = 1.355 %, 200/20000 = 1 %).
-PAPER_TABLE1: Mapping[str, tuple[int, int, float]] = MappingProxyType(
-    {
-        "etc-39": (217, 287, 1.435),
-        "etc-43": (143, 271, 1.355),
-        "paper": (112, 200, 1.00),
-    }
-)
-
-#: The check numbers the paper prints for Theorem 1 (section 4), by condition. Our
-#: computation (flexmas_env.reference.theorem) does not reproduce most of them: see its
-#: module docstring.
-PAPER_THEOREM_NUMBERS: Mapping[str, object] = MappingProxyType(
-    {
-        "varsigma": 12.5,  # varsigma_1i = varsigma_2i = varsigma_3i = 12.5
-        "Xi": 0.9762,  # printed as "kappa = 0.9762"; Xi of (39)-(40)
-        "54a": 18.7550,  # lambda_m(mu c) - lambda_M(mu rho Hbar)
-        "54b": 24.0,  # lambda_m(nu k1 - mu m)
-        "55a": 2.8,  # lambda_m(nu k2 - mu Ih)
-        "55b": (4.5, 3.7),  # min{kappa_mi - deltabar_mi gamma_mi - 1/2} = min{4.5, 3.7}
-        "55b_min": 3.7,
-        "55c": (1.5, 0.5),  # min{deltabar_mi - 1/2} = min{1.5, 0.5}
-        "55c_min": 0.5,
-    }
-)

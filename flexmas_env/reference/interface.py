@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from types import MappingProxyType
@@ -23,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from flexmas_env.network.graph import agent_name
+from flexmas_env.validation import check_bool, check_real, check_real_array
 
 __all__ = [
     "InterfaceSpec",
@@ -83,21 +83,13 @@ class ControllerOptions:
     varrho_floor: float = 0.0
 
     def __post_init__(self) -> None:
+        set_ = object.__setattr__
         for name in ("phi_floor", "varrho_floor"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-            object.__setattr__(self, name, v)
-        if not isinstance(self.network_command_input, (bool, np.bool_)):
-            raise ValueError(
-                f"network_command_input must be a bool, got {self.network_command_input!r}"
-            )
-        object.__setattr__(self, "network_command_input", bool(self.network_command_input))
-        if self.g_max is not None:
-            g = float(self.g_max)
-            if not (math.isfinite(g) and g > 0.0):
-                raise ValueError(f"g_max must be None or a finite number > 0, got {g!r}")
-            object.__setattr__(self, "g_max", g)
+            set_(self, name, check_real(getattr(self, name), name, low=0.0))
+        flag = check_bool(self.network_command_input, "network_command_input")
+        set_(self, "network_command_input", flag)
+        g_max = check_real(self.g_max, "g_max", low=0.0, low_open=True, optional=True)
+        set_(self, "g_max", g_max)
 
     def changes(self) -> dict[str, Any]:
         """The fields that differ from the paper (:data:`FAITHFUL_OPTIONS`)."""
@@ -126,13 +118,9 @@ VARIANTS: Mapping[str, ControllerOptions] = MappingProxyType(
 # --------------------------------------------------------------------------------------
 
 
-def _float_tuple(name: str, value: Any, shape: tuple[int, ...], positive: bool = True) -> Any:
-    """``value`` as (nested) tuples of Python floats of ``shape``, finite (and > 0)."""
-    a = np.array(value, dtype=float)
-    if a.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)) or (positive and not np.all(a > 0.0)):
-        raise ValueError(f"{name} must be finite{' and > 0' if positive else ''}, got {a}")
+def _float_tuple(name: str, value: Any, shape: tuple[int, ...]) -> Any:
+    """``value`` as (nested) tuples of Python floats of ``shape``, finite and > 0."""
+    a = check_real_array(value, name, shapes=[shape], low=0.0, low_open=True)
     return tuple(tuple(row) for row in a.tolist()) if a.ndim == 2 else tuple(a.tolist())
 
 
@@ -185,9 +173,7 @@ class InterfaceSpec:
         agents = _names("agents", self.agents)
         names = _names("observation_names", self.observation_names)
         n, k = len(agents), len(names)
-        st = float(self.sample_time)
-        if not (math.isfinite(st) and st > 0.0):
-            raise ValueError(f"sample_time must be a finite number > 0, got {self.sample_time!r}")
+        st = check_real(self.sample_time, "sample_time", low=0.0, low_open=True, unit="s")
         for fld, value in (
             ("agents", agents),
             ("observation_names", names),

@@ -5,7 +5,7 @@
 moves the adaptive estimates to the next sample (step 4). Whatever decides the
 transmissions (a trigger, a learned policy) goes in between. The equations and
 the decisions taken where the paper is open are in :mod:`.formulas`; the
-arithmetic runs in the compiled kernels of :mod:`.kernels`, over the ``M = B * N``
+arithmetic runs in the compiled kernels of :mod:`.compiled`, over the ``M = B * N``
 agent-copies as rows, with NumPy's ``cos``, ``exp`` and ``expm1`` between them.
 """
 
@@ -39,7 +39,7 @@ __all__ = ["CommandLaw"]
 def _linear_maps(g: ControllerGains, p: Mapping[str, int], N: int, K: int) -> np.ndarray:
     """The per-agent linear maps of the raw observation, shape (N, 16, K).
 
-    One map gives, per agent (:func:`.kernels.linear_map` evaluates it):
+    One map gives, per agent (:func:`.compiled.linear_map` evaluates it):
 
     * rows 0-1: ``s_m = mu beta_m + nu vel_m``;
     * rows 2-3: ``-(k_m betad_m + kappa_m s_m + kappabar_m beta_m)``;
@@ -137,8 +137,33 @@ class CommandLaw:
         c_lo = (0.5 * math.pi) / self.h_lo**2
         self._c_hi = np.broadcast_to(c_hi, (N, 2)).copy()
         self._c_lo = np.broadcast_to(c_lo, (N, 2)).copy()
+        self._consts: _k.Packed = tuple(self._law_constants())  # the kernels' record, once
         self._B = 0
         self.reset(1)
+
+    def _law_constants(self) -> _k.LawConstants:
+        """The kernels' :class:`~.compiled.LawConstants` (built once: nothing in it changes)."""
+        g = self.gains
+        return _k.LawConstants(
+            obs_scale=self._obs_scale,
+            n_agents=self.n_agents,
+            Mlin=self._Mlin,
+            plan=self._plan,
+            i_beta=self._i_beta,
+            i_time=self._i_time,
+            c_hi=self._c_hi,
+            c_lo=self._c_lo,
+            arg_max=_BLF_ARG_MAX,
+            vfac=self._vfac,
+            CsT=np.ascontiguousarray(self._Cs.transpose(0, 2, 1)),
+            neg_inv_b2=self._neg_inv_b2,
+            neg_rate_dt=self._neg_rate_dt,
+            decay_rate=g.decay_rate,
+            phi_floor=g.phi_floor,
+            varrho_floor=g.varrho_floor,
+            node_mask=self._node_mask_arr,
+            use_mask=self._node_mask is not None,
+        )
 
     def _observation_map(self, spec: Any) -> dict[str, int]:
         """The columns of :data:`OBSERVATION_INPUTS` in the observation (checked), and the
@@ -396,7 +421,7 @@ class CommandLaw:
     def _compute(self, obs: np.ndarray, scaled: bool) -> None:
         """Steps 1-2 on observation rows (M, D) into the buffers ``_v``, ``_s`` (and ``_F``).
 
-        Two kernels (:mod:`.kernels`) with NumPy's ``cos``, ``exp`` and ``expm1``
+        Two kernels (:mod:`.compiled`) with NumPy's ``cos``, ``exp`` and ``expm1``
         between them (why: the kernels' module docstring).
         """
         self._front(obs, scaled)
@@ -405,40 +430,32 @@ class CommandLaw:
         self._called = True
 
     def _front(self, obs: np.ndarray, scaled: bool) -> None:
-        """:func:`.kernels.law_front` and the transcendental functions after it."""
-        _k.law_front(obs, scaled, *self._front_args)
+        """:func:`.compiled.law_front` and the transcendental functions after it."""
+        _k.law_front(obs, scaled, self._consts, self._buffers)
         np.cos(self._arg, out=self._arg)
         np.exp(self._d2, out=self._phi_feat)
         np.expm1(self._z, out=self._em1)  # for advance(): it depends on the time only
 
     def _kernel_args(self) -> None:
-        """The kernels' arguments after the observation (constants and buffers), built
-        once per allocation: a call unpacks a tuple instead of looking up 25 attributes."""
-        g = self.gains
-        self._front_args = (
-            self._obs_scale,
-            self.n_agents,
-            self._Mlin,
-            self._plan,
-            self._i_beta,
-            self._i_time,
-            self._c_hi,
-            self._c_lo,
-            _BLF_ARG_MAX,
-            self._vfac,
-            self._v_prev,
-            np.ascontiguousarray(self._Cs.transpose(0, 2, 1)),
-            self._neg_inv_b2,
-            self._neg_rate_dt,
-            g.decay_rate,
-            g.phi_floor,
-            g.varrho_floor,
-            self._lin,
-            self._arg,
-            self._d2,
-            self._z,
-            self._t_copy,
-            self._phi_row,
+        """The kernels' records of this allocation's buffers (:class:`~.compiled.LawBuffers`,
+        packed) and the flat arguments of :func:`~.compiled.law_finish` and
+        :func:`~.compiled.law_advance`, built once per allocation: a call passes a tuple
+        instead of looking up its arrays."""
+        self._buffers: _k.Packed = tuple(
+            _k.LawBuffers(
+                E=self._E,
+                v_prev=self._v_prev,
+                F=self._F,
+                v=self._v,
+                s=self._s,
+                lin=self._lin,
+                arg=self._arg,
+                d2=self._d2,
+                z=self._z,
+                em1=self._em1,
+                t_copy=self._t_copy,
+                phi_row=self._phi_row,
+            )
         )
         self._finish_args = (
             self._lin,
@@ -505,7 +522,7 @@ class CommandLaw:
     # --------------------------------------------------------------- pickling
     _VIEWS = (
         *("_phi_feat", "_W", "_D", "_Xs_rows", "_v3", "_s3"),
-        *("_front_args", "_finish_args", "_advance_args", "_per_agent"),
+        *("_buffers", "_finish_args", "_advance_args", "_per_agent"),
     )
 
     def __getstate__(self) -> dict[str, Any]:

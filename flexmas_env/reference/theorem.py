@@ -61,7 +61,8 @@ import numpy as np
 
 from flexmas_env.physics.parameters import ManipulatorParams
 
-from .gains import PAPER_THEOREM_NUMBERS, ControllerGains, PaperDynamicETCParams
+from .gains import ControllerGains, PaperDynamicETCParams
+from .paper_numbers import PAPER_THEOREM_NUMBERS
 
 __all__ = [
     "TheoremCheck",
@@ -117,11 +118,11 @@ def _eig_diag_times_pd(q: np.ndarray, H: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(Hh @ np.diag(q) @ Hh)
 
 
-def _varsigma_array(varsigma: object, n: int) -> np.ndarray:
-    if len(varsigma) != 3:  # type: ignore[arg-type]
+def _varsigma_array(varsigma: Sequence[float | np.ndarray], n: int) -> np.ndarray:
+    if len(varsigma) != 3:
         raise ValueError(f"varsigma needs 3 entries (varsigma1..3), got {varsigma!r}")
     out = np.empty((3, n))
-    for k, v in enumerate(varsigma):  # type: ignore[arg-type]
+    for k, v in enumerate(varsigma):
         a = np.asarray(v, dtype=float)
         if a.ndim == 0:
             a = np.full(n, float(a))
@@ -201,7 +202,9 @@ class TheoremCheck:
     cond_55c_failing: tuple[tuple[int, int], ...]
     hbar_eigenvalues: np.ndarray
     holds: Mapping[str, bool]
-    paper: Mapping[str, object] = field(default_factory=lambda: PAPER_THEOREM_NUMBERS)
+    paper: Mapping[str, float | tuple[float, float]] = field(
+        default_factory=lambda: PAPER_THEOREM_NUMBERS
+    )
 
     @property
     def all_hold(self) -> bool:
@@ -225,17 +228,21 @@ class TheoremCheck:
         def pair(a: np.ndarray) -> str:
             return "{" + ", ".join(_fmt(float(x)) for x in a) + "}"
 
+        def paper_value(key: str) -> str:
+            v = p[key]
+            return pair(np.asarray(v)) if isinstance(v, tuple) else _fmt(float(v))
+
         def fails(f: tuple[tuple[int, int], ...]) -> str:
             if not f:
                 return ""
             return "; fails at (agent, input) " + ", ".join(f"({i}, {m})" for i, m in f)
 
         rows = [
-            ("varsigma", vs_txt, _fmt(float(p["varsigma"])), ""),
+            ("varsigma", vs_txt, paper_value("varsigma"), ""),
             (
                 "0 < Xi < 1, (39)-(40)",
                 f"{_fmt(self.xi)} (max: {where})",
-                _fmt(float(p["Xi"])),
+                paper_value("Xi"),
                 yes[self.holds["Xi"]],
             ),
         ]
@@ -248,31 +255,31 @@ class TheoremCheck:
                 "(54a) lambda_m(mu c) - lambda_M(mu rho Hbar) > 0",
                 f"{_fmt(self.lambda_min_mu_c)} - {_fmt(self.lambda_max_mu_rho_hbar)} "
                 f"= {_fmt(self.cond_54a)}",
-                _fmt(float(p["54a"])),
+                paper_value("54a"),
                 yes[self.holds["54a"]],
             ),
             (
                 "(54b) lambda_m(nu k1 - mu m) >= 0",
                 _fmt(self.cond_54b),
-                _fmt(float(p["54b"])),
+                paper_value("54b"),
                 yes[self.holds["54b"]],
             ),
             (
                 "(55a) lambda_m(nu k2 - mu Ih) >= 0",
                 _fmt(self.cond_55a),
-                _fmt(float(p["55a"])),
+                paper_value("55a"),
                 yes[self.holds["55a"]],
             ),
             (
                 "(55b) min_i kappa_mi - deltabar_mi gamma_mi - 1/2 >= 0",
                 "per input " + pair(self.cond_55b_min) + fails(self.cond_55b_failing),
-                "min" + pair(np.asarray(p["55b"])) + f" = {_fmt(float(p['55b_min']))}",
+                "min" + pair(np.asarray(p["55b"])) + f" = {paper_value('55b_min')}",
                 yes[self.holds["55b"]],
             ),
             (
                 "(55c) min_i deltabar_mi - 1/2 >= 0",
                 "per input " + pair(self.cond_55c_min) + fails(self.cond_55c_failing),
-                "min" + pair(np.asarray(p["55c"])) + f" = {_fmt(float(p['55c_min']))}",
+                "min" + pair(np.asarray(p["55c"])) + f" = {paper_value('55c_min')}",
                 yes[self.holds["55c"]],
             ),
             (

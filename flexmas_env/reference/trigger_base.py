@@ -51,13 +51,9 @@ from typing import Any
 
 import numpy as np
 
+from flexmas_env.validation import check_int
+
 __all__ = ["Trigger"]
-
-
-def _readonly_view(a: np.ndarray) -> np.ndarray:
-    v = a.view()
-    v.flags.writeable = False
-    return v
 
 
 def _uniform_or_array(a: np.ndarray) -> float | np.ndarray:
@@ -104,11 +100,8 @@ class Trigger(ABC):
             Reset only these copies (:meth:`reset_copies`); ``batch_size`` and
             ``n_agents`` must then be the current ones. None (default) resets all.
         """
-        b, n = int(batch_size), int(n_agents)
-        if b != batch_size or b < 1:
-            raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
-        if n != n_agents or n < 1:
-            raise ValueError(f"n_agents must be a positive integer, got {n_agents!r}")
+        b = check_int(batch_size, "batch_size", low=1)
+        n = check_int(n_agents, "n_agents", low=1)
         if mask is not None:
             if self._shape != (b, n, 2):
                 raise ValueError(
@@ -122,6 +115,14 @@ class Trigger(ABC):
         self._first_copies = None
         self._bufs = tuple(np.zeros((b, n, 2)) for _ in range(3))
         self._reset_internal(b, n)
+
+    @property
+    def _batch_shape(self) -> tuple[int, int, int]:
+        """``(B, N, 2)`` of the last :meth:`reset` (RuntimeError before the first)."""
+        shape = self._shape
+        if shape is None:
+            raise RuntimeError(f"{type(self).__name__}: call reset() first")
+        return shape
 
     def reset_copies(self, mask: np.ndarray) -> None:
         """Restart the masked batch copies; the others continue undisturbed.
@@ -217,7 +218,7 @@ class Trigger(ABC):
         if self._first:
             self._first = False
             self._first_copies = None
-            trig = np.ones(self._shape, dtype=bool)  # type: ignore[arg-type]
+            trig = np.ones(self._batch_shape, dtype=bool)
             self._advance(trig, e, s, vartheta, t, dt)
             return trig
         fc = self._first_copies
@@ -231,7 +232,7 @@ class Trigger(ABC):
         a = np.asarray(t, dtype=float)
         if a.ndim == 0:
             return float(a)
-        b = self._shape[0]  # type: ignore[index]
+        b = self._batch_shape[0]
         if a.shape != (b,):
             raise ValueError(f"t must be a float or an array of shape ({b},), got shape {a.shape}")
         t0 = a[0]

@@ -28,6 +28,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from flexmas_env.validation import check_real, readonly
+
 from .compiled import paper_trigger_step
 from .gains import (
     Etc39Params,
@@ -40,7 +42,7 @@ from .gains import (
     paper_trigger_params,
     tuned_send_on_delta_params,
 )
-from .trigger_base import Trigger, _readonly_view, _uniform_or_array
+from .trigger_base import Trigger, _uniform_or_array
 
 #: np.copyto without its ``__array_function__`` dispatcher (the same C function, ~0.5 us less)
 _copyto = getattr(np.copyto, "_implementation", np.copyto)
@@ -51,6 +53,12 @@ _NO_FORCE = np.zeros((1, 1, 1), dtype=bool)
 _ALL_FORCED = np.ones((1, 1, 1), dtype=bool)
 #: The kernel's phibar array when it computes phibar itself.
 _NO_PHIBAR = np.zeros((1, 1, 1))
+#: The operands of :func:`~flexmas_env.reference.compiled.paper_trigger_step` after ``e`` and
+#: ``s``, in the order of :class:`~flexmas_env.reference.compiled.TriggerInputs` (a plain
+#: tuple: the compiled controller takes it as one record).
+_KernelInputs = tuple[
+    np.ndarray, np.ndarray, np.ndarray, float, float, np.ndarray, np.ndarray, float, np.ndarray
+]
 
 
 def _forced(force: np.ndarray | None) -> np.ndarray:
@@ -70,7 +78,7 @@ __all__ = [
 ]
 
 
-_P = TypeVar("_P", PaperDynamicETCParams, Etc39Params, Etc43Params)
+_P = TypeVar("_P", PaperDynamicETCParams, Etc39Params, Etc43Params, SendOnDeltaParams)
 
 
 def _params_for(params: _P, n_agents: int) -> _P:
@@ -115,11 +123,9 @@ class PaperDynamicETC(Trigger):
         super().__init__()
         if not isinstance(params, PaperDynamicETCParams):
             raise TypeError(f"params must be PaperDynamicETCParams, got {type(params).__name__}")
-        if g_max is not None and not (math.isfinite(g_max) and g_max > 0):
-            raise ValueError(f"g_max must be None or a finite number > 0, got {g_max!r}")
+        self.g_max = check_real(g_max, "g_max", low=0.0, low_open=True, optional=True)
         self.params = params
-        self.g_max = None if g_max is None else float(g_max)
-        self._g: np.ndarray | None = None
+        self._g = np.zeros((0, 0, 2))  # (B, N, 2) from reset()
         self._max_deltabar = float(np.max(params.deltabar))
         self._dt_cached: float | None = None
 
@@ -141,6 +147,9 @@ class PaperDynamicETC(Trigger):
         self._dt_cached = None
         self._t1 = np.zeros(1)  # t_k when it is one number
         self._uniform_phibar = isinstance(self._amp_u, float) and isinstance(self._decay_u, float)
+        # the kernel's phibar amplitude and decay when they are uniform (else unused)
+        self._amp_f = self._amp_u if isinstance(self._amp_u, float) else math.nan
+        self._decay_f = self._decay_u if isinstance(self._decay_u, float) else 0.0
         self._g_cap = math.inf if self.g_max is None else self.g_max
 
     def _reset_internal_copies(self, mask: np.ndarray) -> None:
@@ -200,7 +209,9 @@ class PaperDynamicETC(Trigger):
     ) -> np.ndarray:
         return self._step(e, s, vartheta, t, dt, force)
 
-    def _kernel_inputs(self, t: float | np.ndarray, dt: float, force: np.ndarray | None) -> tuple:
+    def _kernel_inputs(
+        self, t: float | np.ndarray, dt: float, force: np.ndarray | None
+    ) -> _KernelInputs:
         """The arguments of :func:`~flexmas_env.reference.compiled.paper_trigger_step` after
         ``e`` and ``s``: ``g``, ``gamma``, the times (B,) or (1,), ``phibar``'s amplitude
         and decay (NaN when they differ between agents or inputs) or its values
@@ -211,16 +222,17 @@ class PaperDynamicETC(Trigger):
             t_arr = self._t1
         else:
             t_arr = np.ascontiguousarray(t, dtype=float)
+        pb: np.ndarray
         if self._uniform_phibar:
-            amp, dec, pb = self._amp_u, self._decay_u, _NO_PHIBAR
+            amp, dec, pb = self._amp_f, self._decay_f, _NO_PHIBAR
         else:
             amp, dec = math.nan, 0.0
-            pb = self._phibar_at(t)
-            pb = np.ascontiguousarray(pb.reshape((-1,) * (3 - pb.ndim) + pb.shape))
+            values = np.asarray(self._phibar_at(t))
+            pb = np.ascontiguousarray(values.reshape((-1,) * (3 - values.ndim) + values.shape))
         g_cap = self._g_cap
         return self._g, self._gamma, t_arr, amp, dec, pb, dtdb, g_cap, _forced(force)
 
-    def _fused_inputs(self, t: np.ndarray, dt: float) -> tuple:
+    def _fused_inputs(self, t: np.ndarray, dt: float) -> _KernelInputs:
         """:meth:`_kernel_inputs` for a caller that runs the kernel itself (the
         controller's fused step; ``t`` the copies' times (B,)), with :meth:`_decide`'s
         first-sample bookkeeping: on a first sample every input is forced, after
@@ -246,7 +258,7 @@ class PaperDynamicETC(Trigger):
         # pre-decision error. The rule (31) fires where e^2 - gamma s^2 - g - phibar >= 0,
         # i.e. where w + g <= 0; there the post-decision error is 0 and the forcing is q.
         # One kernel (flexmas_env.reference.compiled.paper_trigger_step).
-        trig = np.empty(self._shape, dtype=bool)  # type: ignore[arg-type]
+        trig = np.empty(self._batch_shape, dtype=bool)
         paper_trigger_step(e, s, *self._kernel_inputs(t, dt, force), trig)
         return trig
 
@@ -266,13 +278,13 @@ class PaperDynamicETC(Trigger):
     @property
     def g(self) -> np.ndarray:
         """Internal variable ``g``, shape (B, N, 2) (read-only view)."""
-        if self._g is None:
+        if self._shape is None:
             raise RuntimeError("call reset() first")
-        return _readonly_view(self._g)
+        return readonly(self._g)
 
     @property
     def internal(self) -> np.ndarray | None:
-        return None if self._g is None else self.g
+        return None if self._shape is None else self.g
 
 
 class RelativeThresholdETC(Trigger):
@@ -303,7 +315,7 @@ class RelativeThresholdETC(Trigger):
         if not isinstance(params, Etc39Params):
             raise TypeError(f"params must be Etc39Params, got {type(params).__name__}")
         self.params = params
-        self._n: np.ndarray | None = None
+        self._n = np.zeros((0, 0, 2))  # (B, N, 2) from reset()
         self._dt_cached: float | None = None
 
     def _reset_internal(self, batch_size: int, n_agents: int) -> None:
@@ -393,13 +405,13 @@ class RelativeThresholdETC(Trigger):
     @property
     def n(self) -> np.ndarray:
         """Internal variable ``n``, shape (B, N, 2) (read-only view)."""
-        if self._n is None:
+        if self._shape is None:
             raise RuntimeError("call reset() first")
-        return _readonly_view(self._n)
+        return readonly(self._n)
 
     @property
     def internal(self) -> np.ndarray | None:
-        return None if self._n is None else self.n
+        return None if self._shape is None else self.n
 
 
 class StaticDecayingETC(Trigger):
@@ -549,7 +561,7 @@ class TimeTriggered(Trigger):
         t: float | np.ndarray,
         dt: float,
     ) -> np.ndarray:
-        return np.ones(self._shape, dtype=bool)  # type: ignore[arg-type]
+        return np.ones(self._batch_shape, dtype=bool)
 
     def _step_forced(
         self,

@@ -1,4 +1,5 @@
-"""Observation layout and the pure observation functions (flexmas_env.core.observations)."""
+"""Observation layout (flexmas_env.core.observations) and the observation formulas
+(flexmas_env.core.formulas), the oracles of the compiled observation pass."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from flexmas_env.core import passes
+from flexmas_env.core import observation_pass
 from flexmas_env.core.formulas import protocol_terms, raw_observations, tracking_errors
 from flexmas_env.core.observations import (
     BOUNDARY_NAMES,
@@ -16,9 +17,15 @@ from flexmas_env.core.observations import (
     N_BOUNDARY,
     N_SIG,
     OBS_LIMIT,
+    SL_ALPHA,
+    SL_ALPHAD,
+    SL_BETA,
+    SL_BETAD,
+    SL_HBETA,
     ProtocolConstants,
     build_layout,
 )
+from flexmas_env.core.operands import EpisodeState, ObservationOutputs, PlantConstants
 from flexmas_env.network.scenario import paper_scenario
 from flexmas_env.physics.beam import SIGNAL_NAMES
 
@@ -104,18 +111,28 @@ def test_beta_at_the_zero_state_matches_model_md():
 
 
 def _compiled(sig, held, since, t, consts):
-    """The step's compiled observation pass (flexmas_env.core.passes.observe) on one copy."""
+    """The step's compiled observation pass (flexmas_env.core.observation_pass.observe) on
+    one copy whose rows hold only the signals ``sig``, at the time ``t = 1 * dt``."""
     N = sig.shape[0]
     rows = np.ascontiguousarray(sig[:, None, :])  # signals at the row's start, no state
-    idx = [SIGNAL_NAMES.index(k) for k in ("theta", "thetad", "y_tip", "yd_tip")]
+    at = {k: SIGNAL_NAMES.index(k) for k in ("theta", "thetad", "y_tip", "yd_tip", "x_tip")}
+    plant = PlantConstants(
+        n_q=0, s_sig=0, i_theta=at["theta"], i_thetad=at["thetad"], i_ytip=at["y_tip"],
+        i_ydtip=at["yd_tip"], i_xtip=at["x_tip"], n_sig=N_SIG,
+        length=np.ascontiguousarray(consts.l, float),
+        ref=np.ascontiguousarray(consts.references), Hbar=np.ascontiguousarray(consts.Hbar, float),
+        dt=float(t), n_profile=0, inv_scale=np.ones(N_BOUNDARY), limit=OBS_LIMIT,
+    )  # fmt: skip
+    episode = EpisodeState(
+        held=held[None].copy(), last_trigger=(t - since)[None].copy(),
+        steps=np.ones(1, np.int64), cycles=np.zeros(1, np.int64), prev_rate=np.zeros((N, 1, 3)),
+    )  # fmt: skip
     raw = np.empty((1, N, N_BOUNDARY))
-    passes.observe(
-        rows, 0, 0, np.array([*idx, N_SIG]), np.ascontiguousarray(consts.l, float),
-        np.ascontiguousarray(consts.references), np.ascontiguousarray(consts.Hbar, float),
-        held[None].copy(), (t - since)[None].copy(), np.array([1]), float(t), 0,
-        np.ones(N_BOUNDARY), OBS_LIMIT, np.empty((1, N, N_BOUNDARY), np.float32), raw,
-        np.empty((1, N, 2)), np.empty((1, N, 2)), np.empty(1, bool),
-    )
+    observed = ObservationOutputs(
+        np.empty((1, N, N_BOUNDARY), np.float32), raw, np.empty((1, N, 2)), np.empty((1, N, 2)),
+        np.empty(1, bool),
+    )  # fmt: skip
+    observation_pass.observe(rows, tuple(plant), tuple(episode), tuple(observed))
     return raw[0]
 
 
@@ -126,11 +143,27 @@ def _compiled(sig, held, since, t, consts):
     arrays(np.float64, (6, 2), elements=st.floats(0, 20)),
     st.floats(0, 20),
 )
-def test_the_compiled_pass_agrees_with_the_pure_function(sig, held, since, t):
+def test_the_compiled_pass_agrees_with_the_oracle(sig, held, since, t):
     expected = raw_observations(sig, held, t - (t - since), t, CONSTS)
     got = _compiled(sig, held, since, t, CONSTS)
     scale = np.maximum(np.abs(expected).max(axis=0), 1.0)
     np.testing.assert_allclose(got / scale, expected / scale, rtol=0, atol=1e-13)
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.float64, (6, 9), elements=finite))
+def test_the_compiled_pass_has_the_tracking_errors_and_the_protocol_terms(sig):
+    """The pass's alpha, alphad, beta, betad and Hbar beta entries against the oracles
+    :func:`tracking_errors` (6) and :func:`protocol_terms` (7)."""
+    got = _compiled(sig, np.zeros((6, 2)), np.zeros((6, 2)), 0.0, CONSTS)
+    alpha, alphad = tracking_errors(sig, CONSTS)
+    beta, betad, hbeta = protocol_terms(alpha, alphad, CONSTS.Hbar)
+    for sl, want in (
+        (SL_ALPHA, alpha), (SL_ALPHAD, alphad), (SL_BETA, beta), (SL_BETAD, betad),
+        (SL_HBETA, hbeta),
+    ):  # fmt: skip
+        scale = max(float(np.abs(want).max()), 1.0)
+        np.testing.assert_allclose(got[:, sl] / scale, want / scale, rtol=0, atol=1e-13)
 
 
 def test_the_compiled_pass_on_another_graph():

@@ -55,7 +55,8 @@ def test_bounds_are_checked_by_the_declaration():
         opt = OPTION[name]
         with pytest.raises(ValueError, match=rf"{name} must be an integer in \["):
             make_config(**{name: int(opt.high) + 1})
-    with pytest.raises(ValueError, match=r"param_spread must be in \[0, 100\) \[%\]"):
+    match = r"param_spread must be a finite number in \[0, 100\) \[%\]"
+    with pytest.raises(ValueError, match=match):
         make_config(param_spread=100.0)
     with pytest.raises(TypeError, match="unexpected keyword argument 'speed'"):
         make_config(speed=1)
@@ -69,10 +70,28 @@ def test_the_docstring_block_is_the_generated_text():
     assert all(len(line) <= 100 for line in options_docs.docstring_block().splitlines())
 
 
-def test_the_readme_list_is_the_generated_text():
-    text = options_docs.README_FILE.read_text()
-    assert options_docs.readme_in_file(text) == options_docs.readme_table(), (
+def test_the_option_table_of_the_environment_page_is_the_generated_text():
+    text = options_docs.ENVIRONMENT_PAGE.read_text()
+    assert options_docs.table_in_file(text) == options_docs.options_table(), (
         "regenerate it: python -m tools.options_docs --write"
+    )
+
+
+def test_the_environment_page_holds_the_envs_docstring():
+    text = options_docs.ENVIRONMENT_PAGE.read_text()
+    assert options_docs.reference_in_file(text) == options_docs.environment_reference(), (
+        "regenerate it: python -m tools.options_docs --write"
+    )
+
+
+def test_the_docstring_becomes_markdown():
+    doc = (
+        "Title line.\n\n## Rewards\n\nSee :class:`~a.b.C` and :mod:`a.b`; ``x = 1``::\n\n"
+        "    r = x\n\n```python\nprint(``y``)  # :func:`f`\n```\n"
+    )
+    assert options_docs.markdown_from_docstring(doc) == (
+        "Title line.\n\n### Rewards\n\nSee `C` and `a.b`; `x = 1`:\n\n"
+        "    r = x\n\n```python\nprint(``y``)  # :func:`f`\n```"
     )
 
 

@@ -1,5 +1,5 @@
-"""The compiled passes of the step (flexmas_env/core/passes.py, kernel_math.py) against their
-formulas."""
+"""The compiled passes of the step (flexmas_env/core/passes.py, observation_pass.py,
+score_pass.py, physics/pointwise.py) against their formulas."""
 
 from __future__ import annotations
 
@@ -7,7 +7,10 @@ import numpy as np
 import pytest
 
 import flexmas_env
+from flexmas_env.core import observation_pass as KO
 from flexmas_env.core import passes as K
+from flexmas_env.core import score_pass as KS
+from flexmas_env.core.operands import EpisodeState, RateBuffers, ScoreConstants
 from flexmas_env.core.formulas import weighted_reward
 from flexmas_env.network.scenario import paper_scenario
 from flexmas_env.physics import pointwise as KM
@@ -76,7 +79,7 @@ def test_take_actions_refuses_a_non_finite_action_before_writing_anything():
 
 
 def test_the_end_of_step_pass_equals_its_three_parts():
-    """:func:`kernels.finish` is :func:`cost_rates` and :func:`observe` fused (the same
+    """:func:`passes.finish` is :func:`cost_rates` and :func:`observe` fused (the same
     values, bit for bit) with the scores of their formulas (NumPy and flexmas_env.core.reward)."""
     B, N = 5, 6
     env = flexmas_env.vector_env(B, init_angle=0.2, init_deflection=0.01)
@@ -85,10 +88,10 @@ def test_the_end_of_step_pass_equals_its_three_parts():
     for _ in range(50):
         env.step_arrays(rng.uniform(-1, 1, (B, N, 4)))
     eng, sim = env.engine, env.engine.sim
-    ops = sim.vibration_operands()
-    k = sim.clocks
+    ops = tuple(sim.vibration_operands())
     ntrig = rng.integers(0, 3, size=(B, N))
     D = eng.n_obs
+    score = ScoreConstants(*eng._score)
 
     def outputs():
         return {
@@ -108,32 +111,28 @@ def test_the_end_of_step_pass_equals_its_three_parts():
 
     a, s = outputs(), outputs()
     cycles = np.zeros(B, dtype=np.int64)
+    episode = EpisodeState(eng.held, eng.last_trigger, sim.clocks, cycles, a["rate"])
     flags = K.finish(
-        sim.rows, sim.n_state // 2, sim.signal_slot, 4, 0, eng._ref_tip_n, eng._ref_theta_n,
-        *ops, a["acc"], a["rate"], a["pot"], a["kin"], eng._sig_idx, eng._length, eng._ref_nb,
-        eng._Hbar_k, eng.held, eng.last_trigger, k, eng.dt, 0, eng._inv_scale, 1000.0, a["obs"],
-        a["alpha"], a["beta"], 0.5 * eng.dt, eng._bounds_k, ntrig, eng._weights, eng._h_hi_n,
-        eng._h_lo_n, eng._pot_limit_n, eng._kin_limit_n, eng._inv_zlim, a["costs"],
-        a["rewards"], a["margin"], a["viol"], a["ok"], cycles,
+        sim.rows,
+        ntrig,
+        eng._plant,
+        ops,
+        tuple(RateBuffers(a["acc"], np.empty((N, B, 3)), a["pot"], a["kin"])),
+        tuple(episode),
+        eng._score,
+        (a["obs"], np.empty((0, N, D)), a["alpha"], a["beta"], a["ok"]),
+        (a["costs"], a["rewards"], a["margin"], a["viol"]),
     )
-    K.cost_rates(
-        sim.rows, sim.n_state // 2, sim.signal_slot, 4, 0, eng._ref_tip_n, eng._ref_theta_n,
-        *ops, s["acc"], False, s["rate"], s["pot"], s["kin"],
-    )
-    K.observe(
-        sim.rows, sim.n_state // 2, sim.signal_slot, eng._sig_idx, eng._length, eng._ref_nb,
-        eng._Hbar_k, eng.held, eng.last_trigger, k, eng.dt, 0, eng._inv_scale, 1000.0, s["obs"],
-        np.empty((0, N, D)), s["alpha"], s["beta"], s["ok"],
-    )
+    work = RateBuffers(s["acc"], s["rate"], s["pot"], s["kin"])
+    K.cost_rates(sim.rows, eng._plant, ops, tuple(work), False)
+    observed = (s["obs"], np.empty((0, N, D)), s["alpha"], s["beta"], s["ok"])
+    KO.observe(sim.rows, eng._plant, eng._episode, observed)
     # the scores against their formulas: costs min(integral, bound) with the trigger count,
     # rewards -(costs . weights) (flexmas_env.core.reward), margins (8), the state check
-    K.states_inside(
-        sim.rows, sim.n_state, eng._inv_zlim, s["pot"], s["kin"], eng._pot_limit_n,
-        eng._kin_limit_n, s["ok"],
-    )
+    KS.states_inside(sim.rows, eng._score, s["pot"], s["kin"], s["ok"])
     s["costs"][..., :3] = np.fmin(0.5 * eng.dt * s["acc"].transpose(1, 0, 2), eng.cost_bounds)
     s["costs"][..., 3] = ntrig
-    s["rewards"] = weighted_reward(s["costs"], eng._weights)
+    s["rewards"] = weighted_reward(s["costs"], score.weights)
     s["margin"] = np.minimum(eng.h_hi - s["beta"], s["beta"] + eng.h_lo)
     s["viol"] = s["margin"] <= 0.0
     for key in a:

@@ -237,7 +237,7 @@ def fields(**change):
         ),
         (
             fields(manipulators=[{**m, "EI": -1.0} for m in PAPER_FIELDS["manipulators"]]),
-            r"^scenario.manipulators\[0\]: manipulator_1: field 'EI' must be > 0",
+            r"^scenario.manipulators\[0\]: manipulator_1: field 'EI' must be a finite number > 0",
         ),
         (fields(manipulators=[{"l": 1.0}] * 6), r"^scenario.manipulators\[0\]: .*missing"),
         (
@@ -253,7 +253,7 @@ def fields(**change):
             r"^scenario.actuators\[0\]: manipulator_1: field 'uR' needs one value per input",
         ),
         (fields(h_lo=[1.0]), r"^scenario: scenario: field 'h_lo' needs 2 values"),
-        (fields(theta_d="0.5"), r"^scenario: scenario: field 'theta_d' must be a real number"),
+        (fields(theta_d="0.5"), r"^scenario: scenario: field 'theta_d' must be a finite number"),
         (fields(disturbance=3), r"^scenario.disturbance: must be None, 'paper'"),
         (fields(disturbance={"type": "square"}), r"^scenario.disturbance: a dict needs 'type'"),
         (
@@ -332,7 +332,7 @@ def test_to_data_errors():
         ({"horizon": 1.0, "num_envs": 2}, False, r"^env_config: unknown field\(s\) \['num_envs'\]"),
         ({"horizn": 1.0}, True, r"^env_config: unknown field\(s\) \['horizn'\]"),
         ({"dt": -1.0}, False, r"^env_config: flexmas_v0: dt must be a finite number > 0"),
-        ({"horizon": float("inf")}, False, r"^env_config.horizon: must be finite"),
+        ({"horizon": float("inf")}, False, r"^env_config.horizon: must be a finite number"),
         ({"reward_weights": {"alpha3": 1}}, False, r"^env_config: flexmas_v0: .*alpha3"),
         ({"scenario": {"generator": "x"}}, False, r"^env_config.scenario.generator: unknown"),
     ],
@@ -488,8 +488,8 @@ def _acts(**change):
 ONE_ARM = {k: v for k, v in PAPER_FIELDS["manipulators"][0].items() if k != "name"}
 SIN = {"type": "sinusoidal", "offset": [[0, 0]] * 6, "amplitude": [[[1]] * 2] * 6}
 SIN |= {"omega": [[[1]] * 2] * 6, "phase": [[[0]] * 2] * 6}
-NUMBER = r"must be a number \(an int or a float, not a string or a bool\), got "
-INTEGER = r"must be an integer \(not a float, a string or a bool\), got "
+NUMBER = r"must be a finite number, got "
+INTEGER = r"must be an integer, got "
 
 
 @pytest.mark.parametrize(
@@ -542,7 +542,7 @@ INTEGER = r"must be an integer \(not a float, a string or a bool\), got "
         ),
         (
             fields(uncertainty={"type": "paper", "n_agents": True}),
-            r"^scenario.uncertainty.n_agents: " + INTEGER,
+            r"^scenario.uncertainty.n_agents: must be an integer >= 1, got True",
         ),
         (
             fields(uncertainty={"type": "cycled", "base": "paper", "n_agents": "6"}),
@@ -564,15 +564,15 @@ INTEGER = r"must be an integer \(not a float, a string or a bool\), got "
             ),
             r"^scenario.uncertainty.linear\[0\]\[0\]: " + NUMBER,
         ),
-        (fields(theta_d=True), r"field 'theta_d' must be a real number"),
-        (fields(h_lo=["4", 4]), r"field 'h_lo\[0\]' must be a real number"),
+        (fields(theta_d=True), r"field 'theta_d' must be a finite number \[rad\], got True"),
+        (fields(h_lo=["4", 4]), r"field 'h_lo\[0\]' must be a finite number > 0, got '4'"),
         (
             {"generator": "random", "n_agents": "6", "seed": 0},
             r"^scenario: random_scenario: field 'n_agents' must be an integer",
         ),
         (
             {"generator": "random", "n_agents": 6, "seed": 0, "edge_probability": "0.2"},
-            r"^scenario: random_scenario: field 'edge_probability' must be a real number",
+            r"^scenario: random_scenario: field 'edge_probability' must be a finite number",
         ),
         (
             {"generator": "random", "n_agents": 6.0, "seed": 0},

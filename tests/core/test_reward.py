@@ -1,10 +1,12 @@
-"""Reward weights and the pure reward terms (flexmas_env.core.reward)."""
+"""Reward weights (flexmas_env.core.reward) and the reward formulas (flexmas_env.core.formulas),
+the oracles of the engine's compiled passes."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+import flexmas_env
 from flexmas_env.core.formulas import (
     team_reward,
     tracking_cost_rate,
@@ -67,3 +69,46 @@ def test_trapezoid_is_exact_for_linear_rates():
     f = 3.0 * t + 1.0
     total = sum(trapezoid(f[k], f[k + 1], 0.1) for k in range(10))
     assert total == pytest.approx(2.5, rel=1e-12)
+
+
+def _run_costs(shared: bool, steps: int = 40):
+    """A 3-copy run (one physics step per env step): per step the infos' ``alpha`` and
+    costs, the rewards and the vibration energy, from the reset on."""
+    env = flexmas_env.vector_env(3, init_angle=0.2, init_deflection=0.01, shared_reward=shared)
+    _, info = env.reset_arrays(seed=[1, 2, 3])
+    rng = np.random.default_rng(0)
+    alphas, energies = [info["alpha"]], [env.engine.sim.vibration_energy()]
+    costs, rewards = [], []
+    for _ in range(steps):
+        _, rew, _, _, info = env.step_arrays(rng.uniform(-1, 1, (3, 6, 4)))
+        alphas.append(info["alpha"])
+        energies.append(env.engine.sim.vibration_energy())
+        costs.append(np.stack([info[k] for k in REWARD_TERMS], axis=-1))
+        rewards.append(rew)
+    return env, alphas, energies, costs, rewards
+
+
+def test_the_step_costs_and_rewards_are_their_formulas():
+    """The engine's compiled passes (cost_rates, finish) against the oracles of
+    flexmas_env.core.formulas: the tracking costs are the trapezoid of ``alpha**2`` over the
+    physics step (to rounding: the pass forms alpha1 as ``x(l) - a l theta_d``), the
+    vibration cost the trapezoid of E_vib (bit for bit), the reward ``-(costs . w)``."""
+    env, alphas, energies, costs, rewards = _run_costs(shared=False)
+    dt = env.engine.dt
+    w = env.engine.config.reward_weights
+    for k, (c, r) in enumerate(zip(costs, rewards, strict=True)):
+        want = trapezoid(tracking_cost_rate(alphas[k]), tracking_cost_rate(alphas[k + 1]), dt)
+        np.testing.assert_allclose(c[..., :2], want, rtol=0, atol=1e-14 * np.abs(want).max())
+        np.testing.assert_array_equal(c[..., 2], trapezoid(energies[k], energies[k + 1], dt))
+        for b in range(3):
+            np.testing.assert_allclose(r[b], weighted_reward(c[b], w), rtol=1e-14, atol=0)
+
+
+def test_the_shared_reward_is_the_team_reward():
+    """``shared_reward=True`` gives every agent :func:`team_reward` of the unshared rewards
+    (the same run: the rewards do not act on the dynamics), bit for bit."""
+    _, _, _, _, own = _run_costs(shared=False, steps=10)
+    _, _, _, _, shared = _run_costs(shared=True, steps=10)
+    for r, s in zip(own, shared, strict=True):
+        for b in range(3):
+            np.testing.assert_array_equal(s[b], team_reward(r[b]))

@@ -1,4 +1,5 @@
-"""The batched TorchRL env (envs/torchrl_env.py) against vector_env, seeding, resets, PPO.
+"""The batched TorchRL env (flexmas_env/envs/torchrl_env.py) against vector_env, seeding,
+resets, PPO.
 
 Runs with torchrl 0.14 (the main venv) and 0.11 (``make test-benchmarl``'s venv).
 """

@@ -270,7 +270,7 @@ def test_bad_arguments_are_refused_by_name(args, kwargs, field):
 
 
 def test_range_is_named_in_the_message():
-    with pytest.raises(ValueError, match=r"must be in \[0, 1\], got 1.5"):
+    with pytest.raises(ValueError, match=r"must be a finite number in \[0, 1\], got 1.5"):
         random_scenario(6, 0, edge_probability=1.5)
     with pytest.raises(ValueError, match=r"must be an integer >= 1"):
         random_scenario(0, 0)

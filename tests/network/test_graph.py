@@ -189,6 +189,8 @@ def test_disconnected_component_is_refused():
         ([0, 1], [1, 0], "square"),
         (np.zeros((0, 0)), [], "at least one agent"),
         ([["a", 0], [1, 0]], [1, 0], "real numbers"),
+        ([[False, True], [True, False]], [1, 0], "W must be an array of real numbers"),
+        ([[0, 0], [1, 0]], [True, False], "pinned must be an array of real numbers"),
     ],
 )
 def test_bad_adjacency_is_refused(W, pinned, match):

@@ -74,7 +74,11 @@ def test_scenarios_compare_by_value():
 @pytest.mark.parametrize(
     "field, value, match",
     [
-        ("graph", np.eye(6), r"field 'graph' must be a flexmas_env\.graph\.SignedDigraph.*ndarray"),
+        (
+            "graph",
+            np.eye(6),
+            r"field 'graph' must be a flexmas_env\.network\.graph\.SignedDigraph.*ndarray",
+        ),
         ("graph", None, r"field 'graph' must be a .*SignedDigraph.*NoneType"),
         ("manipulators", 5, r"field 'manipulators' must be a tuple of ManipulatorParams"),
         ("manipulators", (1,) * 6, r"field 'manipulators' must hold ManipulatorParams.*int"),
@@ -84,10 +88,10 @@ def test_scenarios_compare_by_value():
             paper_scenario().manipulators,
             r"field 'actuators' must hold ActuatorParams.*ManipulatorParams",
         ),
-        ("theta_d", "0.5", r"field 'theta_d' must be a real number"),
-        ("theta_d", True, r"field 'theta_d' must be a real number"),
+        ("theta_d", "0.5", r"field 'theta_d' must be a finite number \[rad\], got '0.5'"),
+        ("theta_d", True, r"field 'theta_d' must be a finite number \[rad\], got True"),
         ("h_lo", 25.0, r"field 'h_lo' must be a pair of numbers"),
-        ("h_hi", (25.0, "26"), r"field 'h_hi\[1\]' must be a real number"),
+        ("h_hi", (25.0, "26"), r"field 'h_hi\[1\]' must be a finite number > 0, got '26'"),
         ("disturbance", 3.0, r"field 'disturbance' must be None or a callable"),
         ("uncertainty", lambda s, t: s, r"field 'uncertainty' must be None or an Uncertainty"),
         ("name", 7, r"field 'name' must be a str"),

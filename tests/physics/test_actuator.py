@@ -1,4 +1,5 @@
-"""Tests of flexmas_env.physics.actuator (docs/model.md section 2)."""
+"""Tests of flexmas_env.physics.actuator (docs/model.md section 2) against the readable oracles
+of flexmas_env.physics.formulas (backlash, saturate)."""
 
 from __future__ import annotations
 
@@ -41,7 +42,7 @@ def drive(act: Actuator, vs) -> tuple[np.ndarray, np.ndarray]:
     return np.array(taus), np.array(us)
 
 
-# ----------------------------------------------------------- pure functions
+# ------------------------------------------------- the oracles (physics.formulas)
 def test_backlash_function_is_the_play_operator():
     p, Br, Bl = 0.6, 0.2, -0.1
     # inside the band [p(v-Br), p(v-Bl)] the output holds
@@ -222,7 +223,7 @@ def test_batched_equals_elementwise(B, N, data):
                 single = scalar_actuator(p[i, m], Br[i, m], Bl[i, m], uL[i, m], uR[i, m])
                 ref = [single(np.full(single.shape, v))[0, 0, 0] for v in vs[:, b, i, m]]
                 np.testing.assert_array_equal(us[:, b, i, m], ref)
-    # and equals the pure functions
+    # and equals the oracles (the compiled step against physics.formulas)
     tau = np.zeros((B, N, 2))
     for k, v in enumerate(vs):
         tau = backlash(tau, v, p, Br, Bl)

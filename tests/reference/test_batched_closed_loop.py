@@ -1,7 +1,7 @@
 """The reference controller on a vector env against single-env runs, closed loop.
 
 The batch layout changes the last bits of some matrix products; the closed loop
-can amplify them. The README documents the tolerances measured by
+can amplify them. docs/environment.md documents the tolerances measured by
 ``benchmarks/closed_loop_tolerance.py`` (20 s runs, largest over 8 seeds): for the
 faithful controller the tracking integrals move by up to 1.3e-3 and the event
 counts by up to 0.44 % under a one-ulp perturbation, and no more between layouts;
@@ -16,7 +16,7 @@ import pytest
 
 from benchmarks.closed_loop_tolerance import RANDOMIZED, batched_run, rel, single_run
 
-#: Documented tolerances (README, "Equality, stated precisely"), per variant.
+#: Documented tolerances (docs/environment.md, "Equality, stated precisely"), per variant.
 TOLERANCE = {
     "faithful": {"iae_alpha1": 2e-3, "iae_alpha2": 2e-3, "events": 5e-3, "min_margin": 1e-9},
     "practical": {"iae_alpha1": 1e-12, "iae_alpha2": 1e-12, "events": 0.0, "min_margin": 1e-12},

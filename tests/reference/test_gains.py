@@ -10,11 +10,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flexmas_env.reference.gains import (
-    PAPER_EVENT_COUNTS,
-    PAPER_MAX_RATES,
-    PAPER_N_SAMPLES,
-    PAPER_TABLE1,
-    PAPER_THEOREM_NUMBERS,
     RBF_INPUT_NAMES,
     ControllerGains,
     Etc39Params,
@@ -27,6 +22,13 @@ from flexmas_env.reference.gains import (
     paper_gains,
     paper_trigger_params,
     rbf_features,
+)
+from flexmas_env.reference.paper_numbers import (
+    PAPER_EVENT_COUNTS,
+    PAPER_MAX_RATES,
+    PAPER_N_SAMPLES,
+    PAPER_TABLE1,
+    PAPER_THEOREM_NUMBERS,
 )
 
 # --------------------------------------------------------------------------------------

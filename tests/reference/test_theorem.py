@@ -8,11 +8,11 @@ from scipy.optimize import minimize
 
 from flexmas_env.physics.parameters import ManipulatorParams
 from flexmas_env.reference.gains import (
-    PAPER_THEOREM_NUMBERS,
     paper_alt_trigger_params,
     paper_gains,
     paper_trigger_params,
 )
+from flexmas_env.reference.paper_numbers import PAPER_THEOREM_NUMBERS
 from flexmas_env.reference.theorem import (
     XI_TERM_NAMES,
     TheoremCheck,

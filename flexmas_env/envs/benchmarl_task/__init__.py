@@ -38,9 +38,10 @@ from __future__ import annotations
 import copy
 import sys
 import types
-from dataclasses import MISSING, dataclass
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from benchmarl.environments import task_config_registry
 from benchmarl.environments.common import Task, TaskClass
@@ -65,10 +66,14 @@ _TASK_SET = ("horizon", "max_cycles")
 
 @dataclass
 class TaskConfig:
-    """The schema of a task's YAML (Hydra checks it: ``flexmas_<task>_config``)."""
+    """The schema of a task's YAML (Hydra checks it: ``flexmas_<task>_config``).
 
-    max_steps: int = MISSING
-    env_config: dict[str, Any] = MISSING
+    No defaults: both fields are required (a field without a default is a missing value to
+    Hydra, as BenchMARL's tasks' ``= dataclasses.MISSING``).
+    """
+
+    max_steps: int
+    env_config: dict[str, Any]
 
 
 def check_task_config(config: dict[str, Any], where: str = "task") -> dict[str, Any]:
@@ -115,7 +120,7 @@ class FlexMASClass(TaskClass):
         continuous_actions: bool,
         seed: int | None,
         device: Any,
-    ):
+    ) -> Callable[[], FlexMASTorchRLEnv]:
         if not continuous_actions:
             raise ValueError(f"{ENV_NAME}/{self.name.lower()}: the actions are continuous only")
         kwargs = check_task_config(self.config, f"{ENV_NAME}/{self.name.lower()}")
@@ -170,7 +175,7 @@ class FlexMASTask(Task):
     RANDOM = None
 
     @staticmethod
-    def associated_class():
+    def associated_class() -> type[FlexMASClass]:
         return FlexMASClass
 
     def get_from_yaml(self, path: str | None = None) -> TaskClass:
@@ -181,12 +186,18 @@ class FlexMASTask(Task):
         return self.get_task(config=config)
 
 
+def _tasks() -> list[Any]:
+    """The members of :class:`FlexMASTask` (BenchMARL's ``Task`` is an ``Enum``; without
+    BenchMARL's types the type checker does not know the class is iterable)."""
+    return list(cast(Iterable[Any], FlexMASTask))
+
+
 def register() -> None:
     """Register the tasks with BenchMARL (its task registry, Hydra's config store).
 
     Idempotent; done on import.
     """
-    for task in FlexMASTask:
+    for task in _tasks():
         name = f"{ENV_NAME}/{task.name.lower()}"
         task_config_registry[name] = task
     # BenchMARL type-checks a task's config with the ``TaskConfig`` of the module
@@ -196,16 +207,16 @@ def register() -> None:
         pkg = types.ModuleType(parent, "flexmas_env's BenchMARL tasks (envs.benchmarl_task)")
         pkg.__path__ = []
         sys.modules[parent] = pkg
-    for task in FlexMASTask:
+    for task in _tasks():
         mod = types.ModuleType(f"{parent}.{task.name.lower()}", "The schema of the task's YAML.")
-        mod.TaskConfig = TaskConfig
+        vars(mod)["TaskConfig"] = TaskConfig
         sys.modules[mod.__name__] = mod
     try:
         from hydra.core.config_store import ConfigStore
     except ImportError:  # BenchMARL runs without Hydra too
         return
     cs = ConfigStore.instance()
-    for task in FlexMASTask:
+    for task in _tasks():
         cs.store(name=f"{ENV_NAME}_{task.name.lower()}_config", group="task", node=TaskConfig)
 
 
