@@ -140,6 +140,26 @@ _PPO_KEYS = ("clip_range", "n_epochs", "gae_lambda")
 _SAC_KEYS = ("target_entropy", "buffer_size", "tau")
 
 
+def first_zip_entry(path: Path) -> bytes:
+    """The name of the first local entry of a zip file (b"" if none can be read)."""
+    with open(path, "rb") as fh:
+        head = fh.read(30 + 64)
+    if len(head) < 30 or head[:4] != b"PK\x03\x04":
+        return b""
+    n = int.from_bytes(head[26:28], "little")
+    return head[30 : 30 + n]
+
+
+def truncated_sb3_zip(path: Path, names: set[str] | None) -> bool:
+    """Whether ``path`` is an SB3 archive cut short: it begins as one (its first entry is
+    ``data``) but its directory is missing (``names`` None: :mod:`zipfile` found none) or
+    lists no ``data`` (the directory found is the one of ``policy.pth``'s inner archive)."""
+    try:
+        return first_zip_entry(path) == b"data" and (names is None or "data" not in names)
+    except OSError:
+        return False
+
+
 def _sb3_spec(spec: str) -> PolicySpec:
     raw = spec[len("sb3:") :]
     if not raw:
@@ -155,9 +175,16 @@ def _sb3_spec(spec: str) -> PolicySpec:
         f"policy {spec!r}: {raw} is not a stable-baselines3 model "
         "(expected the .zip written by model.save())"
     )
+    size = path.stat().st_size
+    truncated = (
+        f"policy {spec!r}: {raw} is truncated ({size} bytes; the end of its zip archive is "
+        "missing): a copy or a write cut short"
+    )
     try:
         with zipfile.ZipFile(path) as zf:
             names = set(zf.namelist())
+            if truncated_sb3_zip(path, names):
+                raise PolicyError(truncated)
             if "data" not in names or "policy.pth" not in names:
                 raise PolicyError(not_sb3)
             if zf.getinfo("data").file_size > MAX_SB3_DATA_BYTES:
@@ -173,8 +200,9 @@ def _sb3_spec(spec: str) -> PolicySpec:
         NotImplementedError,  # an unsupported compression method
         EOFError,
         RuntimeError,  # an encrypted entry
-    ):
-        raise PolicyError(not_sb3) from None
+    ) as exc:
+        cut = isinstance(exc, zipfile.BadZipFile) and truncated_sb3_zip(path, None)
+        raise PolicyError(truncated if cut else not_sb3) from None
     if not isinstance(data, dict) or "observation_space" not in data:
         raise PolicyError(not_sb3)
 

@@ -67,6 +67,7 @@ from typing import Any
 import numpy as np
 
 import flexmas_env
+from baselines.policy_specs import first_zip_entry
 from flexmas_env.learning.decisions import ModeLogic
 from flexmas_env.learning.modes import make_mode_env
 from training.normalize import ObsNormalizer, load_stats, stats_path
@@ -117,21 +118,11 @@ class _NoDirectory(zipfile.BadZipFile):
     cut off."""
 
 
-def _first_entry(path: Path) -> bytes:
-    """The name of the first local entry of a zip file (b"" if none can be read)."""
-    with open(path, "rb") as fh:
-        head = fh.read(30 + 64)
-    if len(head) < 30 or head[:4] != b"PK\x03\x04":
-        return b""
-    n = int.from_bytes(head[26:28], "little")
-    return head[30 : 30 + n]
-
-
 def _read_data(path: Path) -> dict[str, Any]:
     try:
         with zipfile.ZipFile(path) as zf:
             names = set(zf.namelist())
-            if "data" not in names and _first_entry(path) == b"data":
+            if "data" not in names and first_zip_entry(path) == b"data":
                 raise _NoDirectory("the archive's directory is missing")
             if "data" not in names or "policy.pth" not in names:
                 raise ValueError(f"{path} is not a stable-baselines3 model (no data/policy.pth)")

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -195,13 +195,28 @@ def run_rllib(
     :func:`training.evaluation.final_evaluation` of the trained module on
     ``final_eval.seeds`` (none when empty).
     """
-    from training.rllib_train import CONFIG_FILE, load_rllib_policy, train_rllib
-
     say = log if log is not None else (lambda *a: None)
     resolved, iterations = rllib_config(cfg, table)
     rd = RunDir(out)
-    rd.prepare(force=force)
+    rd.prepare(force=force, lock=True)  # the folder's lock, as an SB3 run takes it
+    try:
+        return _train_rllib_locked(cfg, table, rd, resolved, iterations, say)
+    finally:
+        rd.unlock()
+
+
+def _train_rllib_locked(
+    cfg: Mapping[str, Any],
+    table: Mapping[str, Any],
+    rd: RunDir,
+    resolved: dict[str, Any],
+    iterations: int,
+    say: Callable[..., None],
+) -> Path:
+    """:func:`run_rllib` in its locked run folder ``rd``."""
     import ray
+
+    from training.rllib_train import CONFIG_FILE, load_rllib_policy, train_rllib
 
     address = table.get("address")
     started = False

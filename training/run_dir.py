@@ -34,8 +34,8 @@ the temporaries of interrupted writes); anything else in the folder stays. A run
 folder without the marker (one of an older flexmas-train) is still evaluated and
 resumed, but ``--force`` refuses it.
 
-**The lock.** An SB3 run (new, ``--force`` or ``--resume``; ``--backend rllib`` takes
-none) holds ``flexmas_run.lock``
+**The lock.** A run (new, ``--force`` or ``--resume``; SB3 or ``--backend rllib``) holds
+``flexmas_run.lock``
 from before the folder is checked or cleared until it ends: an exclusive
 ``fcntl.flock`` on that file, which names the holder (pid, host, start time). A
 second ``flexmas-train`` on the folder is refused in one line naming the holder

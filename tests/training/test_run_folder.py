@@ -426,3 +426,20 @@ def test_flexmas_eval_calls_a_damaged_plain_model_damaged(ppo_run, tmp_path, cap
     assert code == 2 and "\n" not in err, err
     assert f"damaged or truncated ({model.stat().st_size} bytes: Bad CRC-32" in err, err
     assert "BufferedReader" not in err, err
+
+
+def test_flexmas_eval_calls_a_truncated_plain_model_truncated(ppo_run, tmp_path, capsys):
+    """A plain SB3 model cut in half: ``flexmas-eval`` says truncated, with the size, where
+    it used to say "not a stable-baselines3 model" (its spec is read before any loader)."""
+    from baselines.evaluate import main as eval_main
+
+    model = tmp_path / "plain" / "model.zip"
+    model.parent.mkdir()
+    data = (ppo_run / "model.zip").read_bytes()
+    model.write_bytes(data[: len(data) // 2])
+    code = eval_main(["--policy", f"sb3:{model}", "--seeds", "0", "--horizon", "0.01",
+                      "--no-figures", "--quiet", "--out", str(tmp_path / "eval")])  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "\n" not in err, err
+    assert f"is truncated ({len(data) // 2} bytes" in err, err
+    assert "not a stable-baselines3 model" not in err, err
