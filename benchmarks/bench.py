@@ -35,7 +35,7 @@ own time), for the engine's author.
 
 Options: ``--quick`` (a short check of the script: fewer batch sizes, a 1 s
 reference run, no B = 4096 subprocesses, no PPO), ``--no-ppo``, ``--out DIR``,
-``--markdown results/bench.json`` (print the README's speed table from a run).
+``--markdown results/bench.json`` (print the speed table of docs/performance.md from a run).
 """
 
 from __future__ import annotations
@@ -252,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-ppo", action="store_true", help="skip benchmarks/bench_ppo.py")
     ap.add_argument("--out", default=str(ROOT / "results"), help="output directory")
     ap.add_argument(
-        "--markdown", metavar="JSON", help="print the README's table from a bench.json and exit"
+        "--markdown", metavar="JSON", help="print docs/performance.md's table from a bench.json and exit"
     )
     args = ap.parse_args(argv)
     if args.markdown:

@@ -292,7 +292,7 @@ def _summary(results: dict) -> str:
 
 
 def markdown(results: dict) -> str:
-    """The README's speed table from a results dict (``results/bench.json``)."""
+    """The speed table of docs/performance.md from a results dict (``results/bench.json``)."""
     m = results["machine"]
     lines = [
         f"`make bench` (`python benchmarks/bench.py`, `OMP_NUM_THREADS=1`) on {m['cpu_model']}, "

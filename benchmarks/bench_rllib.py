@@ -1,5 +1,5 @@
 """RLlib's sampling speed of the two variants of :mod:`training.rllib_env` (the table of its
-module docstring and of the README).
+module docstring and of docs/performance.md).
 
     .venv-ray/bin/python benchmarks/bench_rllib.py [--frame-skip 10] [--seconds 5]
 

@@ -11,7 +11,7 @@ moves
 * between copy k of a batched run (``vector_env``, B copies) and the single-env run
   of seed s + k,
 
-and prints both as relative differences (the largest over seeds). The README
+and prints both as relative differences (the largest over seeds). docs/environment.md
 quotes the result; ``tests/reference/test_batched_closed_loop.py`` asserts the
 batched run within these tolerances.
 

@@ -5,7 +5,7 @@ A ``safe-trigger`` policy decides transmissions, and an input transmits anyway w
 send-on-delta values; ``--e-max-fraction`` for the old absolute bound
 ``e_max = fraction x action_scale``). A policy that never transmits gets exactly the
 forced events: no policy of the mode can transmit less. This prints that floor beside
-``send-on-delta-practical`` and ``paper-etc-practical`` on the same seeds (the README's
+``send-on-delta-practical`` and ``paper-etc-practical`` on the same seeds (docs/learning.md's
 randomized scenario, 20 s at 1 ms, one batched vector env per policy).
 
 Usage::

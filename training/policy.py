@@ -27,7 +27,7 @@ around the network:
 the env it wraps (it steps it), while an evaluator such as
 :func:`flexmas_env.analysis.rollout.rollout_batch` steps the env itself and only asks the
 policy for actions. Both drive the one implementation of a mode's decisions,
-:class:`flexmas_env.learning.modes.ModeLogic` (one :class:`~flexmas_env.reference.CommandLaw`
+:class:`flexmas_env.learning.decisions.ModeLogic` (one :class:`~flexmas_env.reference.CommandLaw`
 and the held command per copy; importable from here too): the wrapper at every
 sample of the env it steps, the policy through ``ModeLogic.observe`` and
 ``ModeLogic.decide``, built from a ``ModeVectorEnv`` template of one copy so the

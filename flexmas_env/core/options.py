@@ -12,7 +12,7 @@ derived from it:
 * ``flexmas-eval``'s scenario argument group and ``flexmas-train``'s ``--horizon`` and
   ``--frame-skip`` (:func:`baselines.cli.add_env_arguments`);
 * the argument block of :mod:`flexmas_env.flexmas_v0`'s docstring
-  and the README's option table (:mod:`tools.options_docs`:
+  and the option table of docs/environment.md (:mod:`tools.options_docs`:
   ``python -m tools.options_docs`` prints them, ``--write`` puts them in place);
   ``tests/core/test_options.py`` checks that the files hold exactly that text.
 
@@ -273,7 +273,7 @@ class Option:
         return str(self.default)
 
     def allowed_text(self) -> str:
-        """What the option takes, for the README's table."""
+        """What the option takes, for the option table of docs/environment.md."""
         if self.kind == "int":
             text = f"integer {self.bounds_text()}"
         elif self.kind == "float":

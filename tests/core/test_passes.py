@@ -1,5 +1,5 @@
 """The compiled passes of the step (flexmas_env/core/passes.py, observation_pass.py,
-score_pass.py, physics/pointwise.py) against their formulas."""
+score_pass.py, flexmas_env/physics/pointwise.py) against their formulas."""
 
 from __future__ import annotations
 
