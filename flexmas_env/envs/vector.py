@@ -88,6 +88,21 @@ _ENUMS = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_
 _ENV_OPTIONS = tuple(inspect.signature(make_config).parameters)
 
 
+def _reset_mask(options: Mapping[str, Any] | None, num_envs: int) -> np.ndarray | None:
+    """``options["reset_mask"]`` checked as Gymnasium checks it (one line), or None."""
+    if not options or "reset_mask" not in options:
+        return None
+    mask = options["reset_mask"]
+    where = "vector_env: options['reset_mask']"
+    if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_:
+        raise ValueError(f"{where} must be a numpy array of dtype bool, got {mask!r}")
+    if mask.shape != (num_envs,):
+        raise ValueError(f"{where} must have shape ({num_envs},), got {mask.shape}")
+    if not mask.any():
+        raise ValueError(f"{where} must hold at least one True (a copy to reset)")
+    return mask.copy()
+
+
 class FlexMASVectorEnv(BatchedFront):
     """``B`` copies of ``flexmas_v0``; the module docstring documents it.
 
@@ -180,11 +195,26 @@ class FlexMASVectorEnv(BatchedFront):
     def reset_arrays(
         self, seed: int | Sequence[int | None] | None = None, options: dict | None = None
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Reset every copy; observations ``(B, N, D)`` and infos (arrays)."""
+        """Reset every copy, or those of ``options["reset_mask"]``; observations
+        ``(B, N, D)`` and infos (arrays).
+
+        ``reset_mask`` (Gymnasium's option): a ``(B,)`` bool array with at least one True;
+        only those copies start new episodes (the others go on from their state, their
+        observations are those of it). ``seed`` is then read as for a full reset and used
+        for the masked copies only (an int ``s`` still gives copy ``k`` the seed ``s + k``).
+        """
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"vector_env: options must be a dict or None, got {options!r}")
-        obs, infos = self._engine.reset(self._seeds(seed))
-        self._autoreset.reset()
+        mask = _reset_mask(options, self.num_envs)
+        seeds = self._seeds(seed)
+        if mask is None:
+            obs, infos = self._engine.reset(seeds)
+            self._autoreset.reset()
+        else:
+            if self._obs is None:
+                raise RuntimeError("vector_env: reset every copy before a masked reset")
+            obs, infos = self._engine.reset([seeds[b] for b in np.flatnonzero(mask)], mask)
+            self._autoreset.pending[mask] = False
         self._obs = obs
         return obs, infos
 

@@ -484,7 +484,16 @@ class ModeVectorEnv(BatchedFront):
     def reset_arrays(
         self, seed: int | Sequence[int | None] | None = None, options: dict | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset every copy: extended observations ``(B, N, D')`` and the infos."""
+        """Reset every copy: extended observations ``(B, N, D')`` and the infos.
+
+        A mode resets every copy together (its decisions and filters are the batch's):
+        Gymnasium's ``options["reset_mask"]`` is refused in one line.
+        """
+        if isinstance(options, Mapping) and "reset_mask" in options:
+            raise ValueError(
+                "modes: options['reset_mask'] is not supported: a mode env resets every copy "
+                "(its copies restart on their own at their episodes' ends)"
+            )
         obs, infos = self.venv.reset_arrays(seed, options)
         self._started = True
         B = self.num_envs

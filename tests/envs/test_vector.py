@@ -402,3 +402,52 @@ def test_the_fronts_share_one_base_and_autoreset():
     for env in (single, venv, menv):
         with pytest.raises(ValueError, match=f"^{env._front}: unknown agent 'nobody'"):
             env.action_space("nobody")
+
+
+def test_reset_mask_resets_only_the_masked_copies():
+    """Gymnasium's ``reset_mask``: copy 0 resets (with seed s + 0), copy 1 goes on. It used
+    to be ignored: both copies restarted."""
+    kw = dict(horizon=1.0, init_angle=0.2, init_deflection=0.01, param_spread=10.0)
+    env = flexmas_env.vector_env(2, **kw)
+    ref = flexmas_env.vector_env(2, **kw)
+    env.reset_arrays(seed=[3, 4])
+    ref.reset_arrays(seed=[3, 4])
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        A = rng.uniform(-1, 1, (2, 6, 4))
+        env.step_arrays(A)
+        last, *_ = ref.step_arrays(A)
+    obs, _ = env.reset_arrays(seed=7, options={"reset_mask": np.array([True, False])})
+    fresh, _ = flexmas_env.vector_env(1, **kw).reset_arrays(seed=7)
+    going, *_ = ref.step_arrays(np.zeros((2, 6, 4)))
+    np.testing.assert_array_equal(obs[0], fresh[0])  # copy 0: a new episode, seed 7 + 0
+    np.testing.assert_array_equal(obs[1], last[1])  # copy 1: its current observation
+    A = np.zeros((2, 6, 4))
+    after, *_ = env.step_arrays(A)
+    np.testing.assert_array_equal(after[1], going[1])  # copy 1 went on, bit for bit
+
+
+@pytest.mark.parametrize(
+    ("mask", "match"),
+    [
+        ([True, False], "numpy array of dtype bool"),
+        (np.array([1, 0]), "numpy array of dtype bool"),
+        (np.array([True, False, True]), r"shape \(2,\)"),
+        (np.array([False, False]), "at least one True"),
+    ],
+)
+def test_a_bad_reset_mask_is_one_line(mask, match):
+    env = flexmas_env.vector_env(2, horizon=0.1)
+    env.reset_arrays(seed=0)
+    with pytest.raises(ValueError, match=match) as info:
+        env.reset_arrays(options={"reset_mask": mask})
+    assert "\n" not in str(info.value) and "reset_mask" in str(info.value)
+
+
+def test_a_mode_env_refuses_a_reset_mask():
+    from flexmas_env.learning.modes import make_mode_env
+
+    env = make_mode_env("threshold", 2, horizon=0.1)
+    env.reset_arrays(seed=0)
+    with pytest.raises(ValueError, match=r"reset_mask'\] is not supported"):
+        env.reset_arrays(options={"reset_mask": np.array([True, False])})
