@@ -19,6 +19,8 @@ array of real numbers (:func:`check_real_array`)
     string, not object), of the allowed shapes, finite, inside the allowed range.
 read-only view (:func:`readonly`)
     How the frozen dataclasses and the records hand out their arrays.
+a size (:func:`check_size`)
+    What a request would allocate, against the available memory, before any work.
 
 Messages
 --------
@@ -37,12 +39,16 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 from collections.abc import Sequence
 from typing import Literal, TypeVar, overload
 
 import numpy as np
 
 __all__ = [
+    "available_memory",
+    "check_size",
+    "format_bytes",
     "is_integer",
     "is_real",
     "field_of",
@@ -378,3 +384,46 @@ def readonly(a: np.ndarray) -> np.ndarray:
     v = a.view()
     v.flags.writeable = False
     return v
+
+
+# ----------------------------------------------------------------- sizes, up front
+def format_bytes(n: float) -> str:
+    """``1.5 GiB``, ``20 MiB``, ``3.2e+290 GiB``: a size for people."""
+    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= size or unit == "KiB":
+            v = n / size
+            return f"{v:.3g} {unit}" if v < 1e6 else f"{v:.2g} {unit}"
+    return f"{n:g} B"  # pragma: no cover
+
+
+def available_memory() -> int | None:
+    """Bytes the system can give this process now: ``MemAvailable`` of ``/proc/meminfo``
+    (Linux), else the free physical pages; None when unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_size(need: float, where: str, what: str, hint: str) -> None:
+    """Refuse, before any work, what would need more than the available memory.
+
+    ``need`` bytes (a float: a huge size cannot overflow) of ``what``; the message (one
+    line, ``ValueError``) names ``where``, the estimate, what is available and ``hint``.
+    When the available memory is unknown, only more than 2**63 bytes is refused.
+    """
+    free = available_memory()
+    limit = float(free) if free is not None else float(2**63)
+    if not math.isfinite(need) or need > limit:
+        have = f"the {format_bytes(free)} available" if free is not None else "what can exist"
+        raise ValueError(
+            f"{where} would need about {format_bytes(need)} of memory ({what}), more than "
+            f"{have}; {hint}"
+        )

@@ -19,7 +19,6 @@ Python objects, the interpreter and the libraries are not counted.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -28,6 +27,7 @@ from flexmas_env.core.env_config import EnvConfig, make_config
 from flexmas_env.core.observations import N_BOUNDARY
 from flexmas_env.core.reward import REWARD_TERMS
 from flexmas_env.physics.step_blocks import BLOCK_CHUNK, N_SIGNALS
+from flexmas_env.validation import available_memory, format_bytes
 
 __all__ = ["MemoryEstimate", "estimate_memory", "available_memory", "check_memory", "format_bytes"]
 
@@ -45,15 +45,6 @@ _SLACK, _METRICS = 1.3, 2 * 2**20
 _MODE_EXTRA_OBS = 8
 #: SB3's defaults when a config does not set them.
 _SB3_DEFAULTS = {"ppo": ("n_steps", 2048), "sac": ("buffer_size", 1_000_000)}
-
-
-def format_bytes(n: float) -> str:
-    """``1.5 GiB``, ``20 MiB``, ``3.2e+290 GiB``: a size for people."""
-    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
-        if n >= size or unit == "KiB":
-            v = n / size
-            return f"{v:.3g} {unit}" if v < 1e6 else f"{v:.2g} {unit}"
-    return f"{n:g} B"  # pragma: no cover
 
 
 @dataclass(frozen=True)
@@ -180,22 +171,6 @@ def estimate_memory(
             what = f"SAC replay buffer, buffer_size {size:.3g} transitions"
         parts.append(("learner", buf + slots * _LEARNER_SLOT_BYTES, what))
     return MemoryEstimate(tuple(parts))
-
-
-def available_memory() -> int | None:
-    """Bytes the system can give this process now: ``MemAvailable`` of ``/proc/meminfo``
-    (Linux), else the free physical pages; None when unknown."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 #: What to change, by the largest part.

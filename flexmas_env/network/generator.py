@@ -89,7 +89,7 @@ from flexmas_env.physics.disturbances import (
     paper_uncertainty,
 )
 from flexmas_env.physics.parameters import ActuatorParams, ManipulatorParams
-from flexmas_env.validation import check_choice, check_int, check_real, field_of
+from flexmas_env.validation import check_choice, check_int, check_real, check_size, field_of
 
 __all__ = [
     "random_scenario",
@@ -337,6 +337,13 @@ def _initial_ratio_sparse(draw: _Draw, lengths: np.ndarray, theta_d: float, h: n
 
 
 # ---------------------------------------------------------------- the scenario
+#: The memory a drawn scenario holds per ordered pair of agents (its graph's dense
+#: ``N x N`` matrices and their temporaries), measured with tracemalloc: 92-109 bytes
+#: for N = 100..400, rounded up. ``random_scenario`` refuses what it cannot hold, before
+#: drawing (it used to run on for a minute at N = 10**9).
+GRAPH_BYTES_PER_PAIR = 128.0
+
+
 def random_scenario(
     n_agents: int,
     seed: int,
@@ -436,6 +443,12 @@ def random_scenario(
 
     """
     n = _check_integer("n_agents", n_agents, 1)
+    check_size(
+        GRAPH_BYTES_PER_PAIR * float(n) ** 2,
+        f"random_scenario: n_agents = {n}",
+        f"the graph's dense {n} x {n} matrices",
+        "give fewer agents",
+    )
     seed_ = _check_integer("seed", seed, 0)
     p = _edge_probability(n, edge_probability)
     q = _check_fraction("antagonistic_fraction", antagonistic_fraction)

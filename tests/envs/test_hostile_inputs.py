@@ -466,6 +466,7 @@ def test_the_recordings_memory_estimate_is_within_a_factor_2_above_what_it_alloc
         spec=parse_policy(policy),
         batched=len(seeds) > 1,
     )
+    run_task(task)  # once unmeasured: imports, compilation and caches are not the recording
     measured = _peak(lambda: run_task(task))
     ratio = estimate_memory(kw, len(seeds), recorded_copies=len(seeds)).total / measured
     assert 1.0 <= ratio <= 2.0, ratio

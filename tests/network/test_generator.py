@@ -428,3 +428,30 @@ def test_the_sparse_ratio_equals_the_dense_one():
         dense = np.max(np.abs(gen._initial_beta(gen._graph(draw), lengths, 0.5)) / h)
         sparse = gen._initial_ratio_sparse(draw, lengths, 0.5, h)
         assert sparse == pytest.approx(dense, rel=1e-12)
+
+
+def test_a_scenario_beyond_the_memory_is_refused_before_drawing():
+    """``random_scenario(10**9, 0)`` used to hold 1.4 GB and run on past 60 s: the graph's
+    dense matrices are estimated first and the call refused in one line."""
+    import time
+
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=r"^random_scenario: n_agents = 1000000000 would need"):
+        random_scenario(10**9, 0)
+    assert time.perf_counter() - t0 < 5
+
+
+def test_the_graph_memory_estimate_covers_a_drawn_scenario():
+    """:data:`GRAPH_BYTES_PER_PAIR` x N**2 is at least what drawing a scenario holds at its
+    peak (tracemalloc), and within 2x of it, at N = 300."""
+    import tracemalloc
+
+    from flexmas_env.network.generator import GRAPH_BYTES_PER_PAIR
+
+    random_scenario(12, 0)  # imports and caches first
+    tracemalloc.start()
+    random_scenario(300, 0, disturbance_indices="cycle")
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    est = GRAPH_BYTES_PER_PAIR * 300**2
+    assert peak <= est <= 2 * peak, (peak, est)
