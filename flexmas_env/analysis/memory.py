@@ -29,7 +29,7 @@ from flexmas_env.core.reward import REWARD_TERMS
 from flexmas_env.physics.step_blocks import BLOCK_CHUNK, N_SIGNALS
 from flexmas_env.validation import available_memory, format_bytes
 
-__all__ = ["MemoryEstimate", "estimate_memory", "available_memory", "check_memory", "format_bytes"]
+__all__ = ["MemoryEstimate", "estimate_memory", "check_memory"]
 
 #: Bytes per float64 and float32 entry.
 _F8, _F4 = 8, 4

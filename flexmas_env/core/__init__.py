@@ -6,7 +6,10 @@ controller, no API adapter. Arrays in and out, ``(B, N, ...)`` over ``B`` copies
 
 * :mod:`.simulator`: exact ZOH stepping of a batch of manipulator networks.
 * :mod:`.engine`: :class:`~.engine.NetworkEngine`, actions to observations, rewards and
-  endings; :mod:`.passes` its compiled passes (numba), the only implementation of them.
+  endings (:mod:`.observing` what it observes of its copies); :mod:`.passes`,
+  :mod:`.observation_pass` and :mod:`.score_pass` its compiled passes (numba), the only
+  implementation of them, on the named records of :mod:`.operands`.
+* :mod:`.copy_parameters`: the per-copy parameters of the simulator.
 * :mod:`.observations`, :mod:`.reward`: the observation layout and the reward terms'
   weights and bounds; :mod:`.formulas` the readable oracles of the observations and
   rewards the tests check the compiled passes against (nothing in the runtime path

@@ -45,8 +45,9 @@ from flexmas_env.core.operands import (
     EpisodeState,
     Packed,
     RateBuffers,
+    observation_constants,
     own,
-    plant_constants,
+    rate_constants,
     score_constants,
     step_bounds,
 )
@@ -167,7 +168,9 @@ class NetworkEngine(ObservingMixin):
         self.step_penalty = bounds.step_penalty
 
         # --------------------------------- the compiled passes' records (.operands), packed
-        self._plant: Packed = tuple(plant_constants(consts, layout, self.sim.n_state, c.dt))
+        S = self.sim.n_state
+        self._rate_consts: Packed = tuple(rate_constants(consts, S))
+        self._obs_consts: Packed = tuple(observation_constants(consts, layout, S, c.dt))
         self._score: Packed = tuple(
             score_constants(bounds, c.reward_weights, self.h_hi, self.h_lo, N, c.dt)
         )
@@ -193,12 +196,12 @@ class NetworkEngine(ObservingMixin):
 
     def _bind_records(self) -> None:
         """The records of the episode's arrays and of the cost rates' work arrays (packed),
-        built on construction and again on unpickling (the arrays are fresh then)."""
-        episode = EpisodeState(
-            self.held, self.last_trigger, self.sim.clocks, self.cycles, self._prev_rate
-        )
-        self._episode: Packed = tuple(episode)
+        built on construction and again on unpickling (the arrays are fresh then): the
+        inner physics steps' rates go to ``_rate``, the last one's to ``_prev_rate``."""
+        self._episode: Packed = tuple(EpisodeState(self.held, self.last_trigger, self.sim.clocks))
         self._work: Packed = tuple(RateBuffers(self._acc, self._rate, self._pot, self._kin))
+        last = RateBuffers(self._acc, self._prev_rate, self._pot, self._kin)
+        self._last_work: Packed = tuple(last)
 
     # ================================================================ properties
     @property
@@ -377,11 +380,11 @@ class NetworkEngine(ObservingMixin):
         trig, ntrig = self._take_actions(actions)
         sim = self.sim
         with np.errstate(over="ignore", invalid="ignore"):
-            acc = self._acc
-            acc[...] = self._prev_rate  # (N, B, 3): the trapezoid sums
+            self._acc[...] = self._prev_rate  # (N, B, 3): the trapezoid sums
+            rates, work = self._rate_consts, self._work
             for _ in range(self.frame_skip - 1):  # the inner physics steps: rates twice
                 sim.step(self.held)
-                self._rates(acc, twice=True)
+                _k.cost_rates(sim.rows, rates, tuple(sim.vibration_operands()), work, True)
             u = sim.step(self.held)
             obs32, alpha, beta, costs, rewards, margin, viol, ok, flags = self._finish(ntrig)
             B, N = self.num_envs, self.n_agents
@@ -467,8 +470,8 @@ class NetworkEngine(ObservingMixin):
         observed = (obs32, self._no_raw, alpha, beta, ok)  # ObservationOutputs, packed
         scores = (costs, rewards, margin, viol)  # ScoreOutputs, packed
         flags = _k.finish(
-            sim.rows, ntrig, self._plant, tuple(sim.vibration_operands()), self._work,
-            self._episode, self._score, observed, scores,
+            sim.rows, ntrig, self._rate_consts, self._obs_consts, tuple(sim.vibration_operands()),
+            self._last_work, self._episode, self._score, observed, scores, self.cycles,
         )
         return obs32, alpha, beta, costs, rewards, margin, viol, ok, flags
 
@@ -539,7 +542,7 @@ class NetworkEngine(ObservingMixin):
         work = self._work
         if acc is not self._acc:
             work = tuple(RateBuffers(acc, self._rate, self._pot, self._kin))
-        _k.cost_rates(sim.rows, self._plant, tuple(sim.vibration_operands()), work, twice)
+        _k.cost_rates(sim.rows, self._rate_consts, tuple(sim.vibration_operands()), work, twice)
         return self._rate
 
     def _culprits(
@@ -601,7 +604,7 @@ class NetworkEngine(ObservingMixin):
     # ============================================================= construction
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        for key in ("_episode", "_work"):  # records of the arrays: rebuilt on unpickling
+        for key in ("_episode", "_work", "_last_work"):  # records of arrays: rebuilt
             state.pop(key, None)
         return state
 

@@ -3,8 +3,8 @@
 :func:`observe` computes the observations ``(B, N, D)`` float32 (docs/model.md section 5;
 the order of :data:`flexmas_env.core.observations.BOUNDARY_NAMES`, then ``y_1..y_n``),
 ``alpha`` and ``beta`` of every copy, with a bound check per copy. Its two halves,
-:func:`gather_row` (what the observations need of one agent's row) and
-:func:`observe_copy` (one copy's protocol terms and entries), are also the observation
+:func:`gather_rows` (what the observations need of the agents' rows) and
+:func:`observe_copies` (each copy's protocol terms and entries), are also the observation
 part of the end of a step (:func:`flexmas_env.core.passes.finish`).
 
 The operands come as records (:mod:`flexmas_env.core.operands`, passed as plain tuples).
@@ -19,16 +19,16 @@ from numba import njit
 
 from flexmas_env.core.operands import (
     EpisodeState,
+    ObservationConstants,
     ObservationOutputs,
     Packed,
-    PlantConstants,
 )
 
-__all__ = ["observe", "gather_row", "observe_copy"]
+__all__ = ["observe", "gather_rows", "observe_copies"]
 
 
 @njit(cache=True)
-def observe(buf: np.ndarray, plant: Packed, episode: Packed, observed: Packed) -> None:
+def observe(buf: np.ndarray, observation: Packed, episode: Packed, observed: Packed) -> None:
     """The observations of every copy.
 
     ``[signals, alpha, alphad, beta, betad, Hbar beta, references, held commands,
@@ -40,7 +40,7 @@ def observe(buf: np.ndarray, plant: Packed, episode: Packed, observed: Packed) -
     ----------
     buf : ndarray, shape (N, B, W)
         The simulator's rows.
-    plant : PlantConstants
+    observation : ObservationConstants
         The layout, the references, ``Hbar``, ``dt``, the scales and the bound.
     episode : EpisodeState
         The held commands, their trigger times and the clocks (read).
@@ -49,103 +49,108 @@ def observe(buf: np.ndarray, plant: Packed, episode: Packed, observed: Packed) -
         float32 result is ``raw / scale`` rounded, but for a float64 rounding tie once
         in about 2^29 entries); ``raw`` is written unless it has no rows.
     """
-    p = PlantConstants(*plant)
+    p = ObservationConstants(*observation)
     e = EpisodeState(*episode)
     o = ObservationOutputs(*observed)
     N, B = buf.shape[0], buf.shape[1]
     gathered = np.empty((B, N, 4 + p.n_sig + p.n_profile))
-    for i in range(N):
-        for b in range(B):
-            gather_row(i, b, buf, p, gathered)
-    scratch = np.empty((N, 8 + o.obs.shape[2]))
-    for b in range(B):
-        observe_copy(b, gathered, p, e, o, scratch)
+    gather_rows(buf, p, gathered)
+    observe_copies(gathered, p, e, o)
 
 
 @njit(cache=True, inline="always")
-def gather_row(i: int, b: int, buf: np.ndarray, p: PlantConstants, gathered: np.ndarray) -> None:
-    """What the observations need of agent ``i``'s row in copy ``b``, in the (copy, agent)
-    order of the observations: ``gathered[b, i] = [alpha (2), alphad (2), signals,
-    y_1..y_n (profile)]`` (6)."""
-    s = p.s_sig
-    a2 = buf[i, b, s + p.i_theta] - p.ref[i, 0]
-    gathered[b, i, 0] = p.length[i] * a2 + buf[i, b, s + p.i_ytip]
-    gathered[b, i, 1] = a2
-    gathered[b, i, 2] = p.length[i] * buf[i, b, s + p.i_thetad] + buf[i, b, s + p.i_ydtip]
-    gathered[b, i, 3] = buf[i, b, s + p.i_thetad]
-    for j in range(p.n_sig):
-        gathered[b, i, 4 + j] = buf[i, b, s + j]
-    k = 4 + p.n_sig
-    for j in range(p.n_profile):
-        gathered[b, i, k + j] = buf[i, b, 1 + j]
+def gather_rows(buf: np.ndarray, p: ObservationConstants, gathered: np.ndarray) -> None:
+    """What the observations need of every agent's row, agent by agent (the rows (N, B, W)
+    in memory order), in the (copy, agent) order of the observations: ``gathered[b, i] =
+    [alpha (2), alphad (2), signals, y_1..y_n (profile)]`` (6).
+
+    The record's fields are taken once, outside the loops (a field read in a loop costs
+    reference counting in the compiled code).
+    """
+    s, length, ref, n_sig, n_profile = p.s_sig, p.length, p.ref, p.n_sig, p.n_profile
+    c_theta, c_thetad, c_ytip, c_ydtip = s + p.i_theta, s + p.i_thetad, s + p.i_ytip, s + p.i_ydtip
+    k = 4 + n_sig
+    for i in range(buf.shape[0]):
+        for b in range(buf.shape[1]):
+            a2 = buf[i, b, c_theta] - ref[i, 0]
+            gathered[b, i, 0] = length[i] * a2 + buf[i, b, c_ytip]
+            gathered[b, i, 1] = a2
+            gathered[b, i, 2] = length[i] * buf[i, b, c_thetad] + buf[i, b, c_ydtip]
+            gathered[b, i, 3] = buf[i, b, c_thetad]
+            for j in range(n_sig):
+                gathered[b, i, 4 + j] = buf[i, b, s + j]
+            for j in range(n_profile):
+                gathered[b, i, k + j] = buf[i, b, 1 + j]
 
 
 @njit(cache=True, inline="always")
-def observe_copy(
-    b: int,
-    gathered: np.ndarray,
-    p: PlantConstants,
-    e: EpisodeState,
-    o: ObservationOutputs,
-    scratch: np.ndarray,
+def observe_copies(
+    gathered: np.ndarray, p: ObservationConstants, e: EpisodeState, o: ObservationOutputs
 ) -> None:
-    """:func:`observe` of copy ``b`` from its :func:`gather_row` values (``scratch``:
-    ``(N, 8 + D)``, the protocol terms and one row)."""
-    N = gathered.shape[1]
-    Hbar = p.Hbar
-    n_sig = p.n_sig
-    obs, raw = o.obs, o.raw
+    """:func:`observe` of every copy from its :func:`gather_rows` values, copy by copy (the
+    protocol terms need all agents of a copy).
+
+    The records' fields are taken once, outside the loop over the copies (the compiled
+    code then holds plain arrays: no reference counting per copy).
+    """
+    B, N = gathered.shape[0], gathered.shape[1]
+    Hbar, ref, inv_scale, limit = p.Hbar, p.ref, p.inv_scale, p.limit
+    held, last_trigger, steps = e.held, e.last_trigger, e.steps
+    obs, raw, alpha, beta, inside = o.obs, o.raw, o.alpha, o.beta, o.inside
+    n_sig, dt = p.n_sig, p.dt
     want_raw = raw.shape[0] > 0
-    t = e.steps[b] * p.dt
-    for i in range(N):  # beta, betad = Hbar alpha, Hbar alphad (7); four sums at once
-        a0 = a1 = a2 = a3 = 0.0
-        for j in range(N):
-            h = Hbar[i, j]
-            a0 += h * gathered[b, j, 0]
-            a1 += h * gathered[b, j, 1]
-            a2 += h * gathered[b, j, 2]
-            a3 += h * gathered[b, j, 3]
-        scratch[i, 0] = a0
-        scratch[i, 1] = a1
-        scratch[i, 2] = a2
-        scratch[i, 3] = a3
-    ok = True
     D = obs.shape[2]
     n_profile = gathered.shape[2] - 4 - n_sig
-    for i in range(N):
-        row = scratch[i, 8:]
-        for j in range(n_sig):
-            row[j] = gathered[b, i, 4 + j]
-        k = n_sig
-        for c in range(4):
-            row[k + c] = gathered[b, i, c]
-            row[k + 4 + c] = scratch[i, c]
-        k += 8
-        h0 = h1 = 0.0  # Hbar beta
-        for j in range(N):
-            h0 += Hbar[i, j] * scratch[j, 0]
-            h1 += Hbar[i, j] * scratch[j, 1]
-        row[k] = h0
-        row[k + 1] = h1
-        k += 2
-        row[k] = p.ref[i, 0]
-        row[k + 1] = p.ref[i, 1]
-        row[k + 2] = e.held[b, i, 0]
-        row[k + 3] = e.held[b, i, 1]
-        row[k + 4] = t - e.last_trigger[b, i, 0]
-        row[k + 5] = t - e.last_trigger[b, i, 1]
-        row[k + 6] = t
-        k += 7
-        for j in range(n_profile):
-            row[k + j] = gathered[b, i, 4 + n_sig + j]
-        for k in range(D):
-            x = np.float32(row[k] * p.inv_scale[k])
-            obs[b, i, k] = x
-            if not abs(x) <= p.limit:
-                ok = False
-            if want_raw:
-                raw[b, i, k] = row[k]
-        for c in range(2):
-            o.alpha[b, i, c] = gathered[b, i, c]
-            o.beta[b, i, c] = scratch[i, c]
-    o.inside[b] = ok
+    scratch = np.empty((N, 8 + D))  # the protocol terms and one row
+    for b in range(B):
+        t = steps[b] * dt
+        for i in range(N):  # beta, betad = Hbar alpha, Hbar alphad (7); four sums at once
+            a0 = a1 = a2 = a3 = 0.0
+            for j in range(N):
+                h = Hbar[i, j]
+                a0 += h * gathered[b, j, 0]
+                a1 += h * gathered[b, j, 1]
+                a2 += h * gathered[b, j, 2]
+                a3 += h * gathered[b, j, 3]
+            scratch[i, 0] = a0
+            scratch[i, 1] = a1
+            scratch[i, 2] = a2
+            scratch[i, 3] = a3
+        ok = True
+        for i in range(N):
+            row = scratch[i, 8:]
+            for j in range(n_sig):
+                row[j] = gathered[b, i, 4 + j]
+            k = n_sig
+            for c in range(4):
+                row[k + c] = gathered[b, i, c]
+                row[k + 4 + c] = scratch[i, c]
+            k += 8
+            h0 = h1 = 0.0  # Hbar beta
+            for j in range(N):
+                h0 += Hbar[i, j] * scratch[j, 0]
+                h1 += Hbar[i, j] * scratch[j, 1]
+            row[k] = h0
+            row[k + 1] = h1
+            k += 2
+            row[k] = ref[i, 0]
+            row[k + 1] = ref[i, 1]
+            row[k + 2] = held[b, i, 0]
+            row[k + 3] = held[b, i, 1]
+            row[k + 4] = t - last_trigger[b, i, 0]
+            row[k + 5] = t - last_trigger[b, i, 1]
+            row[k + 6] = t
+            k += 7
+            for j in range(n_profile):
+                row[k + j] = gathered[b, i, 4 + n_sig + j]
+            for k in range(D):
+                x = np.float32(row[k] * inv_scale[k])
+                obs[b, i, k] = x
+                if not abs(x) <= limit:
+                    ok = False
+                if want_raw:
+                    raw[b, i, k] = row[k]
+            for c in range(2):
+                alpha[b, i, c] = gathered[b, i, c]
+                beta[b, i, c] = scratch[i, c]
+        inside[b] = ok

@@ -36,7 +36,7 @@ class ObservingMixin:
     sim: NetworkSimulator
     layout: ObservationLayout
     _scale: np.ndarray
-    _plant: Packed
+    _obs_consts: Packed
     _episode: Packed
     _score: Packed
     _pot: np.ndarray
@@ -63,7 +63,7 @@ class ObservingMixin:
         beta = np.empty((B, N, 2))
         inside = np.empty(B, dtype=bool)
         observed = (obs, raw, alpha, beta, inside)  # ObservationOutputs, packed
-        _ko.observe(self.sim.rows, self._plant, self._episode, observed)
+        _ko.observe(self.sim.rows, self._obs_consts, self._episode, observed)
         return obs, raw, alpha, beta, inside
 
     def _copies_ok(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -88,10 +88,9 @@ class ObservingMixin:
         obs = np.empty((M, N, self.n_obs), dtype=np.float32)
         raw = np.empty((M, N, self.n_obs))
         zeros = np.zeros((M, N, 2))
-        clock = np.zeros(M, dtype=np.int64)
-        episode = EpisodeState(zeros, zeros.copy(), clock, clock.copy(), np.zeros((N, M, 3)))
+        episode = EpisodeState(zeros, zeros.copy(), np.zeros(M, dtype=np.int64))
         observed = (obs, raw, np.empty((M, N, 2)), np.empty((M, N, 2)), np.empty(M, dtype=bool))
-        _ko.observe(np.ascontiguousarray(rows), self._plant, tuple(episode), observed)
+        _ko.observe(np.ascontiguousarray(rows), self._obs_consts, tuple(episode), observed)
         return raw
 
     def _observe(self) -> np.ndarray:

@@ -3,35 +3,34 @@
 The passes (:mod:`.passes`, :mod:`.observation_pass`, :mod:`.score_pass`) take their
 operands grouped by what they are, one record each, instead of long positional lists:
 
-==========================  =============================================  =================
-record                      what it holds                                  built
-==========================  =============================================  =================
-:class:`PlantConstants`     the rows' layout, the link lengths, the        once (engine)
-                            references, ``Hbar``, ``dt``, the
-                            observation's scales and bound
-:class:`ScoreConstants`     the cost bounds and reward weights, the        once (engine)
-                            constraint magnitudes, the state's bounds
-:class:`EpisodeState`       the held commands, their trigger times, the    once; again after
-                            clocks, the env steps, the last cost rates     unpickling
-:class:`RateBuffers`        the trapezoid sums and the cost rates of the   once; again after
-                            current state with the energy's two parts      unpickling
-:class:`ObservationOutputs` the observations, ``alpha``, ``beta``, the     per call (fresh
-                            bound check                                    arrays returned)
-:class:`ScoreOutputs`       the costs, rewards, margins, violations        per call
-==========================  =============================================  =================
+* :class:`RateConstants`: the rows' layout and the references the cost rates read;
+* :class:`ObservationConstants`: the rows' layout, the link lengths, the references,
+  ``Hbar``, ``dt``, the observation's scales and bound;
+* :class:`ScoreConstants`: the cost bounds and reward weights, the constraint magnitudes,
+  the state's bounds;
+* :class:`EpisodeState`: the held commands, their trigger times, the clocks;
+* :class:`RateBuffers`: the trapezoid sums, the cost rates of the current state and the
+  energy's two parts;
+* :class:`ObservationOutputs`, :class:`ScoreOutputs`: what the observation and the
+  scoring write;
+* and the simulator's :class:`~flexmas_env.physics.energies.VibrationOperands`.
 
-with :class:`~flexmas_env.physics.energies.VibrationOperands` (the simulator's: built once,
-again when per-copy parameters replace the coefficients).
+The engine builds the constants once, the records of its arrays (the episode's state,
+the work arrays: two, one writing the rates of the last sample) once and again on
+unpickling (the arrays are fresh then), the outputs per call (fresh arrays it returns);
+the simulator rebuilds its vibration operands when per-copy parameters replace its
+coefficients.
 
 Passing
 -------
 A pass takes each record as the plain tuple of its fields (``tuple(record)``: what the
 engine stores, one attribute per record) and names it again on entry
-(``p = PlantConstants(*plant)``, free in compiled code); a record itself is accepted
-too. The reason is the call's cost: numba's dispatcher types a named tuple at every call
-by encoding its class and field names (measured about 0.3 us plus 0.04 us per field,
-+4 us per step at ``B = 1``, a fifth of it), a plain tuple by a cached fingerprint of its
-items (the cost of passing the items one by one).
+(``c = ObservationConstants(*observation)``, free in compiled code); a record itself is
+accepted too. The reason is the call's cost: numba's dispatcher types a named tuple at
+every call by encoding its class and field names (measured about 0.3 us plus 0.04 us per
+field, +4 us per step at ``B = 1``, a fifth of it), a plain tuple by a cached fingerprint
+of its items. Each record holds what its passes read: an item costs about 0.03 us a call,
+read or not.
 """
 
 from __future__ import annotations
@@ -61,7 +60,8 @@ if TYPE_CHECKING:  # the simulator imports the passes, which import this module
 
 __all__ = [
     "Packed",
-    "PlantConstants",
+    "RateConstants",
+    "ObservationConstants",
     "ScoreConstants",
     "EpisodeState",
     "RateBuffers",
@@ -69,7 +69,8 @@ __all__ = [
     "ScoreOutputs",
     "StepBounds",
     "own",
-    "plant_constants",
+    "rate_constants",
+    "observation_constants",
     "step_bounds",
     "score_constants",
 ]
@@ -80,8 +81,8 @@ Packed = tuple[Any, ...]
 _SIG = {name: k for k, name in enumerate(SIGNAL_NAMES)}
 
 
-class PlantConstants(NamedTuple):
-    """What the passes read of the plant and the network besides the state.
+class RateConstants(NamedTuple):
+    """What the cost rates read besides the state (:func:`~flexmas_env.core.passes.cost_rates`).
 
     Attributes
     ----------
@@ -89,8 +90,29 @@ class PlantConstants(NamedTuple):
         Entries per half state (``n + 1``): a row is ``[q (n_q), qd (n_q), F (2), signals]``.
     s_sig : int
         Where the signals start in a row (``2 n_q + 2``).
-    i_theta, i_thetad, i_ytip, i_ydtip, i_xtip : int
-        Indices of ``theta, thetad, y(l), yd(l), x(l)`` among the signals.
+    i_xtip, i_theta : int
+        Indices of ``x(l)`` and ``theta`` among the signals.
+    ref : ndarray, shape (N, 2)
+        ``[a theta_d, a l theta_d]`` [rad, m].
+    """
+
+    n_q: int
+    s_sig: int
+    i_xtip: int
+    i_theta: int
+    ref: np.ndarray
+
+
+class ObservationConstants(NamedTuple):
+    """What the observations read besides the state and the episode
+    (:func:`~flexmas_env.core.observation_pass.observe`).
+
+    Attributes
+    ----------
+    s_sig : int
+        Where the signals start in a row.
+    i_theta, i_thetad, i_ytip, i_ydtip : int
+        Indices of ``theta, thetad, y(l), yd(l)`` among the signals.
     n_sig : int
         Number of signals.
     length : ndarray, shape (N,)
@@ -108,13 +130,11 @@ class PlantConstants(NamedTuple):
         An observation inside its bounds has ``|obs| <= limit``.
     """
 
-    n_q: int
     s_sig: int
     i_theta: int
     i_thetad: int
     i_ytip: int
     i_ydtip: int
-    i_xtip: int
     n_sig: int
     length: np.ndarray
     ref: np.ndarray
@@ -159,7 +179,7 @@ class ScoreConstants(NamedTuple):
 
 
 class EpisodeState(NamedTuple):
-    """The episode's state the passes read and advance (the engine's arrays themselves).
+    """The episode's state the observations read (the engine's arrays themselves).
 
     Attributes
     ----------
@@ -167,17 +187,11 @@ class EpisodeState(NamedTuple):
         Held commands [N, N m] and the time of each input's last trigger [s].
     steps : ndarray int64, shape (B,)
         The copies' clocks (physics steps): the simulator's ``clocks``.
-    cycles : ndarray int64, shape (B,)
-        The env steps of each copy's episode.
-    prev_rate : ndarray, shape (N, B, 3)
-        The cost rates of the last sample (the next step's first trapezoid term).
     """
 
     held: np.ndarray
     last_trigger: np.ndarray
     steps: np.ndarray
-    cycles: np.ndarray
-    prev_rate: np.ndarray
 
 
 class RateBuffers(NamedTuple):
@@ -188,7 +202,8 @@ class RateBuffers(NamedTuple):
     acc : ndarray, shape (N, B, 3)
         Trapezoid sums of the cost rates ``[alpha1^2, alpha2^2, E_vib]``.
     rate : ndarray, shape (N, B, 3)
-        Out: the cost rates of the current state.
+        Out: the cost rates of the current state (at the end of a step: the engine's rates
+        of the last sample, the next step's first trapezoid term).
     pot, kin : ndarray, shape (N, B)
         Out: the vibration energy's elastic and kinetic parts [J].
     """
@@ -269,18 +284,27 @@ def own(x: np.ndarray) -> np.ndarray:
     return np.array(x, dtype=np.float64, order="C", copy=True)
 
 
-def plant_constants(
-    consts: ProtocolConstants, layout: ObservationLayout, n_state: int, dt: float
-) -> PlantConstants:
-    """The :class:`PlantConstants` of an engine whose agents have ``n_state`` state entries."""
-    return PlantConstants(
+def rate_constants(consts: ProtocolConstants, n_state: int) -> RateConstants:
+    """The :class:`RateConstants` of an engine whose agents have ``n_state`` state entries."""
+    return RateConstants(
         n_q=n_state // 2,
+        s_sig=n_state + 2,
+        i_xtip=_SIG["x_tip"],
+        i_theta=_SIG["theta"],
+        ref=own(consts.references),
+    )
+
+
+def observation_constants(
+    consts: ProtocolConstants, layout: ObservationLayout, n_state: int, dt: float
+) -> ObservationConstants:
+    """The :class:`ObservationConstants` of an engine (``n_state`` entries per state)."""
+    return ObservationConstants(
         s_sig=n_state + 2,
         i_theta=_SIG["theta"],
         i_thetad=_SIG["thetad"],
         i_ytip=_SIG["y_tip"],
         i_ydtip=_SIG["yd_tip"],
-        i_xtip=_SIG["x_tip"],
         n_sig=N_SIG,
         length=own(consts.l),
         ref=own(consts.references),
@@ -324,7 +348,7 @@ def step_bounds(
         sample_time,
     )
     # energy levels below which no node's y or yd can leave its bound (see
-    # score_pass._state_inside)
+    # score_pass.state_inside)
     shrink = 1.0 - param_spread / 100.0
     lam = np.array([np.linalg.eigvalsh(m.K[1:, 1:])[0] for m in sim.models])
     kv_min = sim.kinetic_diagonal[:, 1:].min(axis=1)

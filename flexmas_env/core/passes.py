@@ -40,17 +40,18 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from flexmas_env.core.observation_pass import gather_row, observe_copy
+from flexmas_env.core.observation_pass import gather_rows, observe_copies
 from flexmas_env.core.operands import (
     EpisodeState,
+    ObservationConstants,
     ObservationOutputs,
     Packed,
-    PlantConstants,
     RateBuffers,
+    RateConstants,
     ScoreConstants,
     ScoreOutputs,
 )
-from flexmas_env.core.score_pass import score_copy
+from flexmas_env.core.score_pass import score_copies
 from flexmas_env.physics.energies import VibrationOperands
 from flexmas_env.physics.pointwise import _vibration_parts, backlash, paper_nonlinear
 
@@ -207,7 +208,7 @@ def drive(
 
 
 @njit(cache=True)
-def cost_rates(buf: np.ndarray, plant: Packed, vib: Packed, work: Packed, twice: bool) -> None:
+def cost_rates(buf: np.ndarray, rates: Packed, vib: Packed, work: Packed, twice: bool) -> None:
     """Cost rates of the current state, added to their trapezoid sums.
 
     ``rate = [alpha1^2, alpha2^2, E_vib]`` with ``alpha1 = x(l) - a l theta_d``,
@@ -219,7 +220,7 @@ def cost_rates(buf: np.ndarray, plant: Packed, vib: Packed, work: Packed, twice:
     ----------
     buf : ndarray, shape (N, B, W)
         The simulator's rows ``[q (n_q), qd (n_q), F (2), signals]``.
-    plant : PlantConstants
+    rates : RateConstants
         The layout and the references.
     vib : VibrationOperands
         The stiffness matrices (banded) and the kinetic diagonal, and their coefficients.
@@ -227,62 +228,59 @@ def cost_rates(buf: np.ndarray, plant: Packed, vib: Packed, work: Packed, twice:
         ``rate`` is added to the trapezoid sums ``acc`` once, or twice if ``twice``;
         out ``rate``, ``pot``, ``kin``.
     """
-    p = PlantConstants(*plant)
-    v = VibrationOperands(*vib)
-    w = RateBuffers(*work)
-    for i in range(buf.shape[0]):  # agent by agent: the rows (N, B, W) in memory order
-        for b in range(buf.shape[1]):
-            _rates_of_row(i, b, buf, p, v, w.acc, twice, w.rate, w.pot, w.kin)
+    _rates_of_rows(buf, RateConstants(*rates), VibrationOperands(*vib), RateBuffers(*work), twice)
 
 
 @njit(cache=True, inline="always")
-def _rates_of_row(
-    i: int,
-    b: int,
-    buf: np.ndarray,
-    p: PlantConstants,
-    v: VibrationOperands,
-    acc: np.ndarray,
-    twice: bool,
-    rate: np.ndarray,
-    pot: np.ndarray,
-    kin: np.ndarray,
+def _rates_of_rows(
+    buf: np.ndarray, r: RateConstants, v: VibrationOperands, w: RateBuffers, twice: bool
 ) -> None:
-    """:func:`cost_rates` of agent ``i`` in copy ``b`` (out: ``rate``, ``pot``, ``kin``)."""
-    r0 = buf[i, b, p.s_sig + p.i_xtip] - p.ref[i, 1]
-    r1 = buf[i, b, p.s_sig + p.i_theta] - p.ref[i, 0]
-    e_pot, e_kin = _vibration_parts(buf, i, b, p.n_q, v.k_band, v.k_coef, v.kv, v.kv_coef)
-    pot[i, b] = e_pot
-    kin[i, b] = e_kin
-    rate[i, b, 0] = r0 * r0
-    rate[i, b, 1] = r1 * r1
-    rate[i, b, 2] = e_pot + e_kin
-    for c in range(3):
-        acc[i, b, c] += rate[i, b, c]
-        if twice:
-            acc[i, b, c] += rate[i, b, c]
+    """:func:`cost_rates` on the records, agent by agent (the rows (N, B, W) in memory order).
+
+    The records' fields are taken once, outside the loops (a field read in a loop costs
+    reference counting in the compiled code).
+    """
+    n_q, c_xtip, c_theta, ref = r.n_q, r.s_sig + r.i_xtip, r.s_sig + r.i_theta, r.ref
+    k_band, k_coef, kv, kv_coef = v.k_band, v.k_coef, v.kv, v.kv_coef
+    acc, rate, pot, kin = w.acc, w.rate, w.pot, w.kin
+    for i in range(buf.shape[0]):
+        for b in range(buf.shape[1]):
+            r0 = buf[i, b, c_xtip] - ref[i, 1]
+            r1 = buf[i, b, c_theta] - ref[i, 0]
+            e_pot, e_kin = _vibration_parts(buf, i, b, n_q, k_band, k_coef, kv, kv_coef)
+            pot[i, b] = e_pot
+            kin[i, b] = e_kin
+            rate[i, b, 0] = r0 * r0
+            rate[i, b, 1] = r1 * r1
+            rate[i, b, 2] = e_pot + e_kin
+            for c in range(3):
+                acc[i, b, c] += rate[i, b, c]
+                if twice:
+                    acc[i, b, c] += rate[i, b, c]
 
 
 @njit(cache=True)
 def finish(
     buf: np.ndarray,
     ntrig: np.ndarray,
-    plant: Packed,
+    rates: Packed,
+    observation: Packed,
     vib: Packed,
     work: Packed,
     episode: Packed,
     score: Packed,
     observed: Packed,
     scores: Packed,
+    cycles: np.ndarray,
 ) -> int:
-    """The end of an env step: :func:`cost_rates` of the last physics step (added once,
-    the rates into ``episode.prev_rate``), the observations
-    (:func:`~flexmas_env.core.observation_pass.observe`, no raw observations) and the
-    scores (:func:`~flexmas_env.core.score_pass.score_copy`); ``episode.cycles`` (the env
-    steps of each copy's episode) is incremented.
+    """The end of an env step: :func:`cost_rates` of the last physics step (added once),
+    the observations (:func:`~flexmas_env.core.observation_pass.observe`, no raw
+    observations) and the scores (:func:`~flexmas_env.core.score_pass.score_copies`);
+    ``cycles`` ``(B,)`` (the env steps of each copy's episode) is incremented.
 
-    The rows are read agent by agent (their order in memory), then the observations and
-    scores are written copy by copy (the protocol terms need all agents of a copy).
+    The rows are read agent by agent (their order in memory: the cost rates, then what the
+    observations need), then the observations and scores are written copy by copy (the
+    protocol terms need all agents of a copy).
 
     Parameters
     ----------
@@ -290,23 +288,26 @@ def finish(
         The simulator's rows.
     ntrig : ndarray int64, shape (B, N)
         Triggers per agent (the fourth cost).
-    plant : PlantConstants
+    rates : RateConstants
+    observation : ObservationConstants
     vib : VibrationOperands
     work : RateBuffers
-        The trapezoid sums and the energy's parts (``rate`` is not used).
+        The trapezoid sums, the rates of the last sample (out) and the energy's parts.
     episode : EpisodeState
     score : ScoreConstants
     observed : ObservationOutputs
         Out (``raw`` without rows; ``inside`` and-ed with the state's bound check).
     scores : ScoreOutputs
         Out.
+    cycles : ndarray int64, shape (B,)
 
     Returns
     -------
     int
         Bit 0: some copy is not ``ok``; bit 1: some constraint is violated.
     """
-    p = PlantConstants(*plant)
+    r = RateConstants(*rates)
+    p = ObservationConstants(*observation)
     v = VibrationOperands(*vib)
     w = RateBuffers(*work)
     e = EpisodeState(*episode)
@@ -314,22 +315,19 @@ def finish(
     o = ObservationOutputs(*observed)
     out = ScoreOutputs(*scores)
     N, B = buf.shape[0], buf.shape[1]
+    _rates_of_rows(buf, r, v, w, False)  # agent by agent: the rows in memory order
     gathered = np.empty((B, N, 4 + p.n_sig + p.n_profile))
-    for i in range(N):  # agent by agent: the rows (N, B, W) in memory order
-        for b in range(B):
-            _rates_of_row(i, b, buf, p, v, w.acc, False, e.prev_rate, w.pot, w.kin)
-            gather_row(i, b, buf, p, gathered)
-    scratch = np.empty((N, 8 + o.obs.shape[2]))
+    gather_rows(buf, p, gathered)
+    observe_copies(gathered, p, e, o)  # copy by copy: the protocol terms need all its agents
     ok = o.inside
-    for b in range(B):  # copy by copy: the protocol terms need all its agents
-        observe_copy(b, gathered, p, e, o, scratch)
-        score_copy(b, buf, ntrig, w, s, o.beta, out, ok)
+    score_copies(buf, ntrig, w, s, o.beta, out, ok)
     flags = 0
+    violation = out.violation
     for b in range(B):
-        e.cycles[b] += 1
+        cycles[b] += 1
         if not ok[b]:
             flags |= 1
         for i in range(N):
-            if out.violation[b, i, 0] or out.violation[b, i, 1]:
+            if violation[b, i, 0] or violation[b, i, 1]:
                 flags |= 2
     return flags

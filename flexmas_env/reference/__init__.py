@@ -9,7 +9,7 @@ transmissions itself) plus a trigger, both built from an :class:`InterfaceSpec`
 (:mod:`.interface`: the env's static interface as plain data, and the
 controller's options and variants) or from an env. :mod:`.formulas` states the
 law as pure functions (the readable reference the tests check against),
-:mod:`.kernels` is the compiled arithmetic the law and the paper's trigger run.
+:mod:`.compiled` is the compiled arithmetic the law and the paper's trigger run.
 The other pieces do not depend on the environment: :mod:`.gains` (every number
 of the controller and of the triggers, with its source, and the paper's printed
 results), :mod:`.triggers` (sampled event triggers vectorized over ``(B, N, 2)``,

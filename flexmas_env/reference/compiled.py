@@ -46,12 +46,13 @@ from typing import Any, NamedTuple, cast
 
 import numba
 import numpy as np
-from llvmlite import ir  # type: ignore[import-untyped]  # llvmlite ships no type information
+from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
 __all__ = [
     "LawConstants",
+    "FrontBuffers",
     "LawBuffers",
     "HoldArrays",
     "TriggerInputs",
@@ -105,9 +106,9 @@ class LawConstants(NamedTuple):
         ``-[sigma, varpi] T``.
     decay_rate, phi_floor, varrho_floor : float
         ``phi(t) = max(exp(-decay_rate t), phi_floor)``, ``varrho`` likewise.
-    node_mask : ndarray, shape (2, P)
-        1 for a real RBF node, 0 for padding (read when ``use_mask``).
-    use_mask : bool
+
+    The RBF node mask (the features' padding) and ``neg_rate_dt`` are what the later
+    steps read (:func:`law_finish`, :func:`law_advance`); they take them on their own.
     """
 
     obs_scale: np.ndarray
@@ -126,39 +127,35 @@ class LawConstants(NamedTuple):
     decay_rate: float
     phi_floor: float
     varrho_floor: float
-    node_mask: np.ndarray
-    use_mask: bool
+
+
+class FrontBuffers(NamedTuple):
+    """What :func:`law_front` reads (``v_prev``) and writes, ``M = B N`` rows (built per
+    allocation; the arrays of :class:`LawBuffers` of the same names): ``v_prev`` (M, 2)
+    ``v_{k-1}``; ``lin`` (M, 16) the linear map (rows 4-13, ``Xbar / S``, get
+    ``v_{k-1} / S`` in their command slots 8 and 13); ``arg`` (M, 2) the barrier's argument
+    ``min(c beta^2, arg_max)`` (cos it next); ``d2`` (M, 2, P) ``-|Xbar / S - C|^2 / b^2``
+    (exp it next); ``z`` (M, 2, 2) ``-[sigma, varpi] T varrho(t)`` (expm1 it next);
+    ``t_copy`` (B,) each copy's time [s]; ``phi_row`` (M,) ``phi(t)`` of each row's copy."""
+
+    v_prev: np.ndarray
+    lin: np.ndarray
+    arg: np.ndarray
+    d2: np.ndarray
+    z: np.ndarray
+    t_copy: np.ndarray
+    phi_row: np.ndarray
 
 
 class LawBuffers(NamedTuple):
-    """The command law's state and its last call's work, as ``M = B N`` rows (built per
-    allocation of ``B`` copies).
-
-    Attributes
-    ----------
-    E : ndarray, shape (M, 2, P + 1)
-        ``[What, Dhat]``.
-    v_prev : ndarray, shape (M, 2)
-        ``v_{k-1}``.
-    F : ndarray, shape (M, 2, P + 1)
-        The features ``[Phi, s / (|s| + phi)]`` (``[:, :, :P]`` first holds their
-        exponentials, the padded nodes not yet masked).
-    v, s : ndarray, shape (M, 2)
-        The raw command ``v_k`` [N, N m] and the sliding variable ``s_k``.
-    lin : ndarray, shape (M, 16)
-        The linear map (rows 4-13, ``Xbar / S``, get ``v_{k-1} / S`` in their command
-        slots 8 and 13).
-    arg : ndarray, shape (M, 2)
-        The barrier's argument ``min(c beta^2, arg_max)``, then its cosine.
-    d2 : ndarray, shape (M, 2, P)
-        ``-|Xbar / S - C|^2 / b^2`` (exp it next).
-    z, em1 : ndarray, shape (M, 2, 2)
-        ``-[sigma, varpi] T varrho(t)`` and its ``expm1``.
-    t_copy : ndarray, shape (B,)
-        Each copy's time [s].
-    phi_row : ndarray, shape (M,)
-        ``phi(t)`` of each row's copy.
-    """
+    """The command law's state and what the rest of a sample reads and writes after the front
+    (:func:`law_finish`, :func:`law_advance`), ``M = B N`` rows (built per allocation):
+    ``E`` (M, 2, P + 1) ``[What, Dhat]``; ``v_prev`` (M, 2) ``v_{k-1}``; ``F`` (M, 2, P + 1)
+    the features ``[Phi, s / (|s| + phi)]`` (``[:, :, :P]`` first holds their exponentials,
+    the padded nodes not yet masked); ``v``, ``s`` (M, 2) the raw command ``v_k`` [N, N m]
+    and the sliding variable ``s_k``; ``lin``, ``z``, ``phi_row`` the front's
+    (:class:`FrontBuffers`); ``arg`` the cosine of the barrier's argument; ``em1``
+    (M, 2, 2) ``expm1(z)``."""
 
     E: np.ndarray
     v_prev: np.ndarray
@@ -167,10 +164,8 @@ class LawBuffers(NamedTuple):
     s: np.ndarray
     lin: np.ndarray
     arg: np.ndarray
-    d2: np.ndarray
     z: np.ndarray
     em1: np.ndarray
-    t_copy: np.ndarray
     phi_row: np.ndarray
 
 
@@ -405,25 +400,27 @@ def law_front(obs: np.ndarray, scaled: bool, law: Packed, bufs: Packed) -> None:
         Observation rows (scaled, or raw SI values when ``scaled`` is False).
     scaled : bool
     law : LawConstants
-    bufs : LawBuffers
-        Reads ``v_prev``; out: ``lin``, ``arg`` (cos it next), ``d2`` (exp it next),
-        ``z`` (expm1 it next), ``t_copy`` and ``phi_row``.
+    bufs : FrontBuffers
+        Reads ``v_prev``; out: the others.
     """
     c = LawConstants(*law)
-    w = LawBuffers(*bufs)
-    N = c.n_agents
-    obs_scale, i_time, vfac = c.obs_scale, c.i_time, c.vfac
+    w = FrontBuffers(*bufs)
+    # the fields as locals, once (a record's field read in a loop costs reference counting)
+    N, Mlin, plan, i_beta, i_time = c.n_agents, c.Mlin, c.plan, c.i_beta, c.i_time
+    obs_scale, vfac, arg_max = c.obs_scale, c.vfac, c.arg_max
     c_hi, c_lo, CsT, neg_inv_b2, neg_rate_dt = c.c_hi, c.c_lo, c.CsT, c.neg_inv_b2, c.neg_rate_dt
+    decay_rate, phi_floor, varrho_floor = c.decay_rate, c.phi_floor, c.varrho_floor
     v_prev, lin, arg, d2, z, phi_row = w.v_prev, w.lin, w.arg, w.d2, w.z, w.phi_row
+    t_copy = w.t_copy
     D = obs.shape[1]
     P = CsT.shape[2]
     x = np.empty(D)
     lanes = np.empty(_LANES)
     for b in range(obs.shape[0] // N):
         t = obs[b * N, i_time] * obs_scale[i_time] if scaled else obs[b * N, i_time]
-        w.t_copy[b] = t
-        ph = _decaying(c.decay_rate, c.phi_floor, t)
-        rho = _decaying(c.decay_rate, c.varrho_floor, t)
+        t_copy[b] = t
+        ph = _decaying(decay_rate, phi_floor, t)
+        rho = _decaying(decay_rate, varrho_floor, t)
         for i in range(N):
             r = b * N + i
             if scaled:
@@ -433,15 +430,15 @@ def law_front(obs: np.ndarray, scaled: bool, law: Packed, bufs: Packed) -> None:
                 for k in range(D):
                     x[k] = obs[r, k]
             phi_row[r] = ph
-            linear_map(c.Mlin, i, c.plan, x, lin, r, lanes)
+            linear_map(Mlin, i, plan, x, lin, r, lanes)
             for m in range(2):
                 lin[r, 8 + 5 * m] = v_prev[r, m] * vfac[m]
-                beta = x[c.i_beta + m]
+                beta = x[i_beta + m]
                 cb = c_hi[i, m] if beta > 0.0 else c_lo[i, m]
                 a = cb * beta
                 a *= beta
-                if a > c.arg_max:
-                    a = c.arg_max
+                if a > arg_max:
+                    a = arg_max
                 arg[r, m] = a
                 x0, x1, x2 = lin[r, 4 + 5 * m], lin[r, 5 + 5 * m], lin[r, 6 + 5 * m]
                 x3, x4 = lin[r, 7 + 5 * m], lin[r, 8 + 5 * m]
@@ -648,8 +645,10 @@ def paper_trigger_step(
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def paper_controller_tail(
-    law: Packed,
     bufs: Packed,
+    node_mask: np.ndarray,
+    use_mask: bool,
+    neg_rate_dt: np.ndarray,
     hold: Packed,
     trigger: Packed,
     trig: np.ndarray,
@@ -659,26 +658,27 @@ def paper_controller_tail(
 
     :func:`law_finish`, ``e = vartheta - v``, :func:`paper_trigger_step`,
     :func:`law_advance` and :func:`hold_and_act` in the controller's order, the
-    same functions (compiled into this one), on the records ``law``
-    (:class:`LawConstants`), ``bufs`` (:class:`LawBuffers`), ``hold``
-    (:class:`HoldArrays`) and ``trigger`` (:class:`TriggerInputs`); out ``trig`` (B, N, 2)
-    and ``act`` (M, 4).
+    same functions (compiled into this one), on the records ``bufs``
+    (:class:`LawBuffers`), ``hold`` (:class:`HoldArrays`) and ``trigger``
+    (:class:`TriggerInputs`) and the law's node mask (2, P) (read when ``use_mask``) and
+    ``-[sigma, varpi] T`` (N, 2, 2); out ``trig`` (B, N, 2) and ``act`` (M, 4).
     """
-    c = LawConstants(*law)
     w = LawBuffers(*bufs)
     h = HoldArrays(*hold)
     tr = TriggerInputs(*trigger)
-    law_finish(w.lin, w.arg, w.phi_row, c.node_mask, c.use_mask, w.E, w.F, w.v, w.s)
+    # the fields as locals, once (a record's field read costs reference counting)
+    E, F, v, s, v_prev = w.E, w.F, w.v, w.s, w.v_prev
     held, e = h.held, h.e
+    law_finish(w.lin, w.arg, w.phi_row, node_mask, use_mask, E, F, v, s)
     B, N = held.shape[0], held.shape[1]
-    v3 = w.v.reshape((B, N, 2))
+    v3 = v.reshape((B, N, 2))
     for b in range(B):
         for i in range(N):
             for m in range(2):
                 e[b, i, m] = held[b, i, m] - v3[b, i, m]
     paper_trigger_step(
         e,
-        w.s.reshape((B, N, 2)),
+        s.reshape((B, N, 2)),
         tr.g,
         tr.gamma,
         tr.t,
@@ -690,7 +690,6 @@ def paper_controller_tail(
         tr.force,
         trig,
     )
-    law_advance(w.E, w.F, w.s, w.z, w.em1, c.neg_rate_dt, N, w.v, w.v_prev)
-    hold_and_act(
-        held.reshape((B * N, 2)), w.v, trig.reshape((B * N, 2)), h.counts, h.inv_scale, N, act
-    )
+    law_advance(E, F, s, w.z, w.em1, neg_rate_dt, N, v, v_prev)
+    M = B * N
+    hold_and_act(held.reshape((M, 2)), v, trig.reshape((M, 2)), h.counts, h.inv_scale, N, act)

@@ -63,7 +63,7 @@ is a keyword option that can be given on its own (:class:`ControllerOptions`);
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -188,7 +188,9 @@ class PaperETCController:
             self.trigger_name = trigger
         # the paper's trigger runs inside the controller's fused kernel (exactly this class:
         # a subclass may change its rule)
-        self._fused = type(self.trigger) is PaperDynamicETC
+        trig_obj = self.trigger
+        self._paper = trig_obj if type(trig_obj) is PaperDynamicETC else None
+        self._fused = self._paper is not None
         self.reset()
 
     # ---------------------------------------------------------------- state
@@ -334,15 +336,15 @@ class PaperETCController:
         law = self.law
         self.n_calls += 1
         act = np.empty(self._shape_act, dtype=np.float32)
-        if self._fused:
+        paper = self._paper
+        if paper is not None:
             law._front(obs, scaled)
             trig = self._trig = np.empty(self._e.shape, dtype=bool)
-            trigger = cast(PaperDynamicETC, self.trigger)  # exactly that class (_fused)
             _k.paper_controller_tail(
-                law._consts,
                 law._buffers,
+                *law._update_consts,
                 self._hold,
-                trigger._fused_inputs(law._t_copy, self.sample_time),  # a TriggerInputs
+                paper._fused_inputs(law._t_copy, self.sample_time),  # a TriggerInputs
                 trig,
                 act.reshape(law._M, 4),
             )

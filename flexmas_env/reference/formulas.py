@@ -4,7 +4,7 @@
 :func:`control_law`, :func:`leaky_step` and :func:`network_inputs` state the
 law term by term in SI units, shapes ``(N, 2)`` unless stated. The unit tests
 check them by hand and check the controller (:class:`.law.CommandLaw`, which
-runs the compiled kernels of :mod:`.kernels`) against them sample by sample.
+runs the compiled kernels of :mod:`.compiled`) against them sample by sample.
 
 The control law (docs/model.md section 5), per agent ``i`` and input ``m``
 --------------------------------------------------------------------------

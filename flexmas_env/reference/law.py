@@ -138,6 +138,9 @@ class CommandLaw:
         self._c_hi = np.broadcast_to(c_hi, (N, 2)).copy()
         self._c_lo = np.broadcast_to(c_lo, (N, 2)).copy()
         self._consts: _k.Packed = tuple(self._law_constants())  # the kernels' record, once
+        # what the later steps read of the constants (the fused controller's tail takes them):
+        # the RBF node mask, whether it masks anything, -[sigma, varpi] T
+        self._update_consts = (self._node_mask_arr, self._node_mask is not None, self._neg_rate_dt)
         self._B = 0
         self.reset(1)
 
@@ -161,8 +164,6 @@ class CommandLaw:
             decay_rate=g.decay_rate,
             phi_floor=g.phi_floor,
             varrho_floor=g.varrho_floor,
-            node_mask=self._node_mask_arr,
-            use_mask=self._node_mask is not None,
         )
 
     def _observation_map(self, spec: Any) -> dict[str, int]:
@@ -431,16 +432,26 @@ class CommandLaw:
 
     def _front(self, obs: np.ndarray, scaled: bool) -> None:
         """:func:`.compiled.law_front` and the transcendental functions after it."""
-        _k.law_front(obs, scaled, self._consts, self._buffers)
+        _k.law_front(obs, scaled, self._consts, self._front_bufs)
         np.cos(self._arg, out=self._arg)
         np.exp(self._d2, out=self._phi_feat)
         np.expm1(self._z, out=self._em1)  # for advance(): it depends on the time only
 
     def _kernel_args(self) -> None:
-        """The kernels' records of this allocation's buffers (:class:`~.compiled.LawBuffers`,
-        packed) and the flat arguments of :func:`~.compiled.law_finish` and
-        :func:`~.compiled.law_advance`, built once per allocation: a call passes a tuple
-        instead of looking up its arrays."""
+        """The kernels' records of this allocation's buffers (:class:`~.compiled.FrontBuffers`,
+        :class:`~.compiled.LawBuffers`, packed) and the flat arguments of
+        :func:`~.compiled.law_finish` and :func:`~.compiled.law_advance`, built once per
+        allocation: a call passes a tuple instead of looking up its arrays."""
+        front = _k.FrontBuffers(
+            v_prev=self._v_prev,
+            lin=self._lin,
+            arg=self._arg,
+            d2=self._d2,
+            z=self._z,
+            t_copy=self._t_copy,
+            phi_row=self._phi_row,
+        )
+        self._front_bufs: _k.Packed = tuple(front)
         self._buffers: _k.Packed = tuple(
             _k.LawBuffers(
                 E=self._E,
@@ -450,10 +461,8 @@ class CommandLaw:
                 s=self._s,
                 lin=self._lin,
                 arg=self._arg,
-                d2=self._d2,
                 z=self._z,
                 em1=self._em1,
-                t_copy=self._t_copy,
                 phi_row=self._phi_row,
             )
         )
@@ -522,7 +531,7 @@ class CommandLaw:
     # --------------------------------------------------------------- pickling
     _VIEWS = (
         *("_phi_feat", "_W", "_D", "_Xs_rows", "_v3", "_s3"),
-        *("_buffers", "_finish_args", "_advance_args", "_per_agent"),
+        *("_front_bufs", "_buffers", "_finish_args", "_advance_args", "_per_agent"),
     )
 
     def __getstate__(self) -> dict[str, Any]:

@@ -149,7 +149,7 @@ def test_module_callable_factory():
 def test_importing_baselines_does_not_import_torch():
     code = (
         "import sys, baselines.evaluate, baselines.policies, baselines.metrics;"
-        "from baselines.policies import parse_policy; parse_policy('paper-etc');"
+        "from baselines.policy_specs import parse_policy; parse_policy('paper-etc');"
         "print('torch' in sys.modules, 'stable_baselines3' in sys.modules,"
         " 'matplotlib' in sys.modules)"
     )

@@ -25,7 +25,7 @@ from flexmas_env.core.observations import (
     ProtocolConstants,
     build_layout,
 )
-from flexmas_env.core.operands import EpisodeState, ObservationOutputs, PlantConstants
+from flexmas_env.core.operands import EpisodeState, ObservationConstants, ObservationOutputs
 from flexmas_env.network.scenario import paper_scenario
 from flexmas_env.physics.beam import SIGNAL_NAMES
 
@@ -115,24 +115,22 @@ def _compiled(sig, held, since, t, consts):
     one copy whose rows hold only the signals ``sig``, at the time ``t = 1 * dt``."""
     N = sig.shape[0]
     rows = np.ascontiguousarray(sig[:, None, :])  # signals at the row's start, no state
-    at = {k: SIGNAL_NAMES.index(k) for k in ("theta", "thetad", "y_tip", "yd_tip", "x_tip")}
-    plant = PlantConstants(
-        n_q=0, s_sig=0, i_theta=at["theta"], i_thetad=at["thetad"], i_ytip=at["y_tip"],
-        i_ydtip=at["yd_tip"], i_xtip=at["x_tip"], n_sig=N_SIG,
-        length=np.ascontiguousarray(consts.l, float),
+    at = {k: SIGNAL_NAMES.index(k) for k in ("theta", "thetad", "y_tip", "yd_tip")}
+    observation = ObservationConstants(
+        s_sig=0, i_theta=at["theta"], i_thetad=at["thetad"], i_ytip=at["y_tip"],
+        i_ydtip=at["yd_tip"], n_sig=N_SIG, length=np.ascontiguousarray(consts.l, float),
         ref=np.ascontiguousarray(consts.references), Hbar=np.ascontiguousarray(consts.Hbar, float),
         dt=float(t), n_profile=0, inv_scale=np.ones(N_BOUNDARY), limit=OBS_LIMIT,
     )  # fmt: skip
     episode = EpisodeState(
-        held=held[None].copy(), last_trigger=(t - since)[None].copy(),
-        steps=np.ones(1, np.int64), cycles=np.zeros(1, np.int64), prev_rate=np.zeros((N, 1, 3)),
-    )  # fmt: skip
+        held=held[None].copy(), last_trigger=(t - since)[None].copy(), steps=np.ones(1, np.int64)
+    )
     raw = np.empty((1, N, N_BOUNDARY))
     observed = ObservationOutputs(
         np.empty((1, N, N_BOUNDARY), np.float32), raw, np.empty((1, N, 2)), np.empty((1, N, 2)),
         np.empty(1, bool),
     )  # fmt: skip
-    observation_pass.observe(rows, tuple(plant), tuple(episode), tuple(observed))
+    observation_pass.observe(rows, tuple(observation), tuple(episode), tuple(observed))
     return raw[0]
 
 

@@ -10,8 +10,8 @@ import flexmas_env
 from flexmas_env.core import observation_pass as KO
 from flexmas_env.core import passes as K
 from flexmas_env.core import score_pass as KS
-from flexmas_env.core.operands import EpisodeState, RateBuffers, ScoreConstants
 from flexmas_env.core.formulas import weighted_reward
+from flexmas_env.core.operands import RateBuffers, ScoreConstants
 from flexmas_env.network.scenario import paper_scenario
 from flexmas_env.physics import pointwise as KM
 from flexmas_env.physics.beam import discretize
@@ -111,22 +111,23 @@ def test_the_end_of_step_pass_equals_its_three_parts():
 
     a, s = outputs(), outputs()
     cycles = np.zeros(B, dtype=np.int64)
-    episode = EpisodeState(eng.held, eng.last_trigger, sim.clocks, cycles, a["rate"])
     flags = K.finish(
         sim.rows,
         ntrig,
-        eng._plant,
+        eng._rate_consts,
+        eng._obs_consts,
         ops,
-        tuple(RateBuffers(a["acc"], np.empty((N, B, 3)), a["pot"], a["kin"])),
-        tuple(episode),
+        tuple(RateBuffers(a["acc"], a["rate"], a["pot"], a["kin"])),
+        eng._episode,
         eng._score,
         (a["obs"], np.empty((0, N, D)), a["alpha"], a["beta"], a["ok"]),
         (a["costs"], a["rewards"], a["margin"], a["viol"]),
+        cycles,
     )
     work = RateBuffers(s["acc"], s["rate"], s["pot"], s["kin"])
-    K.cost_rates(sim.rows, eng._plant, ops, tuple(work), False)
+    K.cost_rates(sim.rows, eng._rate_consts, ops, tuple(work), False)
     observed = (s["obs"], np.empty((0, N, D)), s["alpha"], s["beta"], s["ok"])
-    KO.observe(sim.rows, eng._plant, eng._episode, observed)
+    KO.observe(sim.rows, eng._obs_consts, eng._episode, observed)
     # the scores against their formulas: costs min(integral, bound) with the trigger count,
     # rewards -(costs . weights) (flexmas_env.core.reward), margins (8), the state check
     KS.states_inside(sim.rows, eng._score, s["pot"], s["kin"], s["ok"])
