@@ -252,7 +252,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-ppo", action="store_true", help="skip benchmarks/bench_ppo.py")
     ap.add_argument("--out", default=str(ROOT / "results"), help="output directory")
     ap.add_argument(
-        "--markdown", metavar="JSON", help="print docs/performance.md's table from a bench.json and exit"
+        "--markdown",
+        metavar="JSON",
+        help="print docs/performance.md's table from a bench.json and exit",
     )
     args = ap.parse_args(argv)
     if args.markdown:
