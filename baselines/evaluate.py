@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
 import platform
 import signal
 import sys
@@ -413,7 +414,8 @@ def _main(argv: list[str]) -> int:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 1
     except BaseException as exc:  # Exception, or a SystemExit that is not policy code's
-        traceback.print_exc(file=sys.stderr)
+        if not _out_of_space(exc):  # a full disk is the disk's, not a bug: one line
+            traceback.print_exc(file=sys.stderr)
         left = f"; {cfg.out} left unchanged" if cfg.out else ""
         msg = one_prefix(" ".join(str(exc).split()))
         if not isinstance(exc, PolicyRuntimeError):  # ours names the policy and the cause
@@ -431,6 +433,15 @@ def _main(argv: list[str]) -> int:
         print(f"{PROG}: error: {len(failures)} Ray task(s) failed{done}", file=sys.stderr)
         return code or 1
     return code
+
+
+#: The write errors that say where the output goes is full (or read-only), not that the
+#: code is wrong: reported in one line, without a traceback.
+_DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG})
+
+
+def _out_of_space(exc: BaseException) -> bool:
+    return isinstance(exc, OSError) and exc.errno in _DISK_ERRNOS
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -614,3 +614,23 @@ def test_a_full_stdout_is_one_line_and_exit_1(tmp_path, args, unbuffered):
     assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr
     if extra:  # the results were written before stdout: they are complete
         assert json.loads((out / "manifest.json").read_text())["files"]
+
+
+def test_a_full_disk_under_out_is_one_line(tmp_path, capsys, monkeypatch):
+    """The disk fills while the figures are written: one line (it used to follow a 62-line
+    PIL traceback), exit 1, and the output folder left as it was (not created)."""
+    import errno
+
+    import matplotlib.figure
+
+    def full(self, *args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", full)
+    out = tmp_path / "out"
+    args = ["--policy", "zero", "--horizon", "0.05", "--quiet", "--out", str(out)]
+    code, stdout, err = run(capsys, *args)
+    assert code == 1 and stdout == ""
+    line = one_error_line(err)
+    assert "No space left on device" in line and "left unchanged" in line, line
+    assert not out.exists()
