@@ -24,7 +24,10 @@ Built-in policies
                                (``paper-etc-practical``, ``paper-etc-alt-practical``,
                                ``etc-39-practical``, ``etc-43-practical``,
                                ``time-triggered-practical``, ``send-on-delta-practical``:
-                               the strongest hand-tuned reference)
+                               the tuned send-on-delta rule)
+``send-on-delta-codesign``     the tuned rule's thresholds with the command law's knobs
+                               co-tuned (:data:`flexmas_env.reference.gains.CODESIGN`): the
+                               strongest hand-designed reference
 ``random``                     uniform random actions in the action space (seeded by the episode)
 ============================== ===========================================================
 
@@ -99,6 +102,7 @@ import numpy as np
 
 from baselines.policy_builtins import (
     BUILTIN_POLICIES,
+    CODESIGN_POLICY,
     REFERENCE_FRAME_SKIP,
     REFERENCE_POLICIES,
 )
@@ -137,7 +141,8 @@ def native_frame_skip(spec: PolicySpec) -> int | None:
     ``module:callable``: None (they run at the evaluation's ``--frame-skip``).
     """
     if spec.kind == "builtin":
-        return REFERENCE_FRAME_SKIP if spec.spec in REFERENCE_POLICIES else None
+        reference = spec.spec in REFERENCE_POLICIES or spec.spec == CODESIGN_POLICY
+        return REFERENCE_FRAME_SKIP if reference else None
     if spec.kind in ("sb3", "rllib"):
         if spec.model_env_kwargs is None:
             return None

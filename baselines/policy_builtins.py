@@ -1,5 +1,8 @@
 """The built-in policies of ``flexmas-eval``: ``zero``, ``random`` and every reference controller.
 
+Every combination of a trigger and a command law (:data:`REFERENCE_POLICIES`), and the
+co-tuned ``send-on-delta-codesign`` (:data:`CODESIGN_POLICY`: its thresholds and its
+command law's knobs chosen jointly, :data:`flexmas_env.reference.gains.CODESIGN`).
 Re-exported by :mod:`baselines.policies` (the module docstring there lists them).
 """
 
@@ -11,6 +14,9 @@ from typing import Any
 import numpy as np
 
 from flexmas_env.reference.controller import PaperETCController
+from flexmas_env.reference.gains import CODESIGN, codesign_send_on_delta_params
+from flexmas_env.reference.interface import CODESIGN_OPTIONS, as_interface_spec
+from flexmas_env.reference.triggers import SendOnDeltaETC
 
 __all__ = [
     "BUILTIN_POLICIES",
@@ -20,6 +26,8 @@ __all__ = [
     "REFERENCE_TRIGGERS",
     "REFERENCE_VARIANTS",
     "REFERENCE_FRAME_SKIP",
+    "CODESIGN_POLICY",
+    "codesign_controller",
     "reference_policy_name",
     "policy_names_help",
 ]
@@ -153,10 +161,43 @@ def _reference_entry(trigger: str, variant: str) -> tuple[str, Callable[[Any], A
     return (f"reference controller, {law}, {_TRIGGER_TEXT[trigger]}", _controller(trigger, variant))
 
 
+#: The co-tuned reference policy: its name (not a trigger x law combination of
+#: :data:`REFERENCE_POLICIES`; its trigger is ``send-on-delta``, its law the practical one
+#: with the knobs of :data:`flexmas_env.reference.interface.CODESIGN_OPTIONS`).
+CODESIGN_POLICY = "send-on-delta-codesign"
+
+
+def codesign_controller(env: Any) -> PaperETCController:
+    """``send-on-delta-codesign``: the mixed send-on-delta rule with the co-tuned thresholds
+    (:func:`~flexmas_env.reference.gains.codesign_send_on_delta_params`) on the command law
+    with the co-tuned knobs (:data:`~flexmas_env.reference.interface.CODESIGN_OPTIONS`).
+
+    Parameters
+    ----------
+    env : env, InterfaceSpec or mapping
+        What :class:`PaperETCController` takes (the action scale sets the thresholds).
+    """
+    spec = as_interface_spec(env)
+    params = codesign_send_on_delta_params(spec.n_agents)
+    trig = SendOnDeltaETC(params, scale=np.array(spec.action_scale))
+    return PaperETCController(spec, trigger=trig, variant="practical", options=CODESIGN_OPTIONS)
+
+
+def _codesign_text() -> str:
+    d = CODESIGN
+    return (
+        f"reference controller, co-tuned law (k x {d.k_scale[0]:g}/{d.k_scale[1]:g}, kappa x "
+        f"{d.kappa_scale[0]:g}/{d.kappa_scale[1]:g}, phi_floor {d.phi_floor:g}), mixed "
+        f"send-on-delta trigger with co-tuned thresholds c = {d.c}, r = {d.r} (not the "
+        "paper's; flexmas_env.reference.gains.CODESIGN, benchmarks/tune_codesign.py)"
+    )
+
+
 #: name -> (description, factory(env) -> policy).
 BUILTIN_POLICIES: Mapping[str, tuple[str, Callable[[Any], Any]]] = {
     "zero": ("no control (the paper's Case 1): zero command, never transmits", ZeroPolicy),
     **{name: _reference_entry(t, v) for name, (t, v) in REFERENCE_POLICIES.items()},
+    CODESIGN_POLICY: (_codesign_text(), codesign_controller),
     "random": ("uniform random actions (seeded by the episode seed)", RandomPolicy),
 }
 
@@ -167,5 +208,3 @@ REFERENCE_FRAME_SKIP = 1
 def policy_names_help() -> str:
     """One line listing the accepted ``--policy`` forms."""
     return ", ".join(BUILTIN_POLICIES) + ", sb3:PATH, rllib:DIR or module:callable"
-
-

@@ -3,11 +3,12 @@
 ``python -m training.results`` (``make results``) evaluates, on the 10 held-out
 seeds 1000-1009 of the randomized scenario (:data:`flexmas_env.core.env_config.RANDOMIZED`;
 20 s at 1 ms from ``t = 0``; each policy at its own sampling on the same physics), the
-reference policies (``zero``, time-triggered, and every trigger ``paper``,
+reference policies (``zero``, time-triggered, every trigger ``paper``,
 ``paper-alt``, ``etc-39``, ``etc-43``, ``send-on-delta`` with the ``faithful`` and
-``practical`` command laws) and every trained model committed under
-``results/learning/<run>/`` (``model.zip``, ``vecnormalize.npz``, ``config.json``,
-``run_state.json``; trained by ``flexmas-train`` from ``training/configs/``). It writes
+``practical`` command laws, and the co-tuned ``send-on-delta-codesign``) and every
+trained model committed under ``results/learning/<run>/`` (``model.zip``,
+``vecnormalize.npz``, ``config.json``, ``run_state.json``; trained by ``flexmas-train``
+from ``training/configs/``). It writes
 ``results/learning/eval/`` (``metrics.json``, the summary, and ``sampled.json``: every
 learned run again with sampled actions, torch seeded 0), ``results/learning/results.md``
 (the table, the events per agent and input with the silent inputs, the goal), the same
@@ -52,11 +53,15 @@ SCENARIO = [
     # otherwise bring its own into the evaluation env): returns stay comparable
     "--reward-weights", "alpha1=1,alpha2=1,vibration=1,trigger=1e-4",
 ]  # fmt: skip
-#: (policy name, trigger, command law) of the reference combinations.
+#: (policy name, trigger, command law) of the reference combinations, and the co-tuned
+#: reference (thresholds and command-law knobs chosen jointly: the law "codesign").
 REFERENCE = [
-    (f"{trig}{'-practical' if law == 'practical' else ''}", trig, law)
-    for trig in ("paper-etc", "paper-etc-alt", "etc-39", "etc-43", "send-on-delta")
-    for law in ("faithful", "practical")
+    *(
+        (f"{trig}{'-practical' if law == 'practical' else ''}", trig, law)
+        for trig in ("paper-etc", "paper-etc-alt", "etc-39", "etc-43", "send-on-delta")
+        for law in ("faithful", "practical")
+    ),
+    ("send-on-delta-codesign", "send-on-delta", "codesign"),
 ]
 #: The env options of SCENARIO, for the sampled evaluation through the Python API.
 SCENARIO_KWARGS = {

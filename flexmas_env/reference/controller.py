@@ -57,7 +57,10 @@ switches on :data:`PRACTICAL_OPTIONS`: a floor ``phi >= 0.01`` on the boundary
 layer of the robust term, which stops it from becoming a relay that chatters
 (the cause of most of the faithful variant's events). Every candidate change
 is a keyword option that can be given on its own (:class:`ControllerOptions`);
-``docs/reference_controller.md`` has the measured effect of each.
+``docs/reference_controller.md`` has the measured effect of each. The command law's
+tunable knobs (``k_scale`` and ``kappa_scale`` on the gains ``k`` and ``kappa`` of (26),
+``phi_floor``) are declared with their bounds in :data:`~.interface.LAW_KNOBS`;
+``options=CODESIGN_OPTIONS`` is the law of the co-tuned ``send-on-delta-codesign``.
 """
 
 from __future__ import annotations
@@ -112,9 +115,13 @@ class PaperETCController:
     gains : ControllerGains, optional
         Default :func:`flexmas_env.reference.gains.paper_gains` for the env's
         number of agents (the generic rule for ``N != 6``).
-    **options
-        Fields of :class:`ControllerOptions`, overriding the variant's values
-        one at a time (e.g. ``phi_floor=0.05``).
+    options : ControllerOptions, optional
+        The options in force (default: those of ``variant``), e.g.
+        :data:`~.interface.CODESIGN_OPTIONS`; ``variant`` is then only a label.
+    **overrides
+        Fields of :class:`ControllerOptions`, overriding single values of ``options``
+        (or of the variant's) one at a time (e.g. ``phi_floor=0.05``,
+        ``k_scale=(0.35, 0.35)``).
 
     Attributes
     ----------
@@ -122,6 +129,9 @@ class PaperETCController:
     law : CommandLaw
     options : ControllerOptions
         What is in force.
+    gains : ControllerGains
+        The gains in force (``k``, ``kappa`` scaled by ``options.k_scale``,
+        ``options.kappa_scale``; the floors applied).
     trigger : Trigger
         The trigger object; :attr:`trigger_internal` its variable.
     event_counts : ndarray of int, shape (N, 2) (after :meth:`reset`) or (B, N, 2)
@@ -150,9 +160,11 @@ class PaperETCController:
         trigger: str | Trigger = "paper",
         variant: str = "faithful",
         gains: ControllerGains | None = None,
-        **options: Any,
+        *,
+        options: ControllerOptions | None = None,
+        **overrides: Any,
     ) -> None:
-        opt = _resolve_options(variant, None, options)
+        opt = _resolve_options(variant, options, overrides)
         self.variant = variant
         self.options: ControllerOptions = opt
         self.spec = spec = as_interface_spec(env)

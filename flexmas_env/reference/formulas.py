@@ -21,7 +21,10 @@ The control law (docs/model.md section 5), per agent ``i`` and input ``m``
     Dhat_m' = varpi_m s_m^2 / (|s_m| + phi(t)) - varpi_m varrho(t) Dhat_m   (28)
 
 with ``varrho(t) = phi(t) = e^{-t}`` (paper section 4; ``ControllerGains.varrho``
-/ ``.phi``). Network inputs ``Xbar_1 = [xd(l), x(l), y'(l), y''(l), v1]``,
+/ ``.phi``). The law's knobs (:data:`flexmas_env.reference.interface.LAW_KNOBS`) act on
+the gains before (26): ``k_m -> k_scale_m k_m``, ``kappa_m -> kappa_scale_m kappa_m``,
+``phi(t) = max(e^{-t}, phi_floor)``; the functions here take the gains in force
+(``CommandLaw.gains``). Network inputs ``Xbar_1 = [xd(l), x(l), y'(l), y''(l), v1]``,
 ``Xbar_2 = [thetad, theta, y(l), y''(0), v2]``; Gaussian features of
 :func:`flexmas_env.reference.gains.rbf_features` with the centres, widths and
 scales of :func:`flexmas_env.reference.gains.default_rbf` (7 nodes on the

@@ -44,6 +44,8 @@ __all__ = [
     "paper_etc39_params",
     "paper_etc43_params",
     "tuned_send_on_delta_params",
+    "codesign_send_on_delta_params",
+    "CoDesign",
     "default_rbf",
     "rbf_features",
     "RBF_INPUT_NAMES",
@@ -660,3 +662,34 @@ def tuned_send_on_delta_params(n_agents: int | None = None) -> SendOnDeltaParams
         SendOnDeltaParams(c=_pair(*TUNED_SEND_ON_DELTA["c"]), r=_pair(*TUNED_SEND_ON_DELTA["r"])),
         n_agents,
     )
+
+
+@dataclass(frozen=True)
+class CoDesign:
+    """Send-on-delta thresholds and command-law knobs chosen jointly (:data:`CODESIGN`)."""
+
+    c: tuple[float, float]  # c_m of SendOnDeltaParams (fractions of the action scale)
+    r: tuple[float, float]  # r_m of SendOnDeltaParams (relative)
+    k_scale: tuple[float, float]  # ControllerOptions.k_scale: on k1, k2 of (26)
+    kappa_scale: tuple[float, float]  # ControllerOptions.kappa_scale: on kappa1, kappa2
+    phi_floor: float  # ControllerOptions.phi_floor
+    threshold_factor: float  # the factor on TUNED_SEND_ON_DELTA that gave c, r (a record)
+
+
+#: The co-tuned ``send-on-delta-codesign`` (not from the paper): the fewest events on the
+#: training seeds 100000-100015 (the scenario and the limits of TUNED_SEND_ON_DELTA's tuning)
+#: of ``OMP_NUM_THREADS=1 python benchmarks/tune_codesign.py --json
+#: results/tuning/codesign.json`` (90 candidates, 451 s on one core): 0.435 x
+#: paper-etc-practical's events (0.700 x send-on-delta-practical's), tracking integrals
+#: 1.058 / 0.998 x, deflection after 5 s 1.050 x. The soft ``k`` leaves Theorem 1's (54b),
+#: (55a) and Xi < 1 (they need k_scale > 0.52; docs/reference_controller.md).
+CODESIGN = CoDesign(
+    c=(0.028, 0.02), r=(0.28, 0.2), k_scale=(0.25, 0.25), kappa_scale=(1.0, 1.0),
+    phi_floor=1.0, threshold_factor=1.0,
+)  # fmt: skip
+
+
+def codesign_send_on_delta_params(n_agents: int | None = None) -> SendOnDeltaParams:
+    """The thresholds of the co-tuned policy ``send-on-delta-codesign`` (:data:`CODESIGN`)."""
+    p = SendOnDeltaParams(c=_pair(*CODESIGN.c), r=_pair(*CODESIGN.r))
+    return _maybe_broadcast(p, n_agents)

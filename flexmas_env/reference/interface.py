@@ -9,7 +9,11 @@
 * :class:`ControllerOptions`: the switches between the paper's controller
   (:data:`FAITHFUL_OPTIONS`) and the practical changes (:data:`PRACTICAL_OPTIONS`),
   by variant name in :data:`VARIANTS` (``docs/reference_controller.md`` has the
-  measured effect of each).
+  measured effect of each), and the command law's tunable knobs (``k_scale``,
+  ``kappa_scale``, ``phi_floor``), declared once with their bounds in :data:`LAW_KNOBS`;
+  :data:`CODESIGN_OPTIONS` the knobs of the co-tuned policy ``send-on-delta-codesign``.
+  A JSON-ready dict round trip (:meth:`ControllerOptions.to_dict` /
+  :meth:`ControllerOptions.from_dict`).
 """
 
 from __future__ import annotations
@@ -22,14 +26,20 @@ from typing import Any
 import numpy as np
 
 from flexmas_env.network.graph import agent_name
-from flexmas_env.validation import check_bool, check_real, check_real_array
+from flexmas_env.validation import check_bool, check_real, check_real_array, range_text
+
+from .gains import CODESIGN
 
 __all__ = [
     "InterfaceSpec",
     "as_interface_spec",
     "ControllerOptions",
+    "LawKnob",
+    "LAW_KNOBS",
+    "KScale",
     "FAITHFUL_OPTIONS",
     "PRACTICAL_OPTIONS",
+    "CODESIGN_OPTIONS",
     "VARIANTS",
     "OBSERVATION_INPUTS",
 ]
@@ -58,6 +68,96 @@ OBSERVATION_INPUTS: tuple[str, ...] = (
 
 
 @dataclass(frozen=True)
+class LawKnob:
+    """A tunable number of the command law (26)-(28): its bounds and where its value comes from.
+
+    Parameters
+    ----------
+    low, high : float
+        The closed range every entry must lie in (``low`` excluded with ``low_open``).
+    low_open : bool
+        Whether ``low`` itself is refused.
+    meaning : str
+        What the knob does, in one line.
+    source : str
+        Where its values come from (the paper, or the benchmark that tuned it).
+    """
+
+    low: float
+    high: float
+    low_open: bool
+    meaning: str
+    source: str
+
+    @property
+    def allowed(self) -> str:
+        """The range in words (``"in [0.1, 4]"``), as the refusals write it."""
+        return range_text(self.low, self.high, low_open=self.low_open)
+
+    def inside(self, a: np.ndarray) -> bool:
+        """Whether every entry of ``a`` is finite and in the range."""
+        low_ok = a > self.low if self.low_open else a >= self.low
+        return bool(np.all(np.isfinite(a) & low_ok & (a <= self.high)))
+
+
+#: The command law's tunable knobs, declared once: name -> :class:`LawKnob` (the bounds
+#: :class:`ControllerOptions` enforces; ``benchmarks/tune_codesign.py`` sweeps inside them).
+#: The bounds are our choice, around the paper's values: a gain scale below 0.1 leaves its
+#: term of (26) almost off, above 4 it multiplies the paper's gains (``k1`` up to 100,
+#: ``kappa1`` up to 30) beyond anything run; ``phi_floor`` 10 is a boundary layer a hundred
+#: times the steady-state ``|s|`` (the robust term is then off). Of the other gains of
+#: (26)-(28), ``kappabar``, ``sigma`` and ``varpi`` are not knobs: scaled by 0.5 or 2 they
+#: move the tuned rule's events by 2.2 % at most on the training seeds (``varpi`` x2 on the
+#: practical law: 7.6 %), docs/reference_controller.md.
+_TUNED_BY = "tuned by benchmarks/tune_codesign.py (results/tuning/codesign.json)"
+LAW_KNOBS: Mapping[str, LawKnob] = MappingProxyType(
+    {
+        "k_scale": LawKnob(
+            low=0.1,
+            high=4.0,
+            low_open=False,
+            meaning="factor on the derivative gains k1, k2 of (26): k_m -> k_scale_m k_m",
+            source=f"not from the paper (the paper: 1): {_TUNED_BY}",
+        ),
+        "kappa_scale": LawKnob(
+            low=0.1,
+            high=4.0,
+            low_open=False,
+            meaning="factor on the sliding gains kappa1, kappa2 of (26): kappa_m -> "
+            "kappa_scale_m kappa_m",
+            source=f"not from the paper (the paper: 1): {_TUNED_BY}",
+        ),
+        "phi_floor": LawKnob(
+            low=0.0,
+            high=10.0,
+            low_open=False,
+            meaning="phi(t) = max(e^-t, phi_floor) in the robust term of (26) and in (28)",
+            source="not from the paper (the paper: 0): 0.01 the practical variant "
+            f"(docs/reference_controller.md); co-{_TUNED_BY}",
+        ),
+    }
+)
+
+#: A gain scale as :class:`ControllerOptions` stores it: a pair, or ``N`` pairs (per agent).
+KScale = tuple[float, float] | tuple[tuple[float, float], ...]
+
+
+def _gain_scale(value: Any, name: str) -> KScale:
+    """A gain scale (``k_scale``, ``kappa_scale``) checked against :data:`LAW_KNOBS`, as a
+    pair of floats, or per agent as ``N`` pairs (an ``(N, 2)`` value whose rows are all
+    equal becomes their pair)."""
+    knob = LAW_KNOBS[name]
+    a = check_real_array(value, name, shapes=[(2,), ("N", 2)], broadcast=(2,), finite=False)
+    if not knob.inside(a):
+        raise ValueError(f"{name} must be {knob.allowed} everywhere, got {a.tolist()}")
+    if a.ndim == 2 and np.all(a == a[0]):
+        a = a[0]
+    if a.ndim == 1:
+        return (float(a[0]), float(a[1]))
+    return tuple((float(x), float(y)) for x, y in a.tolist())
+
+
+@dataclass(frozen=True)
 class ControllerOptions:
     """Switches between the paper's controller and the practical changes, one field each.
 
@@ -65,7 +165,8 @@ class ControllerOptions:
     ----------
     phi_floor : float
         (a) ``phi(t) = max(e^{-t}, phi_floor)`` in the robust term of (26) and in
-        (28): a boundary layer that does not vanish (0 = the paper).
+        (28): a boundary layer that does not vanish (0 = the paper). A knob of
+        :data:`LAW_KNOBS`: in ``[0, 10]``.
     network_command_input : bool
         (b) False removes ``v`` from the network inputs (its coordinate is 0);
         True (the paper) feeds the previous sample's ``v``.
@@ -75,21 +176,36 @@ class ControllerOptions:
     varrho_floor : float
         (d) ``varrho(t) = max(e^{-t}, varrho_floor)`` in the leakage of (27)-(28)
         (0 = the paper).
+    k_scale : float, pair or (N, 2) array
+        (e) The derivative gains of (26) become ``k_m -> k_scale_m k_m`` (input 1: ``k1``,
+        input 2: ``k2``): a scalar (both inputs), a pair or per agent ``(N, 2)``. Stored
+        as a tuple of floats (or of ``N`` pairs; equal rows become their pair).
+        ``(1.0, 1.0)`` (default) is the paper's ``k``, bit for bit (``k * 1.0`` is
+        exact). A knob of :data:`LAW_KNOBS`: in ``[0.1, 4]``.
+    kappa_scale : float, pair or (N, 2) array
+        (f) The same for the gains on ``s_m`` of (26): ``kappa_m -> kappa_scale_m kappa_m``.
+        A knob of :data:`LAW_KNOBS`: in ``[0.1, 4]``.
     """
 
     phi_floor: float = 0.0
     network_command_input: bool = True
     g_max: float | None = None
     varrho_floor: float = 0.0
+    k_scale: KScale = (1.0, 1.0)
+    kappa_scale: KScale = (1.0, 1.0)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        for name in ("phi_floor", "varrho_floor"):
-            set_(self, name, check_real(getattr(self, name), name, low=0.0))
+        knob = LAW_KNOBS["phi_floor"]
+        phi = check_real(self.phi_floor, "phi_floor", low=knob.low, high=knob.high)
+        set_(self, "phi_floor", phi)
+        set_(self, "varrho_floor", check_real(self.varrho_floor, "varrho_floor", low=0.0))
         flag = check_bool(self.network_command_input, "network_command_input")
         set_(self, "network_command_input", flag)
         g_max = check_real(self.g_max, "g_max", low=0.0, low_open=True, optional=True)
         set_(self, "g_max", g_max)
+        for name in ("k_scale", "kappa_scale"):
+            set_(self, name, _gain_scale(getattr(self, name), name))
 
     def changes(self) -> dict[str, Any]:
         """The fields that differ from the paper (:data:`FAITHFUL_OPTIONS`)."""
@@ -100,6 +216,26 @@ class ControllerOptions:
             if getattr(self, f.name) != getattr(base, f.name)
         }
 
+    def to_dict(self) -> dict[str, Any]:
+        """Every field as JSON-ready data (a gain scale a list, or a list of ``N`` lists);
+        :meth:`from_dict` inverts it exactly."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name in ("k_scale", "kappa_scale"):
+            out[name] = np.array(getattr(self, name)).tolist()
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ControllerOptions:
+        """Build from plain data: the fields of :meth:`to_dict`, a missing one at its default
+        (the paper's); an unknown key is refused in one line."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(
+                f"ControllerOptions: unknown key(s) {unknown}; allowed: {sorted(known)}"
+            )
+        return cls(**dict(data))
+
 
 #: The paper as specified.
 FAITHFUL_OPTIONS = ControllerOptions()
@@ -107,6 +243,13 @@ FAITHFUL_OPTIONS = ControllerOptions()
 #: The practical variant: the smallest set of changes that brings the event rate down
 #: while keeping tracking, vibration and the constraints (docs/reference_controller.md).
 PRACTICAL_OPTIONS = ControllerOptions(phi_floor=0.01)
+
+#: The command law of the co-tuned policy ``send-on-delta-codesign``: the knobs of
+#: :data:`flexmas_env.reference.gains.CODESIGN` (its trigger thresholds are
+#: :func:`flexmas_env.reference.gains.codesign_send_on_delta_params`).
+CODESIGN_OPTIONS = ControllerOptions(
+    phi_floor=CODESIGN.phi_floor, k_scale=CODESIGN.k_scale, kappa_scale=CODESIGN.kappa_scale
+)
 
 #: ``variant`` name -> options.
 VARIANTS: Mapping[str, ControllerOptions] = MappingProxyType(

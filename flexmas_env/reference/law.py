@@ -24,6 +24,7 @@ from .gains import ControllerGains, paper_gains
 from .interface import (
     OBSERVATION_INPUTS,
     ControllerOptions,
+    KScale,
     _copy_mask,
     _resolve_options,
     as_interface_spec,
@@ -64,6 +65,19 @@ def _linear_maps(g: ControllerGains, p: Mapping[str, int], N: int, K: int) -> np
     return Mlin
 
 
+def _scaled(gain: np.ndarray, scale: KScale, name: str) -> np.ndarray:
+    """A gain of (26) in force: ``gain * scale``, shape (N, 2) (``k`` by ``k_scale``,
+    ``kappa`` by ``kappa_scale``).
+
+    ``scale`` (an option of :class:`ControllerOptions`) is a pair or ``N`` pairs; its
+    default ``(1.0, 1.0)`` gives ``gain`` bit for bit (a product with 1.0 is exact).
+    """
+    a = np.array(scale)
+    if a.ndim == 2 and a.shape[0] != gain.shape[0]:
+        raise ValueError(f"{name} is for {a.shape[0]} agents, the gains for {gain.shape[0]}")
+    return gain * a
+
+
 class CommandLaw:
     """The command law (26) and the adaptive laws (27)-(28), batched over ``(B, N, 2)``.
 
@@ -88,7 +102,9 @@ class CommandLaw:
         Default :func:`flexmas_env.reference.gains.paper_gains` for ``N`` agents
         (the generic rule for ``N != 6``).
     options : ControllerOptions, optional
-        Default: those of ``variant``. ``g_max`` (a trigger option) is ignored here.
+        Default: those of ``variant``. ``g_max`` (a trigger option) is ignored here;
+        ``k_scale`` and ``kappa_scale`` scale ``gains.k`` and ``gains.kappa``
+        (:attr:`gains` holds the gains in force).
     variant : str
         ``"faithful"`` (default) or ``"practical"``, when ``options`` is not given.
     **overrides
@@ -115,6 +131,8 @@ class CommandLaw:
         if gains.n_agents != N:
             raise ValueError(f"gains are for {gains.n_agents} agents, the env has {N}")
         gains = gains.replace(
+            k=_scaled(gains.k, opt.k_scale, "k_scale"),
+            kappa=_scaled(gains.kappa, opt.kappa_scale, "kappa_scale"),
             phi_floor=max(gains.phi_floor, opt.phi_floor),
             varrho_floor=max(gains.varrho_floor, opt.varrho_floor),
         )

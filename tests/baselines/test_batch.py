@@ -313,6 +313,7 @@ def test_a_models_frame_skip_is_its_own_sampling_under_native():
     assert native_frame_skip(PolicySpec("sb3:x", "sb3", "x", "d")) is None  # no config.json
     assert native_frame_skip(parse_policy("random")) is None
     assert native_frame_skip(parse_policy("time-triggered-practical")) == 1
+    assert native_frame_skip(parse_policy("send-on-delta-codesign")) == 1  # a reference too
 
 
 # ------------------------------------------------- issue 15: the batch protocol alone

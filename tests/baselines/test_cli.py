@@ -712,3 +712,28 @@ def test_a_one_step_episode(capsys):
     assert a1["events_input1"] == 1 and a1["events_input2"] == 1  # t = 0 always transmits
     assert a1["min_inter_event_time_input1"] is None
     assert a1["event_rate_input1"] == 1.0
+
+
+def test_the_codesign_policy_runs_batched_as_it_runs_alone(tmp_path, capsys):
+    """``send-on-delta-codesign`` from flexmas-eval: batched (a trigger object reset to the
+    batch) it gives each seed's episode of a single-env run: the same events, the integrals
+    within the closed loop's tolerance across batch sizes (1e-9, tests/baselines/test_batch.py)."""
+    docs = {}
+    for batch in ("1", "3"):
+        out = tmp_path / f"b{batch}"
+        common = ["--seeds", "0-2", "--horizon", "0.3", "--batch", batch, "--quiet"]
+        code, _, err = run(capsys, "-p", "send-on-delta-codesign", *common, "--no-figures",
+                           "--init-angle", "0.2", "--out", str(out))  # fmt: skip
+        assert code == 0, err
+        docs[batch] = json.loads((out / "metrics.json").read_text())
+        validate(docs[batch], METRICS_SCHEMA)
+    one, three = (docs[b]["policies"][0] for b in ("1", "3"))
+    assert one["name"] == "send-on-delta-codesign" and "CODESIGN" in one["description"]
+    assert three["execution"]["mode"] == "batched" and three["execution"]["chunks"] == [3]
+    for a, b in zip(one["episodes"], three["episodes"], strict=True):
+        x, y = a["aggregate"], b["aggregate"]
+        for key in ("events_input1", "events_input2", "constraint_violated"):
+            assert x[key] == y[key], key
+        for key in ("iae_alpha1", "iae_alpha2", "return"):
+            assert x[key] == pytest.approx(y[key], rel=1e-9), key
+        assert 12 <= x["events_input1"] + x["events_input2"] < 600  # t = 0 sends; not always

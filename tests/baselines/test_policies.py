@@ -35,6 +35,7 @@ EXPECTED = {
     "time-triggered-practical",
     "send-on-delta",
     "send-on-delta-practical",
+    "send-on-delta-codesign",
     "random",
 }
 
@@ -133,6 +134,26 @@ def test_every_builtin_builds_and_acts(name):
     assert set(acts) == set(env.possible_agents)
     for agent, act in acts.items():
         assert env.action_space(agent).contains(np.asarray(act, dtype=np.float32))
+
+
+def test_the_codesign_policy_is_the_stored_codesign():
+    """``send-on-delta-codesign``: CODESIGN's thresholds on CODESIGN's command law."""
+    from flexmas_env.reference.gains import CODESIGN, paper_gains
+    from flexmas_env.reference.interface import CODESIGN_OPTIONS
+
+    env = parallel_env(horizon=0.01)
+    pol = make_policy(parse_policy("send-on-delta-codesign"), env)
+    assert pol.trigger_name == "send-on-delta" and pol.options == CODESIGN_OPTIONS
+    np.testing.assert_array_equal(pol.trigger.params.c, np.broadcast_to(CODESIGN.c, (6, 2)))
+    np.testing.assert_array_equal(pol.trigger.params.r, np.broadcast_to(CODESIGN.r, (6, 2)))
+    g = paper_gains(6)
+    np.testing.assert_array_equal(pol.gains.k, g.k * np.array(CODESIGN.k_scale))
+    np.testing.assert_array_equal(pol.gains.kappa, g.kappa * np.array(CODESIGN.kappa_scale))
+    assert pol.gains.phi(30.0) == CODESIGN.phi_floor
+    desc = parse_policy("send-on-delta-codesign").description
+    assert "CODESIGN" in desc and f"phi_floor {CODESIGN.phi_floor:g}" in desc
+    traj = rollout(parallel_env(horizon=0.3), pol, seed=0)
+    assert 12 <= traj.triggered.sum() < traj.triggered.size  # sends at t = 0, not always
 
 
 def test_module_callable_factory():

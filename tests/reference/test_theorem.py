@@ -6,12 +6,16 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from flexmas_env.flexmas_v0 import parallel_env
 from flexmas_env.physics.parameters import ManipulatorParams
+from flexmas_env.reference.controller import PaperETCController
 from flexmas_env.reference.gains import (
+    CODESIGN,
     paper_alt_trigger_params,
     paper_gains,
     paper_trigger_params,
 )
+from flexmas_env.reference.interface import CODESIGN_OPTIONS
 from flexmas_env.reference.paper_numbers import PAPER_THEOREM_NUMBERS
 from flexmas_env.reference.theorem import (
     XI_TERM_NAMES,
@@ -284,3 +288,40 @@ def test_per_agent_varsigma_arrays_accepted():
     vs = (np.full(6, 12.5), 12.5, np.full(6, 12.5))
     chk = check_theorem1(AGENTS, HBAR, paper_gains(), paper_trigger_params(), varsigma=vs)
     assert chk.xi == pytest.approx(1.3)
+
+
+# --------------------------------------------------------------------------------------
+# the co-design's gains (flexmas_env.reference.gains.CODESIGN), docs/reference_controller.md
+# --------------------------------------------------------------------------------------
+
+
+def _scaled_gains(k_scale, kappa_scale=(1.0, 1.0)):
+    g = paper_gains()
+    return g.replace(k=g.k * np.asarray(k_scale), kappa=g.kappa * np.asarray(kappa_scale))
+
+
+def test_theorem1_with_the_codesign_gains():
+    """k x 0.25: (54b), (55a) and Xi < 1 fail, also with the best per-agent varsigma."""
+    assert CODESIGN.k_scale == (0.25, 0.25) and CODESIGN.kappa_scale == (1.0, 1.0)
+    g = _scaled_gains(CODESIGN.k_scale, CODESIGN.kappa_scale)
+    in_force = PaperETCController(parallel_env(), options=CODESIGN_OPTIONS).gains
+    np.testing.assert_array_equal(in_force.k, g.k)  # the gains the policy runs with
+    chk = check_theorem1(AGENTS, HBAR, g, paper_alt_trigger_params())
+    assert chk.xi == pytest.approx(12.5 * 2.6 / 6.25)  # varsigma2 m_1 / (0.25 k1_1) = 5.2
+    assert chk.cond_54a == pytest.approx(178.8676, abs=1e-4)  # k does not enter (54a)
+    assert chk.cond_54b == pytest.approx(2 * 6.25 - 10 * 2.6)  # agent 1: -13.5
+    assert chk.cond_55a == pytest.approx(2 * 1.0 - 20 * 0.16)  # agent 6: -1.2
+    assert {k for k, v in chk.holds.items() if not v} == {"Xi", "54b", "55a"}
+    best = per_agent_varsigma(AGENTS, HBAR, g)
+    assert best.xi == pytest.approx(np.sqrt(0.52 / 0.25))  # pair 2: 1.4422
+    assert not best.feasible
+
+
+def test_theorem1_k_conditions_need_k_scale_above_0_52():
+    """(54b) binds at agent 1 (2 * 25 s = 10 * 2.6); Xi's pair 2 is sqrt(0.52 / s)."""
+    for s, ok in ((0.53, True), (0.52, False), (0.5, False)):
+        g = _scaled_gains((s, s))
+        best = per_agent_varsigma(AGENTS, HBAR, g)
+        chk = check_theorem1(AGENTS, HBAR, g, paper_alt_trigger_params(), varsigma=best.varsigma)
+        assert chk.all_hold is ok, s
+        assert (chk.cond_54b >= 0) is (s >= 0.52)
