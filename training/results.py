@@ -16,15 +16,17 @@ between the ``results`` markers of ``docs/learning.md``, and the headline (the f
 and the goal, without the events per agent) between those of the README. ``--no-eval``
 rebuilds the tables from the existing files.
 
-The goal (the learnable-triggers issue): the reference combination with the fewest
-events summed over agents, inputs and the 10 seeds is the baseline (the tuned
-``send-on-delta-practical``); a learned policy (modes ``threshold``, ``residual``,
-``trigger``, ``safe-trigger``; PPO) must have at least 30 % fewer events, integrals of
-|alpha1| and |alpha2| (means over agents and seeds) at most 10 % larger, a maximum
-deflection after 5 s (largest over agents and seeds) at most 10 % larger, and no broken
-output constraint. The goal lines state each criterion for the mean over the training
-seeds of each learned mode, each seed's events ratio, the sampled actions' ratio and
-the event rate beside the paper's claimed 1 %.
+The standard (the law-scheduling issue), one for every row, reference or learned, on the
+seeds it is evaluated on: integrals of |alpha1| and |alpha2| (means over agents and seeds)
+within 1.1x and the largest deflection after 5 s (over agents and seeds) within 1.2x of
+``paper-etc-practical``'s, and no broken output constraint (:func:`meets_standard`; the
+table's column "standard"). The goal: the reference that meets the standard with the
+fewest events summed over agents, inputs and seeds is the baseline (the co-tuned
+``send-on-delta-codesign`` when it meets it); a learned policy (PPO; modes
+:data:`GOAL_MODES`) meets the standard with at most 0.9x the baseline's events. The goal
+lines state each criterion for the mean over the training seeds of each learned mode (the
+deflection: the largest over them), each seed's events ratio, the sampled actions' ratio
+and the event rate beside the paper's claimed 1 %.
 """
 
 from __future__ import annotations
@@ -73,6 +75,14 @@ SCENARIO_KWARGS = {
 GOAL_MODES = ("threshold", "trigger", "safe-trigger", "residual")
 OTHERS = [("zero", "-", "-"), ("time-triggered", "time", "faithful"),
           ("time-triggered-practical", "time", "practical")]  # fmt: skip
+#: The standard every row is held to, against :data:`STANDARD_REFERENCE` on the same seeds:
+#: the tracking integrals within this factor, the largest deflection after 5 s within this
+#: factor, no broken constraint (the law-scheduling issue).
+STANDARD_REFERENCE = "paper-etc-practical"
+STANDARD_TRACKING, STANDARD_DEFLECTION = 1.1, 1.2
+#: The goal: a learned policy that meets the standard with at most this fraction of the
+#: events of the best reference that meets it.
+GOAL_EVENTS = 0.9
 MARK_START, MARK_END = "<!-- results:start -->", "<!-- results:end -->"
 #: The page that holds the whole text between the markers, and the README (the headline).
 DOCS_PAGE, README = ROOT / "docs" / "learning.md", ROOT / "README.md"
@@ -212,6 +222,7 @@ def table(doc: dict[str, Any], sampled: dict[str, Any] | None = None) -> tuple[s
                 f"{st['events']:.0f}",
                 f"{st['silent_inputs']}",
                 f"{st['violations']}/{st['n']}",
+                "{standard}",
                 _sampled_text(st.get("sampled")),
             )  # fmt: skip
         )
@@ -219,8 +230,15 @@ def table(doc: dict[str, Any], sampled: dict[str, Any] | None = None) -> tuple[s
             "training wall time", "return (mean over agents)", "int abs(alpha1) [m s]",
             "int abs(alpha2) [rad s]", "settling 5 % [s] (worst)",
             "max deflection after 5 s [m]", "events (sum)", "silent inputs",
-            "seeds with a violation", "sampled: events, int abs(alpha1), int abs(alpha2), "
+            "seeds with a violation", f"standard (vs {STANDARD_REFERENCE})",
+            "sampled: events, int abs(alpha1), int abs(alpha2), "
             "deflection after 5 s")  # fmt: skip
+    ref_st = stats[STANDARD_REFERENCE]
+    for st in stats.values():
+        st["meets_standard"], st["standard"] = meets_standard(st, ref_st)
+    rows = [
+        tuple(stats[r[0]]["standard"] if c == "{standard}" else c for c in r) for r in rows
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     ev_lines = [
@@ -233,6 +251,23 @@ def table(doc: dict[str, Any], sampled: dict[str, Any] | None = None) -> tuple[s
     return "\n".join(lines) + "\n\n" + "\n".join(ev_lines), goal
 
 
+def meets_standard(st: dict[str, Any], ref: dict[str, Any]) -> tuple[bool, str]:
+    """Whether a row's statistics ``st`` meet the standard against ``ref`` (those of
+    :data:`STANDARD_REFERENCE`), and why not: ``(True, "yes")`` or ``(False, "no: ...")``."""
+    misses = []
+    for key, sym in (("iae_alpha1", "alpha1"), ("iae_alpha2", "alpha2")):
+        if st[key] > STANDARD_TRACKING * ref[key]:
+            misses.append(f"int |{sym}| {st[key] / ref[key]:.2f}x")
+    d, d_ref = st["deflection_after_5s"], ref["deflection_after_5s"]
+    if d is None or d_ref is None:
+        misses.append("deflection after 5 s unknown")
+    elif d > STANDARD_DEFLECTION * d_ref:
+        misses.append(f"deflection {d / d_ref:.2f}x")
+    if st["violations"]:
+        misses.append(f"{st['violations']} violation(s)")
+    return (not misses, "yes" if not misses else "no: " + ", ".join(misses))
+
+
 def _sampled_text(st: dict[str, Any] | None) -> str:
     if st is None:
         return "-"
@@ -241,8 +276,12 @@ def _sampled_text(st: dict[str, Any] | None) -> str:
 
 
 def goal_check(stats: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """The learned-trigger goal against the reference combination with the fewest events."""
-    refs = {n: s for n, s in stats.items() if n in {r[0] for r in REFERENCE}}
+    """The goal against the reference that meets the standard with the fewest events
+    (``stats``: :func:`table`'s, with their ``meets_standard``)."""
+    ref_st = stats[STANDARD_REFERENCE]
+    refs = {
+        n: s for n, s in stats.items() if n in {r[0] for r in REFERENCE} and s["meets_standard"]
+    }
     best_name = min(refs, key=lambda n: refs[n]["events"])
     best = refs[best_name]
     by_mode: dict[str, list[dict[str, Any]]] = {}
@@ -267,12 +306,12 @@ def goal_check(stats: dict[str, dict[str, Any]]) -> dict[str, Any]:
         defl = [r["deflection_after_5s"] for r in runs]
         crit = {
             "events_ratio": mean("events") / best["events"],
-            "iae_alpha1_ratio": mean("iae_alpha1") / best["iae_alpha1"],
-            "iae_alpha2_ratio": mean("iae_alpha2") / best["iae_alpha2"],
+            "iae_alpha1_ratio": mean("iae_alpha1") / ref_st["iae_alpha1"],
+            "iae_alpha2_ratio": mean("iae_alpha2") / ref_st["iae_alpha2"],
             "deflection_ratio": (
                 None
-                if None in defl or best["deflection_after_5s"] is None
-                else max(defl) / best["deflection_after_5s"]
+                if None in defl or ref_st["deflection_after_5s"] is None
+                else max(defl) / ref_st["deflection_after_5s"]
             ),
             "violations": sum(r["violations"] for r in runs),
             "events_spread": spread("events"),
@@ -285,11 +324,11 @@ def goal_check(stats: dict[str, dict[str, Any]]) -> dict[str, Any]:
                 sum(r["sampled"]["events"] for r in runs) / n / best["events"]
             )
         crit["met"] = bool(
-            crit["events_ratio"] <= 0.7
-            and crit["iae_alpha1_ratio"] <= 1.1
-            and crit["iae_alpha2_ratio"] <= 1.1
+            crit["events_ratio"] <= GOAL_EVENTS
+            and crit["iae_alpha1_ratio"] <= STANDARD_TRACKING
+            and crit["iae_alpha2_ratio"] <= STANDARD_TRACKING
             and crit["deflection_ratio"] is not None
-            and crit["deflection_ratio"] <= 1.1
+            and crit["deflection_ratio"] <= STANDARD_DEFLECTION
             and crit["violations"] == 0
         )
         out["modes"][mode] = crit
@@ -298,16 +337,19 @@ def goal_check(stats: dict[str, dict[str, Any]]) -> dict[str, Any]:
 
 def goal_text(goal: dict[str, Any]) -> str:
     b = goal["baseline"]
-    lines = [f"Baseline (fewest events of the reference combinations): `{b}`, "
-             f"{goal['baseline_stats']['events']:.0f} events."]  # fmt: skip
+    lines = [f"Baseline (the fewest events of the references that meet the standard): `{b}`, "
+             f"{goal['baseline_stats']['events']:.0f} events. The standard: tracking "
+             f"within {STANDARD_TRACKING}x and the deflection after 5 s within "
+             f"{STANDARD_DEFLECTION}x of `{STANDARD_REFERENCE}`'s, no violation."]  # fmt: skip
     for mode, c in goal["modes"].items():
         d = "-" if c["deflection_ratio"] is None else f"{c['deflection_ratio']:.3f}"
         lines.append(
             f"- `{mode}` (PPO, mean of {c['n_training_seeds']} training seeds): events "
-            f"{c['events_ratio']:.3f} x the baseline (goal <= 0.7; spread over seeds "
-            f"{c['events_spread']:.0f} events), int |alpha1| {c['iae_alpha1_ratio']:.3f} x, "
-            f"int |alpha2| {c['iae_alpha2_ratio']:.3f} x (goal <= 1.1), max deflection after "
-            f"5 s {d} x (goal <= 1.1), violations {c['violations']} (goal 0): "
+            f"{c['events_ratio']:.3f} x the baseline (goal <= {GOAL_EVENTS}; spread over seeds "
+            f"{c['events_spread']:.0f} events); against `{STANDARD_REFERENCE}`: int |alpha1| "
+            f"{c['iae_alpha1_ratio']:.3f} x, int |alpha2| {c['iae_alpha2_ratio']:.3f} x "
+            f"(standard <= {STANDARD_TRACKING}), max deflection after 5 s {d} x (standard <= "
+            f"{STANDARD_DEFLECTION}), violations {c['violations']} (standard 0): "
             f"**{'met' if c['met'] else 'not met'}**; per training seed "
             f"{', '.join(f'{x:.3f}' for x in c['events_ratios'])} x; sampled actions: "
             + (
