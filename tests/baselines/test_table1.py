@@ -5,22 +5,14 @@ from __future__ import annotations
 
 import json
 import os
-from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-
 from baselines import eval_config  # noqa: E402
 from baselines.schema import TABLE1_SCHEMA, validate  # noqa: E402
 from baselines.table1 import ranking, ranking_text  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[2]
-SHORT = ["--horizon", "0.5", "--quiet"]
-from tests.baselines.test_cli import (  # noqa: E402
-    pixel_std,
-    run,
-)
+from tests.baselines.test_cli import pixel_std, run  # noqa: E402
 
 
 # ------------------------------------------------------------------------ Table 1
