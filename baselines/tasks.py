@@ -34,7 +34,9 @@ class Task:
     """A chunk of episodes: a policy (a spec, or a (variant, trigger) of Table 1) on seeds.
 
     ``seeds`` are run as the copies of one vector env when ``batched`` and there are
-    several, else one at a time on ``parallel_env`` (a fresh policy per episode).
+    several, else one at a time on ``parallel_env`` (a fresh policy per episode; by
+    :func:`~flexmas_env.analysis.rollout.rollout`, on the env's arrays for a policy
+    that acts on batches, bit for bit the dict path's episode).
     """
 
     key: tuple[Any, ...]

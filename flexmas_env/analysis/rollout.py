@@ -6,6 +6,14 @@ agent -> action)``, optionally with ``reset(seed)`` (called after
 (``(N, 2)`` raw commands, as :class:`flexmas_env.reference.PaperETCController`
 has), which are recorded when present.
 
+A policy that acts on a batch (:func:`is_batched_policy`, as ``PaperETCController``)
+runs on the env's arrays instead (``reset_arrays``, ``step_arrays``: one copy, no
+per-agent dicts): ``reset_batch(1, seeds=[seed])`` (or ``reset_batch(1)``) after the
+reset, ``act`` at every step; its ``(1, N, 2)`` commands are recorded as ``(N, 2)``. The
+records are the dict path's bit for bit (the same engine steps, the same numbers
+copied), at a fraction of the cost. Dict-only policies, and envs whose ``reset`` /
+``step`` are not those of their array interface (:func:`drives_arrays`), keep the dicts.
+
 The recorded arrays and their time indexing: :mod:`flexmas_env.analysis.trajectory`
 (:class:`Trajectory`, exported here too, with its statistics functions).
 
@@ -13,7 +21,8 @@ Everything is preallocated for ``env.max_cycles`` steps and trimmed to the
 steps actually taken (termination ends an episode early). Per step the
 recorder only copies (the observations, the beam's nodal deflections, the
 info entries); unscaling, ``max_s |y|`` and the profiles are computed once
-after the loop (the recording adds about 0.25 s to a 20000-step paper run).
+after the loop (the recording adds about 0.25 s to a 20000-step paper run on the
+dicts, 0.15 s on the arrays: ``docs/performance.md``).
 
 Batched recording
 -----------------
@@ -50,6 +59,7 @@ __all__ = [
     "rollout_batch",
     "rollout_batch_iter",
     "is_batched_policy",
+    "drives_arrays",
     "Policy",
 ]
 
@@ -204,21 +214,28 @@ def rollout(
         The ``flexmas_v0`` parallel env (``observation_names``,
         ``unscale_observation``, ``max_cycles``, ``sample_time``, ``scenario``,
         ``beam_profiles()``).
-    policy : callable
+    policy : callable or batched policy
         ``observations -> actions``; ``policy.reset(seed)`` is called after
-        ``env.reset(seed=seed)`` if it exists.
+        ``env.reset(seed=seed)`` if it exists. A batched policy (:func:`is_batched_policy`)
+        on an env with the array interface (:func:`drives_arrays`) runs on the arrays
+        (the module docstring): ``policy.reset_batch(1, seeds=[seed])`` (or
+        ``reset_batch(1)``) after ``env.reset_arrays(seed=seed)``, then ``policy.act``;
+        the policy is left in its batched state (``B = 1``).
     seed : int, optional
-        Passed to ``env.reset`` and ``policy.reset``.
+        Passed to ``env.reset`` and ``policy.reset`` (``reset_batch``).
     profile_every : int
         Record the deflection profiles every this many samples (>= 1).
 
     Returns
     -------
     Trajectory
+        The same on either path, bit for bit.
     """
     profile_every = _check_profile_every(profile_every)
     st = _static(env)
     rec = _EpisodeRecorder(env, st, policy)
+    if is_batched_policy(policy) and drives_arrays(env):
+        return _rollout_arrays(env, policy, seed, rec, st, profile_every)
     obs, _ = env.reset(seed=seed)
     if hasattr(policy, "reset"):
         policy.reset(seed)
@@ -238,6 +255,58 @@ def rollout(
             ending = _ending(env, infos[a0], bool(terms[a0]), bool(truncs[a0]))
             break
     return rec.trajectory(st, k, profile_every, ending, time.perf_counter() - t0)
+
+
+def _rollout_arrays(
+    env: Any,
+    policy: Any,
+    seed: int | None,
+    rec: _EpisodeRecorder,
+    st: Mapping[str, Any],
+    profile_every: int,
+) -> Trajectory:
+    """:func:`rollout`'s loop on the env's arrays (one copy) with a batched policy."""
+    obs, _ = env.reset_arrays(seed=seed)
+    _reset_batch(policy, [seed])
+    rec.start(obs)
+    act, step = policy.act, env.step_arrays
+    k = 0
+    t0 = time.perf_counter()
+    while True:  # the env truncates at max_cycles
+        actions = act(obs)
+        rec.policy_state(k, policy)
+        obs, rew, term, trunc, infos = step(actions)
+        rec.step_arrays(k, infos, rew)
+        k += 1
+        rec.state_arrays(k, obs)
+        if term[0] or trunc[0]:
+            break
+    last = {key: infos[key][0] for key in ("termination_agents", "termination_reason")}
+    ending = _ending(env, last, bool(term[0]), bool(trunc[0]))
+    return rec.trajectory(st, k, profile_every, ending, time.perf_counter() - t0)
+
+
+def drives_arrays(env: Any) -> bool:
+    """Whether :func:`rollout` can drive ``env`` through its array interface: a single-copy
+    front (``FlexMASParallelEnv``) whose ``reset_arrays`` / ``step_arrays`` come from the
+    class of its ``reset`` / ``step``. Not a batched front (``num_envs``: see
+    :func:`rollout_batch`), a wrapper reaching the arrays through ``__getattr__``, or a
+    subclass or instance replacing ``reset`` or ``step`` alone (the dicts see its change)."""
+    if hasattr(env, "num_envs"):
+        return False
+    cls, own = type(env), getattr(env, "__dict__", {})
+    for dict_api, array_api in (("reset", "reset_arrays"), ("step", "step_arrays")):
+        if dict_api in own or array_api in own:
+            return False
+        owner = _defined_by(cls, array_api)
+        if owner is None or _defined_by(cls, dict_api) is not owner:
+            return False
+    return True
+
+
+def _defined_by(cls: type, name: str) -> type | None:
+    """The first class of ``cls``'s MRO that defines ``name`` (None: none does)."""
+    return next((c for c in cls.__mro__ if name in vars(c)), None)
 
 
 def _ending(env: Any, info: Mapping[str, Any], terminated: bool, truncated: bool) -> Ending:
@@ -274,9 +343,15 @@ class _EpisodeRecorder:
         self._arrays_of = _terms_getter(("u", "command", "triggered"))
         self.cont = np.empty((T, N, 2)) if hasattr(policy, "continuous_command") else None
         self.held = np.empty((T, N, 2)) if hasattr(policy, "held_command") else None
+        # the array path: the same rows, written through views (T, N, ...) of them
+        steps = self.steps
+        self._u, self._cmd, self._trig = steps[..., 0:2], steps[..., 2:4], steps[..., 4:6]
+        self._term_cols = tuple(steps[..., 6 + j] for j in range(n_terms))
+        self._rew = steps[..., 6 + n_terms]
 
-    def start(self, obs: Mapping[str, np.ndarray]) -> None:
-        """After the reset: the grid, the deflection source, the first state."""
+    def start(self, obs: Mapping[str, np.ndarray] | np.ndarray) -> None:
+        """After the reset: the grid, the deflection source, the first state (the dict of
+        observations, or the array path's ``(1, N, D)``)."""
         env = self.env
         first = env.beam_profiles()
         self.s_grid = np.stack([np.asarray(first[a]["s"], dtype=float) for a in self.agents])
@@ -290,11 +365,23 @@ class _EpisodeRecorder:
             sim = None
         self.sim = sim
         self.y = np.zeros((self.obs.shape[0], len(self.agents), n_nodes))
-        self.state(0, obs)
+        if isinstance(obs, np.ndarray):
+            self.state_arrays(0, obs)
+        else:
+            self.state(0, obs)
 
     def state(self, k: int, observations: Mapping[str, np.ndarray]) -> None:
         """The observation and the deflection at sample ``k``."""
         self.obs[k] = self._per_agent(observations)
+        self._deflection(k)
+
+    def state_arrays(self, k: int, obs: np.ndarray) -> None:
+        """:meth:`state` of the array path: observations ``(1, N, D)``."""
+        self.obs[k] = obs
+        self._deflection(k)
+
+    def _deflection(self, k: int) -> None:
+        """The beam's deflection at the grid nodes at sample ``k``."""
         if self.sim is not None:
             self.y[k, :, 1:] = self.sim.z_nb[:, 0, 1 : self.n_nodes]  # (N, n): a view
         else:
@@ -321,6 +408,15 @@ class _EpisodeRecorder:
             vals += terms_of(inf)
             vals.append(r)
         self._flat[k] = vals
+
+    def step_arrays(self, k: int, infos: Mapping[str, np.ndarray], rew: np.ndarray) -> None:
+        """:meth:`step` of the array path: the info arrays and rewards ``(1, N, ...)``."""
+        self._u[k] = infos["u"]
+        self._cmd[k] = infos["command"]
+        self._trig[k] = infos["triggered"]
+        for col, key in zip(self._term_cols, REWARD_TERMS, strict=True):
+            col[k] = infos[key]
+        self._rew[k] = rew
 
     def trajectory(
         self,

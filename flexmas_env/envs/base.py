@@ -19,6 +19,12 @@ reaches through the env it wraps). :class:`Front` holds what they share:
   on the batched fronts ``single_observation_space``, ``single_action_space``),
   ``unscale_observation``, drawing a copy, ``close``, pickling and copying.
 
+Each front has its dict API and an array interface written on the engine's arrays,
+``reset_arrays`` / ``step_arrays`` (observations ``(B, N, D)``, actions ``(B, N, A)``,
+rewards ``(B, N)``, flags ``(B,)``, the infos as arrays with a leading copy axis): the
+single env's is its one copy (``B = 1``), what :func:`flexmas_env.analysis.rollout.rollout`
+drives for a policy that acts on batches.
+
 The per-front differences are explicit class attributes, not copies of code:
 :attr:`Front._front` (the name in error messages) and :attr:`Front._copies` (which copies the
 per-copy properties show: ``0`` on the ``B = 1`` env, so ``trigger_counts`` is ``(N, 2)``;

@@ -22,7 +22,10 @@ finite-difference model (:mod:`flexmas_env.core.simulator`): stable at any ``dt`
 and grid. This class is a thin ``B = 1`` adapter (agent names, dicts,
 PettingZoo semantics) on the batched :class:`flexmas_env.core.engine.NetworkEngine`,
 the one place where a step happens; :func:`flexmas_env.vector_env` is the
-batched front on the same engine.
+batched front on the same engine. ``env.reset_arrays`` and ``env.step_arrays``
+are the same reset and step on the engine's arrays of its one copy (observations
+``(1, N, D)``, actions ``(1, N, 4)``, the infos as the vector env's arrays), for
+policies that act on batches; the dicts are a view on them.
 
 ## Action Space
 
@@ -356,6 +359,29 @@ class FlexMASParallelEnv(Front, ParallelEnv):
         ``seed``: None (continue this env's generator) or an integer >= 0.
         ``options`` is accepted (a dict or None) and not used.
         """
+        obs32, info = self.reset_arrays(seed, options)
+        return dict(zip(self._names, obs32[0], strict=True)), _agent_infos(self._names, info)
+
+    def reset_arrays(
+        self, seed: int | None = None, options: dict | None = None
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """:meth:`reset` on the engine's arrays: the observations and infos of its one copy.
+
+        Parameters
+        ----------
+        seed, options
+            As for :meth:`reset`.
+
+        Returns
+        -------
+        obs : ndarray float32, shape (1, N, D)
+            Agent ``i``'s observation is ``obs[0, i]`` (``possible_agents`` order).
+        infos : dict of ndarray
+            The keys of :data:`flexmas_env.core.engine.INFO_KEYS`, each with a leading axis
+            of one copy, as the vector env's ``reset_arrays`` gives them (per-agent entries
+            ``(1, N, ...)``, ``termination_reason`` and ``observation_clipped`` ``(1,)``);
+            the caller's arrays.
+        """
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"flexmas_v0: options must be a dict or None, got {options!r}")
         seed = check_seed(seed)
@@ -363,7 +389,7 @@ class FlexMASParallelEnv(Front, ParallelEnv):
         self.agents = list(self._names)
         if self.render_mode == "human":
             self.render()
-        return dict(zip(self._names, obs32[0], strict=True)), _agent_infos(self._names, info)
+        return obs32, info
 
     # ================================================================== step
     def step(self, actions: dict[str, np.ndarray]):
@@ -372,11 +398,7 @@ class FlexMASParallelEnv(Front, ParallelEnv):
         Commands are clipped to the action space ``[-1, 1]``; NaN/inf values, a
         wrong shape or type, a missing or unknown agent raise ``ValueError``.
         """
-        if not self.agents:
-            raise RuntimeError(
-                "flexmas_v0: step() called with no live agents; call reset() first "
-                "(the episode has ended or was never started)"
-            )
+        self._check_live("step")
         A = self._validated_actions(actions)
         obs32, rew, term, trunc, info = self._engine.step(A[None])
         names = self._names
@@ -384,12 +406,7 @@ class FlexMASParallelEnv(Front, ParallelEnv):
         observations = dict(zip(names, obs32[0], strict=True))
         rewards = dict(zip(names, rew[0].tolist(), strict=True))
         infos = _agent_infos(names, info)
-        if terminated or truncated:
-            self.agents = []
-        if self.render_mode == "human" and (
-            int(self._engine.cycles[0]) % self._render_every == 0 or not self.agents
-        ):
-            self._render_human_in_step()
+        self._stepped(terminated, truncated)
         return (
             observations,
             rewards,
@@ -398,7 +415,84 @@ class FlexMASParallelEnv(Front, ParallelEnv):
             infos,
         )
 
+    def step_arrays(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """:meth:`step` on the engine's arrays: actions ``(1, N, 4)`` of its one copy in.
+
+        The same step as :meth:`step` with the dict of the rows ``actions[0, i]`` (agent
+        ``i`` in ``possible_agents`` order): commands clipped to ``[-1, 1]``, NaN or inf
+        refused naming the agent, ``env.agents`` emptied when the episode ends.
+
+        Parameters
+        ----------
+        actions : array_like, shape (1, N, 4)
+            Real actions.
+
+        Returns
+        -------
+        obs : ndarray float32, shape (1, N, D)
+        rewards : ndarray float64, shape (1, N)
+        terminated, truncated : ndarray of bool, shape (1,)
+        infos : dict of ndarray
+            As :meth:`reset_arrays` returns them (the values :meth:`step` puts in its
+            per-agent dicts); the caller's arrays, none a view of the engine's state.
+
+        Raises
+        ------
+        ValueError
+            Actions of another shape, not real, or not finite (nothing has changed then).
+        """
+        self._check_live("step_arrays")
+        try:
+            obs32, rew, term, trunc, info = self._engine.step(actions)
+        except ValueError as exc:  # refused before anything changed
+            raise self._refused(actions, exc) from None
+        info["triggered"] = info["triggered"].copy()  # the engine keeps it (render draws it)
+        self._stepped(bool(term[0]), bool(trunc[0]))
+        return obs32, rew, term, trunc, info
+
     # --------------------------------------------------------------- helpers
+    def _check_live(self, method: str) -> None:
+        """RuntimeError unless an episode is running."""
+        if not self.agents:
+            raise RuntimeError(
+                f"flexmas_v0: {method}() called with no live agents; call reset() first "
+                "(the episode has ended or was never started)"
+            )
+
+    def _stepped(self, terminated: bool, truncated: bool) -> None:
+        """After a step: end the agents with the episode, draw in ``human`` mode."""
+        if terminated or truncated:
+            self.agents = []
+        if self.render_mode == "human" and (
+            int(self._engine.cycles[0]) % self._render_every == 0 or not self.agents
+        ):
+            self._render_human_in_step()
+
+    def _refused(self, actions: object, exc: ValueError) -> ValueError:
+        """The error of refused array actions: naming the agent (as :meth:`step` does) where
+        a row is not finite, else the engine's ``exc``."""
+        try:
+            A = np.asarray(actions)
+        except (TypeError, ValueError):
+            return exc
+        err = self._non_finite(A[0]) if A.shape == (1, self._N, 4) else None
+        return exc if err is None else err
+
+    def _non_finite(self, A: np.ndarray) -> ValueError | None:
+        """The error naming the first agent whose row of ``A`` (N, 4) is not finite, or None."""
+        if A.shape != (self._N, 4) or A.dtype.kind not in "fiu":
+            return None
+        bad = np.flatnonzero(~np.isfinite(A).all(axis=1))
+        if not bad.size:
+            return None
+        i = int(bad[0])
+        return ValueError(
+            f"flexmas_v0: {self._names[i]}: action must be finite (NaN and inf are "
+            f"refused; finite values are clipped to [-1, 1]), got {A[i].tolist()}"
+        )
+
     def _validated_actions(self, actions: object) -> np.ndarray:
         """Stack the actions in agent order as a real (N, 4) array, or raise ValueError."""
         if type(actions) is not dict and not isinstance(actions, Mapping):
@@ -422,12 +516,10 @@ class FlexMASParallelEnv(Front, ParallelEnv):
             for name in self._names:
                 _check_one_action(name, actions[name])
             raise ValueError(f"flexmas_v0: actions could not be stacked to shape ({self._N}, 4)")
-        if not np.isfinite(A.sum()):
-            i = int(np.flatnonzero(~np.isfinite(A).all(axis=1))[0])
-            raise ValueError(
-                f"flexmas_v0: {self._names[i]}: action must be finite (NaN and inf are "
-                f"refused; finite values are clipped to [-1, 1]), got {A[i].tolist()}"
-            )
+        if not np.isfinite(A).all():
+            err = self._non_finite(A)
+            assert err is not None  # a row is not finite
+            raise err
         return A
 
     def vibration_energy(self) -> np.ndarray:

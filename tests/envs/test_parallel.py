@@ -438,3 +438,96 @@ def test_cost_terms_integrate_the_physical_rates():
         got = [info[n]["cost_alpha1"], info[n]["cost_alpha2"], info[n]["cost_vibration"]]
         np.testing.assert_allclose(got, expected[i], rtol=1e-9)
         assert info[n]["cost_triggers"] == 2
+
+
+# ---------------------------------------------------------------- the array interface
+def _arrays_of_infos(infos):
+    """The per-agent info dicts stacked as the arrays of ``reset_arrays``/``step_arrays``."""
+    out = {}
+    for key in INFO_KEYS:
+        rows = [infos[a][key] for a in AGENTS]
+        if key in ("termination_reason", "observation_clipped"):
+            assert len(set(rows)) == 1, key  # one value per copy, in every agent's dict
+            out[key] = np.array([rows[0]])
+        elif key == "termination_agents":
+            assert all(r == rows[0] for r in rows)
+            out[key] = np.array([rows[0]])
+        else:
+            out[key] = np.array([rows])
+    return out
+
+
+def assert_infos_equal(dict_infos, arrays):
+    expected = _arrays_of_infos(dict_infos)
+    assert set(arrays) == set(expected)
+    for key, want in expected.items():
+        got = arrays[key]
+        assert got.shape == want.shape, key
+        np.testing.assert_array_equal(got, want.astype(got.dtype), err_msg=key)
+
+
+def test_the_array_interface_is_the_dict_api_on_arrays():
+    """reset_arrays/step_arrays on one env, reset/step on a twin: the same numbers, bit for
+    bit, through a termination (tight bounds, pushing actions)."""
+    import dataclasses
+
+    sc = dataclasses.replace(paper_scenario(), h_lo=(4.0, 4.0), h_hi=(4.0, 4.0))
+    kw = dict(scenario=sc, max_cycles=100, frame_skip=3, init_angle=0.2, param_spread=5.0)
+    a_env, d_env = parallel_env(**kw), parallel_env(**kw)
+    obs_a, info_a = a_env.reset_arrays(seed=11)
+    obs_d, info_d = d_env.reset(seed=11)
+    assert obs_a.shape == (1, 6, len(a_env.observation_names)) and obs_a.dtype == np.float32
+    np.testing.assert_array_equal(obs_a[0], np.stack([obs_d[a] for a in AGENTS]))
+    assert_infos_equal(info_d, info_a)
+    assert a_env.agents == d_env.agents == AGENTS
+    rng = np.random.default_rng(0)
+    for k in range(100):
+        A = (1.5 * rng.uniform(-1.0, 1.0, size=(1, 6, 4))).astype(np.float32)
+        A[..., :2] = np.abs(A[..., :2])  # pushing one way: beta leaves its bounds
+        obs_a, rew_a, term_a, trunc_a, info_a = a_env.step_arrays(A)
+        obs_d, rew_d, term_d, trunc_d, info_d = d_env.step(dict(zip(AGENTS, A[0], strict=True)))
+        assert rew_a.shape == (1, 6) and term_a.shape == trunc_a.shape == (1,)
+        np.testing.assert_array_equal(obs_a[0], np.stack([obs_d[a] for a in AGENTS]))
+        np.testing.assert_array_equal(rew_a[0], [rew_d[a] for a in AGENTS])
+        assert bool(term_a[0]) == term_d[AGENTS[0]] and bool(trunc_a[0]) == trunc_d[AGENTS[0]]
+        assert_infos_equal(info_d, info_a)
+        assert a_env.agents == d_env.agents
+        if not d_env.agents:
+            break
+    assert term_a[0] and k < 99  # ended early: a constraint violation
+    assert a_env.termination_message == d_env.termination_message is not None
+    np.testing.assert_array_equal(a_env.trigger_counts, d_env.trigger_counts)
+    with pytest.raises(RuntimeError, match="step_arrays\\(\\) called with no live agents"):
+        a_env.step_arrays(A)
+
+
+def test_the_array_interface_refuses_as_the_dict_api_does():
+    e = parallel_env(horizon=0.01)
+    e.reset_arrays(seed=0)
+    before = e.simulator.z.copy()
+    A = np.zeros((1, 6, 4), np.float32)
+    A[0, 2, 1] = np.nan
+    with pytest.raises(ValueError, match=r"^flexmas_v0: manipulator_3: action must be finite"):
+        e.step_arrays(A)
+    with pytest.raises(ValueError, match=r"shape \(1, 6, 4\)"):
+        e.step_arrays(np.zeros((6, 4)))
+    with pytest.raises(ValueError, match="options must be a dict"):
+        e.reset_arrays(seed=0, options=3)
+    np.testing.assert_array_equal(e.simulator.z, before)  # nothing changed
+    assert e.engine.cycles[0] == 0
+    _, _, _, _, info = e.step_arrays(np.ones((1, 6, 4)))
+    assert info["triggered"].all()
+    info["triggered"][...] = False  # the caller's array, not the engine's
+    assert e.engine.last_triggered.all()
+
+
+def test_large_finite_actions_are_clipped_not_refused():
+    """Finite float32 actions whose sum overflows are clipped like any finite action."""
+    big, one = parallel_env(horizon=0.01), parallel_env(horizon=0.01)
+    big.reset(seed=0)
+    one.reset(seed=0)
+    huge = np.array([3e38, -3e38, 1.0, 1.0], dtype=np.float32)
+    _, _, _, _, info = big.step(dict.fromkeys(AGENTS, huge))
+    _, _, _, _, ref = one.step(dict.fromkeys(AGENTS, np.array([1, -1, 1, 1], np.float32)))
+    for a in AGENTS:
+        assert info[a]["command"] == ref[a]["command"]
