@@ -257,12 +257,12 @@ def meets_standard(st: dict[str, Any], ref: dict[str, Any]) -> tuple[bool, str]:
     misses = []
     for key, sym in (("iae_alpha1", "alpha1"), ("iae_alpha2", "alpha2")):
         if st[key] > STANDARD_TRACKING * ref[key]:
-            misses.append(f"int |{sym}| {st[key] / ref[key]:.2f}x")
+            misses.append(f"int abs({sym}) {st[key] / ref[key]:.3f}x")
     d, d_ref = st["deflection_after_5s"], ref["deflection_after_5s"]
     if d is None or d_ref is None:
         misses.append("deflection after 5 s unknown")
     elif d > STANDARD_DEFLECTION * d_ref:
-        misses.append(f"deflection {d / d_ref:.2f}x")
+        misses.append(f"deflection {d / d_ref:.3f}x")
     if st["violations"]:
         misses.append(f"{st['violations']} violation(s)")
     return (not misses, "yes" if not misses else "no: " + ", ".join(misses))

@@ -28,9 +28,9 @@ REF = stats(1000)
     ("row", "ok", "why"),
     [
         (stats(500, a1=0.22, a2=0.11, defl=0.012), True, "yes"),  # exactly at the limits
-        (stats(500, a1=0.2201), False, "int |alpha1| 1.10x"),
-        (stats(500, a2=0.12), False, "int |alpha2| 1.20x"),
-        (stats(500, defl=0.0121), False, "deflection 1.21x"),
+        (stats(500, a1=0.2201), False, "int abs(alpha1) 1.100x"),
+        (stats(500, a2=0.12), False, "int abs(alpha2) 1.200x"),
+        (stats(500, defl=0.0121), False, "deflection 1.210x"),
         (stats(500, violations=1), False, "1 violation(s)"),
         (stats(500, defl=None), False, "deflection after 5 s unknown"),
     ],
