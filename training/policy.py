@@ -17,8 +17,10 @@ around the network:
    observation, the extended observation gets the mode's extra entries, the
    network's action decides the transmissions (and the residual correction), the
    command is held between transmissions and the adaptive laws advance -- the
-   steps of :meth:`flexmas_env.learning.modes.ModeVectorEnv.step_arrays`, in its order;
-   ``full`` passes the network's action through;
+   steps of :meth:`flexmas_env.learning.modes.ModeVectorEnv.step_arrays`, in its order
+   (``threshold``, ``residual`` and ``schedule``: the tuned or co-designed rule, its
+   thresholds and, in ``schedule``, the law's knobs set by the network's action, taken
+   once per decision interval); ``full`` passes the network's action through;
 2. the saved observation normalization (:mod:`training.normalize`), frozen;
 3. the network, deterministically (SB3 ``predict``; PPO's actions clipped to the
    action space as SB3 does).
@@ -454,7 +456,7 @@ class TrainedPolicy:
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Env actions ``(B, N, 4)`` float32 for the plain env's observations ``(B, N, D)``."""
         mode_obs = self.logic.observe(self._check_obs(obs))
-        if not self.logic.due.any():  # threshold mode between decisions: the held action
+        if not self.logic.due.any():  # a rule mode between decisions: the held action
             return self.logic.decide(None)
         a = self.predict(mode_obs)
         self.last_mode_action = a

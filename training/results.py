@@ -72,7 +72,7 @@ SCENARIO_KWARGS = {
     "reward_weights": {"alpha1": 1.0, "alpha2": 1.0, "vibration": 1.0, "trigger": 1e-4},
 }
 #: The learned modes the goal is checked for (the learned triggers, and residual).
-GOAL_MODES = ("threshold", "trigger", "safe-trigger", "residual")
+GOAL_MODES = ("threshold", "trigger", "safe-trigger", "residual", "schedule")
 OTHERS = [("zero", "-", "-"), ("time-triggered", "time", "faithful"),
           ("time-triggered-practical", "time", "practical")]  # fmt: skip
 #: The standard every row is held to, against :data:`STANDARD_REFERENCE` on the same seeds:

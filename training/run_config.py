@@ -27,8 +27,8 @@ key                    meaning
                        ``"tanh"``, ``"relu"``, ...); empty: SB3's default network
 ``policy_init``        ``flag_bias``: the initial bias of the flag outputs' means in the
                        flag modes (``full``, ``trigger``, ``safe-trigger``), in [-10, 10],
-                       default -2 ("rarely transmit"); not for ``threshold``/``residual``,
-                       whose action 0 is the tuned rule
+                       default -2 ("rarely transmit"); not for ``threshold``/``residual``/
+                       ``schedule``, whose action 0 is the tuned (co-designed) rule
 ``normalize``          ``VecNormalize`` options: ``norm_obs``, ``norm_reward``,
                        ``clip_obs``, ``clip_reward`` (``gamma`` is the algorithm's)
 ``checkpoint``         ``every`` (agent-steps between checkpoints, 0: only at the end and on

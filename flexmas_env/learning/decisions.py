@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from flexmas_env.core.observations import OBS_LIMIT
-from flexmas_env.reference.interface import VARIANTS
+from flexmas_env.learning.schedule import SCHEDULE_ACTION, Schedule
+from flexmas_env.reference.interface import CODESIGN_OPTIONS, VARIANTS
 from flexmas_env.reference.law import CommandLaw
 from flexmas_env.reference.triggers import send_on_delta
 from flexmas_env.validation import check_real
@@ -26,7 +27,7 @@ if TYPE_CHECKING:  # the wrapper builds its logic from itself; only its type is 
     from flexmas_env.learning.modes import ModeVectorEnv
 
 #: The modes.
-MODES: tuple[str, ...] = ("full", "trigger", "residual", "safe-trigger", "threshold")
+MODES: tuple[str, ...] = ("full", "trigger", "residual", "safe-trigger", "threshold", "schedule")
 #: The command-law variants (``command_law=``); ``"practical"`` is the default.
 COMMAND_LAWS: tuple[str, ...] = tuple(VARIANTS)
 #: The options of :class:`ModeVectorEnv` (``mode_options`` of :func:`make_mode_env`).
@@ -52,11 +53,26 @@ DEFAULT_SAFE_FACTOR = 2.0
 #: ``threshold``'s default decision interval [s] (10 samples at 1 ms).
 DEFAULT_DECISION_INTERVAL = 0.01
 
-_LAW_MODES = ("trigger", "residual", "safe-trigger", "threshold")
+_LAW_MODES = ("trigger", "residual", "safe-trigger", "threshold", "schedule")
 #: Modes whose transmissions are the tuned rule's, with thresholds set by the action.
-_RULE_MODES = ("threshold", "residual")
+_RULE_MODES = ("threshold", "residual", "schedule")
 RULE_MODES = _RULE_MODES  # public: training.run_config derives its flag modes from it
 _FLAGS = np.array([-1.0, 1.0], dtype=np.float32)
+#: The policy's action entries per agent, per mode.
+ACTION_SIZES: dict[str, int] = {
+    "full": 4, "trigger": 2, "residual": 4, "safe-trigger": 2, "threshold": 2,
+    "schedule": len(SCHEDULE_ACTION),
+}  # fmt: skip
+#: The command law of ``schedule`` (``command_law`` of its wrapper): the co-design's.
+CODESIGN_LAW = "codesign"
+
+
+def make_law(spec: Any, command_law: str) -> CommandLaw:
+    """A mode's command law: the variant ``command_law``, or with :data:`CODESIGN_LAW` the
+    co-design's knobs (:data:`~flexmas_env.reference.interface.CODESIGN_OPTIONS`)."""
+    if command_law == CODESIGN_LAW:
+        return CommandLaw(spec, options=CODESIGN_OPTIONS)
+    return CommandLaw(spec, variant=command_law)
 
 
 def _the_bound(
@@ -204,6 +220,7 @@ class ModeLogic:
         self.act_dim = template.single_action_space(template.possible_agents[0]).shape[0]
         self.decision_samples = int(template.decision_samples)
         self.law: CommandLaw | None = None
+        self.schedule: Schedule | None = None
         self.batch_size = 0
         self._started = False
         self._alloc(0)
@@ -211,8 +228,11 @@ class ModeLogic:
             return
         if law is None:
             t = template.law
-            law = CommandLaw(t.spec, gains=t.gains, options=t.options)
+            law = CommandLaw(t.spec, options=t.options)  # the template's: the paper's gains
         self.law = law
+        self.schedule = (
+            Schedule(law, self.n_agents, template.sample_time) if self.mode == "schedule" else None
+        )
         self.action_scale = np.asarray(template.action_scale, dtype=np.float64)
         self._inv_action_scale = 1.0 / self.action_scale
         self._inv_extra_scale = 1.0 / np.asarray(template.observation_scale[self.D :])
@@ -241,6 +261,7 @@ class ModeLogic:
         self.first = np.ones(B, dtype=bool)
         self.k = np.zeros(B, dtype=np.int64)  # samples since the episode's start
         self.action = np.zeros((B, N, self.act_dim))  # decide(): the held network action
+        self._obs: np.ndarray | None = None  # the last evaluated observations
 
     # ------------------------------------------------------------- the wrapper's
     def reset(self, batch_size: int) -> None:
@@ -250,6 +271,8 @@ class ModeLogic:
         if self.law is not None:
             self.law.reset(B)
             self._alloc(B)
+        if self.schedule is not None:
+            self.schedule.reset(B)
 
     def restart(self, mask: np.ndarray) -> None:
         """The copies ``mask`` start an episode: their law and hold restart (before their
@@ -258,10 +281,13 @@ class ModeLogic:
         self.held[mask] = 0.0
         self.k[mask] = 0
         self.first[mask] = True
+        if self.schedule is not None:
+            self.schedule.restart(mask)
 
     def evaluate(self, obs: np.ndarray) -> None:
         """``v_k, s_k = law(obs_k)`` on the plain observations ``(B, N, D)``."""
         self.v, self.s = self._law(obs)
+        self._obs = obs
 
     def extend(
         self, obs: np.ndarray, v: np.ndarray | None = None, s: np.ndarray | None = None
@@ -278,6 +304,8 @@ class ModeLogic:
         ext[..., 2:4] = s
         if self.mode == "residual":
             ext[..., 4:6] = v
+        elif self.schedule is not None:
+            ext[..., 4:] = self.schedule.extras()
         ext *= self._inv_extra_scale
         if not np.isfinite(ext.sum()):
             np.nan_to_num(ext, copy=False, nan=0.0)
@@ -296,6 +324,9 @@ class ModeLogic:
         transmissions (:func:`decide`); :attr:`held` is ``vartheta_k``.
         """
         force = first if self.mode in _RULE_MODES else None
+        sched = self.schedule
+        if sched is not None and sched.apply(action) and self._obs is not None:
+            self.v, self.s = self._law(self._obs)  # v_k with the decision's knobs
         act, self.held, cmd, forced = decide(
             self.mode,
             action,
@@ -306,6 +337,8 @@ class ModeLogic:
             self._inv_action_scale,
             force,
         )
+        if sched is not None:
+            sched.count(act[..., 2:] > 0.0)
         self.first = np.zeros(self.batch_size, dtype=bool)
         self.k += 1
         self._law.advance()  # the adaptive laws over the sample

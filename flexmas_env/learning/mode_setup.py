@@ -58,6 +58,7 @@ import numpy as np
 
 from flexmas_env.core.observations import MAX_HORIZON, OBS_LIMIT
 from flexmas_env.learning.decisions import (
+    CODESIGN_LAW,
     COMMAND_LAWS,
     DEFAULT_DECISION_INTERVAL,
     DEFAULT_E_MAX_FRACTION,
@@ -68,7 +69,11 @@ from flexmas_env.learning.decisions import (
     S_SCALE,
     _positive_float,
 )
-from flexmas_env.reference.gains import tuned_send_on_delta_params
+from flexmas_env.learning.schedule import SCHEDULE_EXTRAS, schedule_extra_scale
+from flexmas_env.reference.gains import (
+    codesign_send_on_delta_params,
+    tuned_send_on_delta_params,
+)
 
 __all__ = [
     "ModeOptions",
@@ -110,6 +115,13 @@ def check_mode_options(
         raise ValueError(f"modes: mode must be one of {MODES}, got {mode!r}")
     if mode == "full" and command_law is not None:
         raise ValueError("modes: command_law does not apply to mode 'full' (no command law)")
+    if mode == "schedule":
+        if command_law is not None:
+            raise ValueError(
+                "modes: command_law does not apply to mode 'schedule' (its law is "
+                "send-on-delta-codesign's, scheduled by the action)"
+            )
+        command_law = CODESIGN_LAW
     if mode != "residual" and residual_fraction is not None:
         raise ValueError(f"modes: residual_fraction applies to mode 'residual', not {mode!r}")
     for name, val in (("e_max", e_max), ("safe_c", safe_c), ("safe_r", safe_r)):
@@ -119,12 +131,12 @@ def check_mode_options(
         raise ValueError("modes: give e_max (an absolute bound) or safe_c/safe_r, not both")
     if mode not in RULE_MODES and decision_interval is not None:
         raise ValueError(
-            f"modes: decision_interval applies to modes 'threshold' and 'residual', not "
-            f"{mode!r}"
+            f"modes: decision_interval applies to modes 'threshold', 'residual' and "
+            f"'schedule', not {mode!r}"
         )
     if command_law is None and mode != "full":
         command_law = "practical"
-    if command_law is not None and (
+    if command_law is not None and command_law != CODESIGN_LAW and (
         not isinstance(command_law, str) or command_law not in COMMAND_LAWS
     ):
         raise ValueError(
@@ -208,7 +220,8 @@ def resolve_options(
             r = check_rule("safe_r", safe_r, DEFAULT_SAFE_FACTOR * tuned.r, False, N)
             bound = (c * action_scale, r)
     if mode in RULE_MODES:
-        tuned = tuned_send_on_delta_params(N)
+        rule = codesign_send_on_delta_params if mode == "schedule" else tuned_send_on_delta_params
+        tuned = rule(N)
         bound = (tuned.c * action_scale, np.array(tuned.r))
         samples = decision_samples(decision_interval, sample_time)
         interval = samples * sample_time
@@ -344,8 +357,9 @@ def extra_entries(
     """The extra observation entries of a mode with a command law: names and scales.
 
     ``err1, err2`` (scale ``cmd_scale``), ``s1, s2`` (:data:`S_SCALE`) and in ``residual``
-    ``law1, law2`` (``cmd_scale``); refused if the env's observation (``base_names``) has
-    an entry of one of these names.
+    ``law1, law2`` (``cmd_scale``), in ``schedule`` the held knobs' exponents and the
+    event rates (:data:`~flexmas_env.learning.schedule.SCHEDULE_EXTRAS`); refused if the
+    env's observation (``base_names``) has an entry of one of these names.
 
     Parameters
     ----------
@@ -366,6 +380,9 @@ def extra_entries(
     if mode == "residual":
         extra_names += ("law1", "law2")
         scales.append(cmd_scale)
+    elif mode == "schedule":
+        extra_names += SCHEDULE_EXTRAS
+        scales.append(schedule_extra_scale())
     extra_scale = np.concatenate(scales)
     clash = sorted(set(extra_names) & set(base_names))
     if clash:

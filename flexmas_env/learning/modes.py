@@ -23,6 +23,10 @@ mode              policy action (per     what reaches the env
 ``threshold``     ``Box(-1, 1, (2,))``   the law's command ``v_k``, transmitted by the
                   (``a_m`` per input)    tuned send-on-delta rule with ``c_m, r_m`` times
                                          ``10**a_m``, held for ``decision_interval``
+``schedule``      ``Box(-1, 1, (5,))``   as ``threshold`` on ``send-on-delta-codesign``, the
+                  ``[b1, b2, b_phi,      law's ``k_m`` and ``phi_floor`` set by ``b``
+                  a1, a2]``              (:mod:`~flexmas_env.learning.schedule`; action 0:
+                                         ``send-on-delta-codesign`` bit for bit)
 ================  =====================  ================================================
 
 ``threshold`` (a learned trigger that starts as the best hand-tuned one)
@@ -152,11 +156,13 @@ import numpy as np
 from flexmas_env.envs.base import Autoreset, BatchedFront
 from flexmas_env.envs.vector import vector_env
 from flexmas_env.learning.decisions import (
+    ACTION_SIZES,
     MODE_INFO_KEYS,
     MODE_OPTIONS,
     MODES,
     RULE_MODES,
     ModeLogic,
+    make_law,
 )
 from flexmas_env.learning.mode_setup import (
     check_mode_options,
@@ -167,7 +173,7 @@ from flexmas_env.learning.mode_setup import (
 )
 from flexmas_env.learning.staggered_starts import StartPool
 from flexmas_env.reference.interface import InterfaceSpec
-from flexmas_env.reference.law import CommandLaw
+from flexmas_env.reference.law import CommandLaw  # the type of the attribute
 
 __all__ = [
     "ModeVectorEnv",
@@ -190,9 +196,10 @@ class ModeVectorEnv(BatchedFront):
     venv : FlexMASVectorEnv
         The vector env (:func:`flexmas_env.vector_env`), either autoreset mode.
         The wrapper owns it from now on (do not step it directly).
-    mode : {"full", "trigger", "residual", "safe-trigger"}
+    mode : {"full", "trigger", "residual", "safe-trigger", "threshold", "schedule"}
     command_law : {"practical", "faithful"}, optional
-        The variant of the command law (default ``"practical"``); not for ``full``.
+        The variant of the command law (default ``"practical"``); not for ``full`` and
+        ``schedule`` (the co-design's law).
     residual_fraction : float, optional
         ``residual`` only: the correction is ``residual_fraction * action_scale * c``,
         ``c`` in ``[-1, 1]``; in ``(0, 1]``, default
@@ -326,10 +333,10 @@ class ModeVectorEnv(BatchedFront):
         else:
             assert command_law is not None  # check_mode_options: every mode but full has one
             spec = InterfaceSpec.from_env(venv)
-            self.law = CommandLaw(spec, variant=command_law)
+            self.law = make_law(spec, command_law)
             cmd_scale = base_scale[[idx["cmd1"], idx["cmd2"]]]
             extra_names, extra_scale = extra_entries(mode, cmd_scale, base_names)
-            self._n_act = 2 if mode in ("trigger", "safe-trigger", "threshold") else 4
+            self._n_act = ACTION_SIZES[mode]
             opts = resolve_options(
                 mode, self.n_agents, self.action_scale, self.sample_time, residual_fraction,
                 e_max, safe_c, safe_r, decision_interval,
@@ -566,9 +573,9 @@ class ModeVectorEnv(BatchedFront):
         and stagger ended copies, evaluate the law on the new observation; the rewards,
         flags and infos."""
         logic = self.logic
-        v = logic.v
         # a staggered episode's first sample is not a fresh start (nothing forced there)
         act, cmd, forced = logic.step(A, self._first & (self._t0_steps == 0))
+        v = logic.v  # the decision's (schedule: computed again when its knobs changed)
         obs, rew, term, trunc, infos = self.venv.step_arrays(act)
         infos.update(self._mode_infos(np.array(v), np.array(cmd), logic.held.copy(), forced))
 

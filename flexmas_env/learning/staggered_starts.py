@@ -36,11 +36,24 @@ from typing import Any
 import numpy as np
 
 from flexmas_env.reference.controller import PaperETCController
+from flexmas_env.reference.gains import codesign_send_on_delta_params
+from flexmas_env.reference.interface import CODESIGN_OPTIONS
+from flexmas_env.reference.triggers import SendOnDeltaETC
 
 __all__ = ["START_SPACING", "StartPool"]
 
 #: Spacing of the pool's snapshots in time [s].
 START_SPACING = 0.1
+
+
+def _warmup_controller(venv: Any, command_law: str) -> PaperETCController:
+    """The tuned rule on the law ``command_law`` (a variant), or with ``"codesign"`` (the
+    ``schedule`` mode's) ``send-on-delta-codesign``: its thresholds and law."""
+    if command_law != "codesign":
+        return PaperETCController(venv, trigger="send-on-delta", variant=command_law)
+    params = codesign_send_on_delta_params(venv.n_agents)
+    trig = SendOnDeltaETC(params, scale=np.array(venv.action_scale))
+    return PaperETCController(venv, trigger=trig, variant="practical", options=CODESIGN_OPTIONS)
 
 
 def _gather(states: list[Any], picks: list[tuple[int, int]]) -> Any:
@@ -67,7 +80,9 @@ class StartPool:
     start_time_max : float
         ``T0`` [s], > 0.
     command_law : str
-        The command-law variant (the mode's), whose state the copies take over.
+        The command-law variant (the mode's), whose state the copies take over; ``"codesign"``
+        (``schedule``): ``send-on-delta-codesign``'s (the event rates of ``schedule`` start
+        at 0 at ``t0``).
 
     Attributes
     ----------
@@ -85,7 +100,7 @@ class StartPool:
         self.steps = np.arange(J + 1, dtype=np.int64) * every
         twin = _copy.deepcopy(venv)
         twin.max_cycles = int(self.steps[-1]) + 1  # no copy truncates on the way
-        ctl = PaperETCController(twin, trigger="send-on-delta", variant=command_law)
+        ctl = _warmup_controller(twin, command_law)
         ctl.reset_batch(B)
         all_copies = np.ones(B, dtype=bool)
         rows = np.arange(B)

@@ -91,7 +91,8 @@ class LawConstants(NamedTuple):
     n_agents : int
         Agents per copy ``N`` (row ``r = b N + i``).
     Mlin, plan : ndarray, shapes (N, 16, D) and int64 (16, 1 + C)
-        Per-agent linear maps and their :func:`linear_plan`.
+        Per-agent linear maps and their :func:`linear_plan`; or per row ``(M, 16, D)``
+        (per-copy gains, :meth:`CommandLaw.set_copy_knobs`; the same plan).
     i_beta, i_time : int
         Columns of ``beta1`` (``beta2`` follows) and of ``time``.
     c_hi, c_lo : ndarray, shape (N, 2)
@@ -430,7 +431,7 @@ def law_front(obs: np.ndarray, scaled: bool, law: Packed, bufs: Packed) -> None:
                 for k in range(D):
                     x[k] = obs[r, k]
             phi_row[r] = ph
-            linear_map(Mlin, i, plan, x, lin, r, lanes)
+            linear_map(Mlin, r if Mlin.shape[0] > N else i, plan, x, lin, r, lanes)
             for m in range(2):
                 lin[r, 8 + 5 * m] = v_prev[r, m] * vfac[m]
                 beta = x[i_beta + m]

@@ -155,7 +155,9 @@ class CommandLaw:
         c_lo = (0.5 * math.pi) / self.h_lo**2
         self._c_hi = np.broadcast_to(c_hi, (N, 2)).copy()
         self._c_lo = np.broadcast_to(c_lo, (N, 2)).copy()
-        self._consts: _k.Packed = tuple(self._law_constants())  # the kernels' record, once
+        self._base_consts: _k.Packed = tuple(self._law_constants())  # the kernels' record
+        self._consts = self._base_consts  # or the per-copy knobs' (set_copy_knobs)
+        self._i_betad = (p["betad1"], p["betad2"])
         # what the later steps read of the constants (the fused controller's tail takes them):
         # the RBF node mask, whether it masks anything, -[sigma, varpi] T
         self._update_consts = (self._node_mask_arr, self._node_mask is not None, self._neg_rate_dt)
@@ -248,6 +250,9 @@ class CommandLaw:
         self._em1 = np.zeros((M, 2, 2))  # expm1 of it
         self._t_copy = np.zeros(B)  # each copy's time
         self._phi_row = np.zeros(M)
+        self._consts = self._base_consts  # a new batch starts without per-copy knobs
+        self._Mlin_rows: np.ndarray | None = None
+        self._phi_floor_rows: np.ndarray | None = None
         self._views()
 
     def _views(self) -> None:
@@ -314,6 +319,56 @@ class CommandLaw:
         self._pending = False
         self._E[rows] = E
         self._v_prev[rows] = np.asarray(state["v_prev"]).reshape(-1, 2)
+
+    # ------------------------------------------------------- per-copy knobs
+    def set_copy_knobs(
+        self, k: np.ndarray | None = None, phi_floor: np.ndarray | None = None
+    ) -> None:
+        """Per-copy values of the knobs ``k`` and ``phi_floor`` from the next call on.
+
+        The default (none set, and after :meth:`reset` with a batch size) is the law's own
+        :attr:`gains` for every copy. A masked reset keeps them.
+
+        Parameters
+        ----------
+        k : ndarray, shape (B, N, 2), optional
+            The derivative gains ``k_m`` of (26) per copy and agent (the gains in force, not
+            a scale); finite, > 0 where :attr:`gains` ``.k`` is > 0 and 0 where it is 0 (the
+            linear map's evaluation order stays the same). A copy with ``k`` equal to
+            ``gains.k`` computes bit for bit what the law without it does, and a copy with
+            ``gains.k * s`` what a law with ``k_scale = s`` does.
+        phi_floor : ndarray, shape (B, N), optional
+            The floor of ``phi(t) = max(e^{-decay_rate t}, phi_floor)`` per copy and agent
+            (it replaces ``gains.phi_floor``), in ``[0, 10]`` (:data:`.interface.LAW_KNOBS`).
+        """
+        B, N = self._B, self.n_agents
+        if k is not None:
+            k = np.asarray(k, dtype=np.float64)
+            base = self.gains.k
+            if k.shape != (B, N, 2) or not np.all(np.isfinite(k)):
+                raise ValueError(f"k must be finite, of shape {(B, N, 2)}, got {k.shape}")
+            if np.any((k > 0.0) != (base > 0.0)) or np.any(k < 0.0):
+                raise ValueError("k must be > 0 where the law's gains.k are > 0, else 0")
+            if self._Mlin_rows is None:
+                self._Mlin_rows = np.tile(self._Mlin, (B, 1, 1))  # row r = b N + i
+                packed = _k.LawConstants(*self._base_consts)._replace(Mlin=self._Mlin_rows)
+                self._consts = tuple(packed)
+            rows = self._Mlin_rows.reshape(B, N, *self._Mlin.shape[1:])
+            for m in range(2):
+                rows[:, :, 2 + m, self._i_betad[m]] = -k[..., m]
+        if phi_floor is not None:
+            f = np.asarray(phi_floor, dtype=np.float64)
+            if f.shape != (B, N) or not np.all((f >= 0.0) & (f <= 10.0)):
+                raise ValueError(f"phi_floor must be in [0, 10], of shape {(B, N)}, got {f}")
+            self._phi_floor_rows = f.reshape(self._M).copy()
+
+    def _copy_phi(self) -> None:
+        """``phi`` of the rows with their own floor: ``max(exp(-rate t), floor)`` with the
+        C library's ``exp`` (Python's ``math.exp``, as the kernel's), per copy."""
+        rate, N, floor = self.gains.decay_rate, self.n_agents, self._phi_floor_rows
+        assert floor is not None  # _front calls it only with per-copy floors
+        e = np.array([math.exp(-rate * t) for t in self._t_copy.tolist()])
+        np.maximum(np.repeat(e, N), floor, out=self._phi_row)
 
     @property
     def batch_size(self) -> int:
@@ -451,6 +506,8 @@ class CommandLaw:
     def _front(self, obs: np.ndarray, scaled: bool) -> None:
         """:func:`.compiled.law_front` and the transcendental functions after it."""
         _k.law_front(obs, scaled, self._consts, self._front_bufs)
+        if self._phi_floor_rows is not None:
+            self._copy_phi()
         np.cos(self._arg, out=self._arg)
         np.exp(self._d2, out=self._phi_feat)
         np.expm1(self._z, out=self._em1)  # for advance(): it depends on the time only

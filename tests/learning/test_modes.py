@@ -18,6 +18,7 @@ import pytest
 import flexmas_env
 from flexmas_env.core.observations import OBS_LIMIT
 from flexmas_env.learning.decisions import (
+    ACTION_SIZES,
     COMMAND_LAWS,
     DEFAULT_RESIDUAL_FRACTION,
     DEFAULT_SAFE_FACTOR,
@@ -26,6 +27,7 @@ from flexmas_env.learning.decisions import (
     S_SCALE,
 )
 from flexmas_env.learning.modes import ModeVectorEnv, make_mode_env
+from flexmas_env.learning.schedule import SCHEDULE_EXTRAS
 from flexmas_env.reference import PaperETCController, make_trigger
 from flexmas_env.reference.gains import tuned_send_on_delta_params
 
@@ -286,7 +288,7 @@ def test_residual_correction_shifts_the_command_by_the_fraction_of_the_action_sc
 
 
 def _policy_actions(mode: str, rng) -> np.ndarray:
-    n = 2 if mode in ("trigger", "safe-trigger", "threshold") else 4
+    n = ACTION_SIZES[mode]
     return rng.uniform(-1.0, 1.0, (B, N, n)).astype(np.float32)
 
 
@@ -302,10 +304,11 @@ def test_spaces_shapes_and_infos(mode, autoreset_mode):
         "safe-trigger": ("err1", "err2", "s1", "s2"),
         "threshold": ("err1", "err2", "s1", "s2"),
         "residual": ("err1", "err2", "s1", "s2", "law1", "law2"),
+        "schedule": ("err1", "err2", "s1", "s2", *SCHEDULE_EXTRAS),
     }[mode]
     assert env.observation_names == tuple(venv.observation_names) + extra
     assert env.extra_observation_names == extra
-    n_act = 2 if mode in ("trigger", "safe-trigger", "threshold") else 4
+    n_act = ACTION_SIZES[mode]
     obs_sp, act_sp = env.single_observation_space(AGENT), env.single_action_space(AGENT)
     assert obs_sp.shape == (D + len(extra),) and obs_sp.dtype == np.float32
     assert act_sp.shape == (n_act,) and act_sp.dtype == np.float32

@@ -232,3 +232,57 @@ def test_the_stored_codesign_is_the_sweeps_winner():
         and all(r[k] <= doc["slack"] * ref[k] for k in ("iae_alpha1", "iae_alpha2", "deflection"))
     ]
     assert win["events"] == min(r["events"] for r in ok)
+
+
+# --------------------------------------------------------------------------------------
+# per-copy knobs (CommandLaw.set_copy_knobs, the schedule mode's)
+# --------------------------------------------------------------------------------------
+
+
+def _law_run(law: CommandLaw, seed: int = 4, steps: int = 30) -> np.ndarray:
+    """The law's v on the zero-command closed loop of a 2-copy vector env."""
+    import flexmas_env
+
+    venv = flexmas_env.vector_env(2, init_angle=0.2, param_spread=10.0, max_cycles=200)
+    obs, _ = venv.reset_arrays(seed=seed)
+    out = []
+    act = np.zeros((2, venv.n_agents, 4), dtype=np.float32)
+    act[..., 2:] = 1.0
+    for _ in range(steps):
+        v, _ = law(obs)
+        law.advance()
+        out.append(v)
+        act[..., :2] = np.clip(v / np.asarray(venv.action_scale), -1, 1)
+        obs, *_ = venv.step_arrays(act)
+    return np.array(out)
+
+
+def test_per_copy_knobs_equal_laws_with_those_knobs_bit_for_bit():
+    """A copy with k = gains.k * s and its own phi_floor computes what a law with
+    k_scale = s and that phi_floor computes; a copy at the law's own values, the law's."""
+    import flexmas_env
+    from flexmas_env.reference.interface import InterfaceSpec
+
+    spec = InterfaceSpec.from_env(flexmas_env.vector_env(1))
+    base = CommandLaw(spec, options=CODESIGN_OPTIONS)
+    other = CommandLaw(spec, options=ControllerOptions(k_scale=(0.6, 0.15), phi_floor=0.2))
+    ref_law = CommandLaw(spec, options=CODESIGN_OPTIONS)
+    ref_law.reset(2)
+    other.reset(2)
+    ref0 = _law_run(ref_law)
+    ref1 = _law_run(other)
+    law = CommandLaw(spec, options=CODESIGN_OPTIONS)
+    law.reset(2)
+    kp = paper_gains(law.n_agents, generic=True).k
+    k = np.stack([base.gains.k, kp * np.array([0.6, 0.15])])
+    law.set_copy_knobs(k, np.array([[CODESIGN.phi_floor] * 6, [0.2] * 6]))
+    got = _law_run(law)
+    np.testing.assert_array_equal(got[:, 0], ref0[:, 0])
+    np.testing.assert_array_equal(got[:, 1], ref1[:, 1])
+    assert np.any(ref0[:, 1] != ref1[:, 1])
+    with pytest.raises(ValueError, match="k must be"):
+        law.set_copy_knobs(k=np.zeros((2, 6, 2)))
+    with pytest.raises(ValueError, match="phi_floor must be"):
+        law.set_copy_knobs(phi_floor=np.full((2, 6), 11.0))
+    law.reset(2)  # a new batch: the law's own knobs again
+    np.testing.assert_array_equal(_law_run(law), ref0)
