@@ -159,7 +159,10 @@ def _run_info(label: str) -> dict[str, Any]:
     state = json.loads((run / "run_state.json").read_text())
     return {
         "mode": cfg.get("mode", "full"),
-        "law": (cfg.get("mode_options") or {}).get("command_law", "practical"),
+        # the schedule mode runs the co-design's law (its knobs are the policy's)
+        "law": "codesign"
+        if cfg.get("mode") == "schedule"
+        else (cfg.get("mode_options") or {}).get("command_law", "practical"),
         "algo": cfg.get("algo", "ppo"),
         "seed": cfg.get("seed"),
         "weights": (cfg.get("env_kwargs") or {}).get("reward_weights"),
