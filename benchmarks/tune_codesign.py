@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import math
 import os
 import sys
 import time
@@ -43,11 +42,13 @@ from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `benchmarks` as a package
 
 import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
 from baselines.metrics import DEFLECTION_AFTER  # noqa: E402
+from benchmarks.tune_send_on_delta import measure, summary  # noqa: E402
 from flexmas_env.core.env_config import RANDOMIZED  # noqa: E402
 from flexmas_env.reference.controller import PaperETCController  # noqa: E402
 from flexmas_env.reference.gains import TUNED_SEND_ON_DELTA  # noqa: E402
@@ -109,28 +110,14 @@ def closed_loop(groups: list[Group], seeds: list[int], horizon: float) -> list[d
     edges = np.cumsum([0, *sizes])
     rows = [slice(int(a), int(b)) for a, b in itertools.pairwise(edges)]
     obs, infos = venv.reset_arrays(seed=[s for g in groups for _ in range(g.n_runs) for s in seeds])
-    dt = venv.sample_time
-    k0 = math.ceil(DEFLECTION_AFTER / dt - 1e-9)
-    prev = np.abs(infos["alpha"])
-    iae = np.zeros((B, venv.n_agents, 2))
-    events = np.zeros(B)
-    viol = np.zeros(B, dtype=bool)
-    maxdef = np.zeros(B)
     act = np.empty((B, venv.n_agents, 4), dtype=np.float32)
-    for k in range(1, venv.max_cycles + 1):
+
+    def act_all(obs: np.ndarray) -> np.ndarray:
         for ctl, sl in zip(ctls, rows, strict=True):
             act[sl] = ctl.act(obs[sl])
-        obs, _, term, _, infos = venv.step_arrays(act)
-        cur = np.abs(infos["alpha"])
-        iae += 0.5 * dt * (prev + cur)
-        prev = cur
-        events += infos["triggered"].sum(axis=(1, 2))
-        viol |= infos["violation"].any(axis=(1, 2))
-        if k >= k0:
-            y = venv.engine.sim.profiles()[0]  # (B, N, n + 1) deflections
-            np.maximum(maxdef, np.abs(y).max(axis=(1, 2)), out=maxdef)
-        if term.any():
-            raise RuntimeError("a copy terminated although terminate_on_violation is off")
+        return act
+
+    m = measure(venv, act_all, obs, infos)
     out = []
     for g, sl in zip(groups, rows, strict=True):
         for j in range(g.n_runs):
@@ -144,11 +131,7 @@ def closed_loop(groups: list[Group], seeds: list[int], horizon: float) -> list[d
                     "threshold_factor": f,
                     "c": None if f is None else _thresholds(f)[0],
                     "r": None if f is None else _thresholds(f)[1],
-                    "events": float(events[r].sum()),
-                    "iae_alpha1": float(iae[r, :, 0].mean(axis=1).sum()),
-                    "iae_alpha2": float(iae[r, :, 1].mean(axis=1).sum()),
-                    "deflection": float(maxdef[r].max()),
-                    "violations": int(viol[r].sum()),
+                    **summary(m, r),
                 }
             )
     return out

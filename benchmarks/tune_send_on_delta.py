@@ -30,7 +30,9 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -70,6 +72,29 @@ def closed_loop(
         c = np.broadcast_to(cand[:, None, 0:2], (B, venv.n_agents, 2))
         r = np.broadcast_to(cand[:, None, 2:4], (B, venv.n_agents, 2))
         ctl.trigger.set_thresholds(c, r)
+    m = measure(venv, ctl.act, obs, infos)
+    out = []
+    for g in range(G):
+        rows = slice(g * S, (g + 1) * S)
+        out.append(
+            {
+                "candidate": None if candidates is None else list(candidates[g]),
+                **summary(m, rows),
+            }
+        )
+    return out
+
+
+def measure(
+    venv: Any, act: Callable[[np.ndarray], np.ndarray], obs: np.ndarray, infos: dict
+) -> dict[str, np.ndarray]:
+    """Step ``venv`` (just reset: ``obs``, ``infos``) to its horizon with ``act(obs)``.
+
+    Returns per copy: ``events`` (sum over agents and inputs), ``iae`` ``(B, N, 2)``
+    (``int |alpha|`` by the trapezoid [m s], [rad s]), ``violations`` (bool) and
+    ``deflection`` (largest ``max_s |y|`` after :data:`DEFLECTION_AFTER` [m]).
+    """
+    B = venv.num_envs
     dt = venv.sample_time
     k0 = math.ceil(DEFLECTION_AFTER / dt - 1e-9)
     prev = np.abs(infos["alpha"])
@@ -78,7 +103,7 @@ def closed_loop(
     viol = np.zeros(B, dtype=bool)
     maxdef = np.zeros(B)
     for k in range(1, venv.max_cycles + 1):
-        obs, _, term, trunc, infos = venv.step_arrays(ctl.act(obs))
+        obs, _, term, _, infos = venv.step_arrays(act(obs))
         cur = np.abs(infos["alpha"])
         iae += 0.5 * dt * (prev + cur)
         prev = cur
@@ -89,20 +114,20 @@ def closed_loop(
             np.maximum(maxdef, np.abs(y).max(axis=(1, 2)), out=maxdef)
         if term.any():
             raise RuntimeError("a copy terminated although terminate_on_violation is off")
-    out = []
-    for g in range(G):
-        rows = slice(g * S, (g + 1) * S)
-        out.append(
-            {
-                "candidate": None if candidates is None else list(candidates[g]),
-                "events": float(events[rows].sum()),
-                "iae_alpha1": float(iae[rows, :, 0].mean(axis=1).sum()),
-                "iae_alpha2": float(iae[rows, :, 1].mean(axis=1).sum()),
-                "deflection": float(maxdef[rows].max()),
-                "violations": int(viol[rows].sum()),
-            }
-        )
-    return out
+    return {"events": events, "iae": iae, "violations": viol, "deflection": maxdef}
+
+
+def summary(m: dict[str, np.ndarray], rows: slice) -> dict[str, float | int]:
+    """One candidate's row of :func:`measure`'s arrays, over its copies ``rows`` (its
+    seeds): events (sum), iae_alpha1/2 (sums over seeds of the mean over agents),
+    deflection (largest), violations (seeds with one)."""
+    return {
+        "events": float(m["events"][rows].sum()),
+        "iae_alpha1": float(m["iae"][rows, :, 0].mean(axis=1).sum()),
+        "iae_alpha2": float(m["iae"][rows, :, 1].mean(axis=1).sum()),
+        "deflection": float(m["deflection"][rows].max()),
+        "violations": int(m["violations"][rows].sum()),
+    }
 
 
 def admissible(row: dict, ref: dict, slack: float) -> bool:

@@ -41,7 +41,7 @@ import math
 import numbers
 import os
 from collections.abc import Sequence
-from typing import Literal, TypeVar, overload
+from typing import Literal, TypeGuard, TypeVar, overload
 
 import numpy as np
 
@@ -65,12 +65,12 @@ __all__ = [
 _C = TypeVar("_C")
 
 
-def is_integer(value: object) -> bool:
+def is_integer(value: object) -> TypeGuard[int | np.integer]:
     """Whether ``value`` is an integer: an ``int`` or a numpy integer, not a bool."""
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
-def is_real(value: object) -> bool:
+def is_real(value: object) -> TypeGuard[numbers.Real]:
     """Whether ``value`` is a real number: an ``int`` or ``float`` (numpy's too), not a bool."""
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
@@ -168,7 +168,7 @@ def check_int(
     """
     if value is None and optional:
         return None
-    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+    if is_integer(value):
         v = int(value)
         if in_range(v, low, high, high_open=high_open):
             return v
@@ -226,7 +226,7 @@ def check_real(
     """
     if value is None and optional:
         return None
-    if isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)):
+    if is_real(value):
         v = float(value)
         if math.isfinite(v) and in_range(v, low, high, low_open=low_open, high_open=high_open):
             return v

@@ -77,6 +77,7 @@ from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
 import flexmas_env
 from flexmas_env.core.plain_data import env_kwargs_from_data
+from flexmas_env.validation import is_integer
 
 __all__ = [
     "ENV_NAME",
@@ -131,8 +132,7 @@ def split_env_config(env_config: Mapping[str, Any]) -> tuple[str, int | None, di
             )
     else:
         copies = DEFAULT_COPIES if copies is None else copies
-        ok = isinstance(copies, (int, np.integer)) and not isinstance(copies, (bool, np.bool_))
-        if not ok or copies < 1:
+        if not is_integer(copies) or copies < 1:
             raise ValueError(f"env_config.num_copies: must be an integer >= 1, got {copies!r}")
         copies = int(copies)
     if cfg.get("render_mode") is not None:
