@@ -22,24 +22,9 @@ from flexmas_env.learning.schedule import (
     SCHEDULE_EXTRAS,
 )
 from flexmas_env.reference.gains import CODESIGN, paper_gains
+from tests.learning.test_modes import KW, STEPS, B, N, _record  # noqa: E402
 
-B = 3
-N = 6
-KW = {"init_angle": 0.2, "param_spread": 10.0, "max_cycles": 100}
-STEPS = 300
 KEYS = ("obs", "rew", "term", "trunc", "trig", "cmd", "counts", "final")
-
-
-def _record(rec, obs, rew, term, trunc, info, counts, autoreset_mode, D) -> None:
-    rec["obs"].append(obs[..., :D].copy())
-    rec["rew"].append(rew.copy())
-    rec["term"].append(term.copy())
-    rec["trunc"].append(trunc.copy())
-    rec["trig"].append(info["triggered"].copy())
-    rec["cmd"].append(info["command"].copy())
-    rec["counts"].append(counts)
-    if autoreset_mode == "same_step":
-        rec["final"].append(info["final_observation"][..., :D].copy())
 
 
 def _codesign(autoreset_mode: str) -> dict[str, np.ndarray]:
