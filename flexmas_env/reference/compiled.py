@@ -1,11 +1,9 @@
 """Compiled kernels of the reference controller: the command law, the adaptive laws, the hold.
 
-The controller's arithmetic per sample, over ``M = B * N`` rows (``B`` copies of
-``N`` agents, row ``r = b * N + i``), each input ``m`` in ``0, 1``: one loop over
-the rows instead of some forty small NumPy calls (each about 0.5-1 us on the
-arrays of one env, more than the arithmetic). Every kernel is elementwise over
-the rows, so copy ``b``'s results never depend on the other copies: a batch
-equals ``B`` single controllers bit for bit.
+The controller's arithmetic per sample, over ``M = B * N`` rows (row ``r = b * N + i``),
+each input ``m`` in ``0, 1``: one loop over the rows instead of some forty small NumPy
+calls. Every kernel is elementwise over the rows: a batch equals ``B`` single controllers
+bit for bit.
 
 The three transcendental functions (``cos`` of the barrier, ``exp`` of the RBF
 features, ``expm1`` of the leakage) stay NumPy ufunc calls between the kernels
@@ -29,13 +27,10 @@ is evaluated in the order NumPy evaluated it before the kernels existed:
 * the sum ``What . Phi + Dhat s / (|s| + phi)`` over the ``P + 1`` entries:
   NumPy's pairwise summation (:func:`pairwise_sum`).
 
-Times: a copy's clock is its agent 1's ``time`` entry; ``phi(t)`` and
-``varrho(t)`` are ``max(exp(-rate t), floor)`` with the C library's ``exp``,
-the function Python's ``math.exp`` calls, so they equal
-:meth:`flexmas_env.reference.gains.ControllerGains.phi` / ``varrho`` bit for bit.
-
-Compiled once per machine (``cache=True``: the first import after a change
-compiles for a few seconds and stores the result in ``__pycache__``).
+Times: a copy's clock is its agent 1's ``time`` entry; ``phi(t)`` and ``varrho(t)`` are
+``max(exp(-rate t), floor)`` with the C library's ``exp`` (Python's ``math.exp``), equal to
+:meth:`flexmas_env.reference.gains.ControllerGains.phi` / ``varrho`` bit for bit. Compiled
+once per machine (``cache=True``, in ``__pycache__``).
 """
 
 from __future__ import annotations
@@ -386,6 +381,15 @@ def _decaying(rate: float, floor: float, t: float) -> float:
     if floor > v:
         v = floor
     return v
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def copy_phi(rate: float, t: np.ndarray, floor: np.ndarray, out: np.ndarray) -> None:
+    """``out[r] = max(exp(-rate t[r // N]), floor[r])`` over the rows ``r = b N + i``: the
+    boundary layer of rows with their own floor, as :func:`law_front` computes ``phi``."""
+    n = floor.shape[0] // t.shape[0]
+    for r in range(floor.shape[0]):
+        out[r] = _decaying(rate, floor[r], t[r // n])
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")

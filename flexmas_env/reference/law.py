@@ -363,12 +363,10 @@ class CommandLaw:
             self._phi_floor_rows = f.reshape(self._M).copy()
 
     def _copy_phi(self) -> None:
-        """``phi`` of the rows with their own floor: ``max(exp(-rate t), floor)`` with the
-        C library's ``exp`` (Python's ``math.exp``, as the kernel's), per copy."""
-        rate, N, floor = self.gains.decay_rate, self.n_agents, self._phi_floor_rows
-        assert floor is not None  # _front calls it only with per-copy floors
-        e = np.array([math.exp(-rate * t) for t in self._t_copy.tolist()])
-        np.maximum(np.repeat(e, N), floor, out=self._phi_row)
+        """``phi`` of the rows with their own floor (:func:`.compiled.copy_phi`: the
+        kernel's own ``max(exp(-rate t), floor)``)."""
+        assert self._phi_floor_rows is not None  # _front calls it only with per-copy floors
+        _k.copy_phi(self.gains.decay_rate, self._t_copy, self._phi_floor_rows, self._phi_row)
 
     @property
     def batch_size(self) -> int:
