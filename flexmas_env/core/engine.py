@@ -30,6 +30,7 @@ engine copies it, and the copy continues bit for bit.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -157,6 +158,7 @@ class NetworkEngine(ObservingMixin):
             actuator_nonlinearity=c.actuator_nonlinearity,
             disturbances=c.disturbances,
             uncertainties=c.uncertainties,
+            num_threads=c.num_threads,
         )
         bounds = step_bounds(
             self.sim, layout, sc, self.sample_time, c.reward_weights, c.param_spread
@@ -378,15 +380,12 @@ class NetworkEngine(ObservingMixin):
         if not self.started:
             raise RuntimeError("flexmas_v0: call reset() before step()")
         trig, ntrig = self._take_actions(actions)
-        sim = self.sim
         with np.errstate(over="ignore", invalid="ignore"):
             self._acc[...] = self._prev_rate  # (N, B, 3): the trapezoid sums
-            rates, work = self._rate_consts, self._work
-            for _ in range(self.frame_skip - 1):  # the inner physics steps: rates twice
-                sim.step(self.held)
-                _k.cost_rates(sim.rows, rates, tuple(sim.vibration_operands()), work, True)
-            u = sim.step(self.held)
-            obs32, alpha, beta, costs, rewards, margin, viol, ok, flags = self._finish(ntrig)
+            self._inner_steps()
+            u, (obs32, alpha, beta, costs, rewards, margin, viol, ok, flags) = self._last_step(
+                ntrig
+            )
             B, N = self.num_envs, self.n_agents
             reason = np.zeros(B, dtype=np.int64)
             culprits = np.zeros((B, N), dtype=bool)
@@ -449,13 +448,29 @@ class NetworkEngine(ObservingMixin):
         self.last_triggered = trig
         return trig, ntrig
 
-    def _finish(self, ntrig: np.ndarray) -> tuple:
-        """The end of the step in one pass (:func:`.passes.finish`): the last physics step's
-        cost rates into the trapezoid sums, the observations, the bounded costs, the
-        rewards, the margins and the bound checks (``cycles`` advance).
+    def _inner_steps(self) -> None:
+        """The env step's physics steps but the last: span by span (on the engine's
+        threads, :attr:`NetworkSimulator.spans`), each copy's step and its cost rates,
+        added twice to the trapezoid sums (:func:`.passes.cost_rates`)."""
+        sim, rates, work = self.sim, self._rate_consts, self._work
+        vib = tuple(sim.vibration_operands())
+        def span(force: tuple, nxt: np.ndarray, b0: int, b1: int) -> None:
+            sim.advance(force, b0, b1)
+            _k.cost_rates(nxt, rates, vib, work, True, b0, b1)
 
-        Returns ``obs32, alpha, beta, costs, rewards, margin, violation, ok`` and the
-        kernel's flags (bit 0: a copy out of bounds, bit 1: a violation).
+        for _ in range(self.frame_skip - 1):
+            sim.spans.run(partial(span, sim.forcing(self.held), sim.next_rows))
+            sim.swap()
+
+    def _last_step(self, ntrig: np.ndarray) -> tuple[np.ndarray, tuple]:
+        """The env step's last physics step and its end, span by span (on the engine's
+        threads): each copy's step, then in one pass (:func:`.passes.finish`) its cost rates
+        into the trapezoid sums, its observations, bounded costs, rewards, margins and
+        bound checks (``cycles`` advance).
+
+        Returns the actuator outputs ``u`` and ``obs32, alpha, beta, costs, rewards, margin,
+        violation, ok`` with the kernel's flags (bit 0: a copy out of bounds, bit 1: a
+        violation), or-ed over the spans.
         """
         sim = self.sim
         B, N = self.num_envs, self.n_agents
@@ -469,11 +484,22 @@ class NetworkEngine(ObservingMixin):
         ok = np.empty(B, dtype=bool)
         observed = (obs32, self._no_raw, alpha, beta, ok)  # ObservationOutputs, packed
         scores = (costs, rewards, margin, viol)  # ScoreOutputs, packed
-        flags = _k.finish(
-            sim.rows, ntrig, self._rate_consts, self._obs_consts, tuple(sim.vibration_operands()),
-            self._last_work, self._episode, self._score, observed, scores, self.cycles,
-        )
-        return obs32, alpha, beta, costs, rewards, margin, viol, ok, flags
+        rates, obs_c, work = self._rate_consts, self._obs_consts, self._last_work
+        episode, score, cycles = self._episode, self._score, self.cycles
+        vib = tuple(sim.vibration_operands())
+        force = sim.forcing(self.held)
+        nxt = sim.next_rows
+
+        def span(b0: int, b1: int) -> int:
+            sim.advance(force, b0, b1)
+            return _k.finish(
+                nxt, ntrig, rates, obs_c, vib, work, episode, score, observed, scores, cycles,
+                b0, b1,
+            )
+
+        flags = sim.spans.run(span)
+        sim.swap()
+        return force[1], (obs32, alpha, beta, costs, rewards, margin, viol, ok, flags)
 
     def _endings(
         self,
@@ -542,7 +568,8 @@ class NetworkEngine(ObservingMixin):
         work = self._work
         if acc is not self._acc:
             work = tuple(RateBuffers(acc, self._rate, self._pot, self._kin))
-        _k.cost_rates(sim.rows, self._rate_consts, tuple(sim.vibration_operands()), work, twice)
+        vib = tuple(sim.vibration_operands())
+        _k.cost_rates(sim.rows, self._rate_consts, vib, work, twice, 0, self.num_envs)
         return self._rate
 
     def _culprits(

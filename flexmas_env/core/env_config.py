@@ -166,6 +166,7 @@ class EnvConfig:
     randomize_disturbance_phase: bool = False
     observation_mode: str = "boundary"
     render_mode: str | None = None
+    num_threads: int | None = None
 
     @property
     def sample_time(self) -> float:

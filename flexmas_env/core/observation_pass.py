@@ -54,15 +54,18 @@ def observe(buf: np.ndarray, observation: Packed, episode: Packed, observed: Pac
     o = ObservationOutputs(*observed)
     N, B = buf.shape[0], buf.shape[1]
     gathered = np.empty((B, N, 4 + p.n_sig + p.n_profile))
-    gather_rows(buf, p, gathered)
-    observe_copies(gathered, p, e, o)
+    gather_rows(buf, p, gathered, 0, B)
+    observe_copies(gathered, p, e, o, 0)
 
 
 @njit(cache=True, inline="always")
-def gather_rows(buf: np.ndarray, p: ObservationConstants, gathered: np.ndarray) -> None:
-    """What the observations need of every agent's row, agent by agent (the rows (N, B, W)
-    in memory order), in the (copy, agent) order of the observations: ``gathered[b, i] =
-    [alpha (2), alphad (2), signals, y_1..y_n (profile)]`` (6).
+def gather_rows(
+    buf: np.ndarray, p: ObservationConstants, gathered: np.ndarray, b0: int, b1: int
+) -> None:
+    """What the observations need of the copies ``b0 <= b < b1`` of every agent's row, agent
+    by agent (the rows (N, B, W) in memory order), in the (copy, agent) order of the
+    observations: ``gathered[b - b0, i] = [alpha (2), alphad (2), signals, y_1..y_n
+    (profile)]`` (6).
 
     The record's fields are taken once, outside the loops (a field read in a loop costs
     reference counting in the compiled code).
@@ -71,29 +74,34 @@ def gather_rows(buf: np.ndarray, p: ObservationConstants, gathered: np.ndarray) 
     c_theta, c_thetad, c_ytip, c_ydtip = s + p.i_theta, s + p.i_thetad, s + p.i_ytip, s + p.i_ydtip
     k = 4 + n_sig
     for i in range(buf.shape[0]):
-        for b in range(buf.shape[1]):
+        for b in range(b0, b1):
+            q = b - b0
             a2 = buf[i, b, c_theta] - ref[i, 0]
-            gathered[b, i, 0] = length[i] * a2 + buf[i, b, c_ytip]
-            gathered[b, i, 1] = a2
-            gathered[b, i, 2] = length[i] * buf[i, b, c_thetad] + buf[i, b, c_ydtip]
-            gathered[b, i, 3] = buf[i, b, c_thetad]
+            gathered[q, i, 0] = length[i] * a2 + buf[i, b, c_ytip]
+            gathered[q, i, 1] = a2
+            gathered[q, i, 2] = length[i] * buf[i, b, c_thetad] + buf[i, b, c_ydtip]
+            gathered[q, i, 3] = buf[i, b, c_thetad]
             for j in range(n_sig):
-                gathered[b, i, 4 + j] = buf[i, b, s + j]
+                gathered[q, i, 4 + j] = buf[i, b, s + j]
             for j in range(n_profile):
-                gathered[b, i, k + j] = buf[i, b, 1 + j]
+                gathered[q, i, k + j] = buf[i, b, 1 + j]
 
 
 @njit(cache=True, inline="always")
 def observe_copies(
-    gathered: np.ndarray, p: ObservationConstants, e: EpisodeState, o: ObservationOutputs
+    gathered: np.ndarray,
+    p: ObservationConstants,
+    e: EpisodeState,
+    o: ObservationOutputs,
+    b0: int,
 ) -> None:
-    """:func:`observe` of every copy from its :func:`gather_rows` values, copy by copy (the
-    protocol terms need all agents of a copy).
+    """:func:`observe` of the copies ``b0 + q`` from their :func:`gather_rows` values
+    ``gathered[q]``, copy by copy (the protocol terms need all agents of a copy).
 
     The records' fields are taken once, outside the loop over the copies (the compiled
     code then holds plain arrays: no reference counting per copy).
     """
-    B, N = gathered.shape[0], gathered.shape[1]
+    n_copies, N = gathered.shape[0], gathered.shape[1]
     Hbar, ref, inv_scale, limit = p.Hbar, p.ref, p.inv_scale, p.limit
     held, last_trigger, steps = e.held, e.last_trigger, e.steps
     obs, raw, alpha, beta, inside = o.obs, o.raw, o.alpha, o.beta, o.inside
@@ -102,16 +110,17 @@ def observe_copies(
     D = obs.shape[2]
     n_profile = gathered.shape[2] - 4 - n_sig
     scratch = np.empty((N, 8 + D))  # the protocol terms and one row
-    for b in range(B):
+    for q in range(n_copies):
+        b = b0 + q
         t = steps[b] * dt
         for i in range(N):  # beta, betad = Hbar alpha, Hbar alphad (7); four sums at once
             a0 = a1 = a2 = a3 = 0.0
             for j in range(N):
                 h = Hbar[i, j]
-                a0 += h * gathered[b, j, 0]
-                a1 += h * gathered[b, j, 1]
-                a2 += h * gathered[b, j, 2]
-                a3 += h * gathered[b, j, 3]
+                a0 += h * gathered[q, j, 0]
+                a1 += h * gathered[q, j, 1]
+                a2 += h * gathered[q, j, 2]
+                a3 += h * gathered[q, j, 3]
             scratch[i, 0] = a0
             scratch[i, 1] = a1
             scratch[i, 2] = a2
@@ -120,10 +129,10 @@ def observe_copies(
         for i in range(N):
             row = scratch[i, 8:]
             for j in range(n_sig):
-                row[j] = gathered[b, i, 4 + j]
+                row[j] = gathered[q, i, 4 + j]
             k = n_sig
             for c in range(4):
-                row[k + c] = gathered[b, i, c]
+                row[k + c] = gathered[q, i, c]
                 row[k + 4 + c] = scratch[i, c]
             k += 8
             h0 = h1 = 0.0  # Hbar beta
@@ -142,7 +151,7 @@ def observe_copies(
             row[k + 6] = t
             k += 7
             for j in range(n_profile):
-                row[k + j] = gathered[b, i, 4 + n_sig + j]
+                row[k + j] = gathered[q, i, 4 + n_sig + j]
             for k in range(D):
                 x = np.float32(row[k] * inv_scale[k])
                 obs[b, i, k] = x
@@ -151,6 +160,6 @@ def observe_copies(
                 if want_raw:
                     raw[b, i, k] = row[k]
             for c in range(2):
-                alpha[b, i, c] = gathered[b, i, c]
+                alpha[b, i, c] = gathered[q, i, c]
                 beta[b, i, c] = scratch[i, c]
         inside[b] = ok

@@ -214,6 +214,15 @@ class EnvOptions:
     render_mode: str | None = _option(
         None, "choice", "how render() draws", choices=RENDER_MODES, optional=True, cli=False
     )
+    num_threads: int | None = _option(
+        None,
+        "int",
+        "engine threads",
+        low=1,
+        optional=True,
+        default_text="$FLEXMAS_NUM_THREADS or 1",
+        metavar="T",
+    )
 
 
 def _num(x: float) -> str:

@@ -64,7 +64,7 @@ __all__ = [
 
 
 # ---------------------------------------------------------------- the step's passes
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def take_actions(
     actions: np.ndarray,
     action_scale: np.ndarray,
@@ -126,7 +126,7 @@ def take_actions(
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def drive(
     v: np.ndarray,
     tau: np.ndarray,
@@ -140,9 +140,12 @@ def drive(
     sig: np.ndarray,
     u: np.ndarray,
     steps: np.ndarray,
+    b0: int,
+    b1: int,
 ) -> None:
-    """Actuators and the total boundary force of one physics step, in place; the step
-    counts ``steps`` ``(B,)`` (the copies' clocks) advance by one.
+    """Actuators and the total boundary force of one physics step of the copies
+    ``b0 <= b < b1``, in place; their step counts ``steps`` ``(B,)`` (the copies' clocks)
+    advance by one.
 
     Parameters
     ----------
@@ -168,14 +171,16 @@ def drive(
         Out: actuator outputs.
     steps : ndarray int64, shape (B,)
         Incremented.
+    b0, b1 : int
+        The span of copies (:mod:`flexmas_env.core.threads`).
     """
-    B, N = v.shape[0], v.shape[1]
+    N = v.shape[1]
     nd = d.shape[1]
     use_f = f_coef.shape[0] > 0
     use_x = f_extra.shape[1] > 0
     so = s_force + 2
     for i in range(N):
-        for b in range(B):
+        for b in range(b0, b1):
             if use_f:
                 f1, f2 = paper_nonlinear(
                     buf[i, b, so + sig[0]],
@@ -203,13 +208,15 @@ def drive(
                 elif use_x:
                     F += f_extra[i, b, m]
                 buf[i, b, s_force + m] = F
-    for b in range(B):
+    for b in range(b0, b1):
         steps[b] += 1
 
 
-@njit(cache=True)
-def cost_rates(buf: np.ndarray, rates: Packed, vib: Packed, work: Packed, twice: bool) -> None:
-    """Cost rates of the current state, added to their trapezoid sums.
+@njit(cache=True, nogil=True)
+def cost_rates(
+    buf: np.ndarray, rates: Packed, vib: Packed, work: Packed, twice: bool, b0: int, b1: int
+) -> None:
+    """Cost rates of the copies ``b0 <= b < b1``, added to their trapezoid sums.
 
     ``rate = [alpha1^2, alpha2^2, E_vib]`` with ``alpha1 = x(l) - a l theta_d``,
     ``alpha2 = theta - a theta_d`` (6) and the vibration energy
@@ -227,13 +234,22 @@ def cost_rates(buf: np.ndarray, rates: Packed, vib: Packed, work: Packed, twice:
     work : RateBuffers
         ``rate`` is added to the trapezoid sums ``acc`` once, or twice if ``twice``;
         out ``rate``, ``pot``, ``kin``.
+    b0, b1 : int
+        The span of copies (:mod:`flexmas_env.core.threads`).
     """
-    _rates_of_rows(buf, RateConstants(*rates), VibrationOperands(*vib), RateBuffers(*work), twice)
+    r, v, w = RateConstants(*rates), VibrationOperands(*vib), RateBuffers(*work)
+    _rates_of_rows(buf, r, v, w, twice, b0, b1)
 
 
 @njit(cache=True, inline="always")
 def _rates_of_rows(
-    buf: np.ndarray, r: RateConstants, v: VibrationOperands, w: RateBuffers, twice: bool
+    buf: np.ndarray,
+    r: RateConstants,
+    v: VibrationOperands,
+    w: RateBuffers,
+    twice: bool,
+    b0: int,
+    b1: int,
 ) -> None:
     """:func:`cost_rates` on the records, agent by agent (the rows (N, B, W) in memory order).
 
@@ -244,7 +260,7 @@ def _rates_of_rows(
     k_band, k_coef, kv, kv_coef = v.k_band, v.k_coef, v.kv, v.kv_coef
     acc, rate, pot, kin = w.acc, w.rate, w.pot, w.kin
     for i in range(buf.shape[0]):
-        for b in range(buf.shape[1]):
+        for b in range(b0, b1):
             r0 = buf[i, b, c_xtip] - ref[i, 1]
             r1 = buf[i, b, c_theta] - ref[i, 0]
             e_pot, e_kin = _vibration_parts(buf, i, b, n_q, k_band, k_coef, kv, kv_coef)
@@ -259,7 +275,7 @@ def _rates_of_rows(
                     acc[i, b, c] += rate[i, b, c]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def finish(
     buf: np.ndarray,
     ntrig: np.ndarray,
@@ -272,11 +288,14 @@ def finish(
     observed: Packed,
     scores: Packed,
     cycles: np.ndarray,
+    b0: int,
+    b1: int,
 ) -> int:
-    """The end of an env step: :func:`cost_rates` of the last physics step (added once),
-    the observations (:func:`~flexmas_env.core.observation_pass.observe`, no raw
-    observations) and the scores (:func:`~flexmas_env.core.score_pass.score_copies`);
-    ``cycles`` ``(B,)`` (the env steps of each copy's episode) is incremented.
+    """The end of an env step of the copies ``b0 <= b < b1``: :func:`cost_rates` of the
+    last physics step (added once), the observations
+    (:func:`~flexmas_env.core.observation_pass.observe`, no raw observations) and the
+    scores (:func:`~flexmas_env.core.score_pass.score_copies`); ``cycles`` ``(B,)`` (the
+    env steps of each copy's episode) is incremented.
 
     The rows are read agent by agent (their order in memory: the cost rates, then what the
     observations need), then the observations and scores are written copy by copy (the
@@ -300,11 +319,14 @@ def finish(
     scores : ScoreOutputs
         Out.
     cycles : ndarray int64, shape (B,)
+    b0, b1 : int
+        The span of copies (:mod:`flexmas_env.core.threads`); only its rows of the outputs
+        are written.
 
     Returns
     -------
     int
-        Bit 0: some copy is not ``ok``; bit 1: some constraint is violated.
+        Bit 0: some copy of the span is not ``ok``; bit 1: some constraint is violated.
     """
     r = RateConstants(*rates)
     p = ObservationConstants(*observation)
@@ -314,16 +336,16 @@ def finish(
     s = ScoreConstants(*score)
     o = ObservationOutputs(*observed)
     out = ScoreOutputs(*scores)
-    N, B = buf.shape[0], buf.shape[1]
-    _rates_of_rows(buf, r, v, w, False)  # agent by agent: the rows in memory order
-    gathered = np.empty((B, N, 4 + p.n_sig + p.n_profile))
-    gather_rows(buf, p, gathered)
-    observe_copies(gathered, p, e, o)  # copy by copy: the protocol terms need all its agents
+    N = buf.shape[0]
+    _rates_of_rows(buf, r, v, w, False, b0, b1)  # agent by agent: the rows in memory order
+    gathered = np.empty((b1 - b0, N, 4 + p.n_sig + p.n_profile))
+    gather_rows(buf, p, gathered, b0, b1)
+    observe_copies(gathered, p, e, o, b0)  # copy by copy: the protocol terms need all agents
     ok = o.inside
-    score_copies(buf, ntrig, w, s, o.beta, out, ok)
+    score_copies(buf, ntrig, w, s, o.beta, out, ok, b0, b1)
     flags = 0
     violation = out.violation
-    for b in range(B):
+    for b in range(b0, b1):
         cycles[b] += 1
         if not ok[b]:
             flags |= 1

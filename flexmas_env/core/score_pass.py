@@ -31,8 +31,11 @@ def score_copies(
     beta: np.ndarray,
     out: ScoreOutputs,
     ok: np.ndarray,
+    b0: int,
+    b1: int,
 ) -> None:
-    """Every copy's bounded costs, rewards, constraint margins (8) and state bound check.
+    """The bounded costs, rewards, constraint margins (8) and state bound check of the
+    copies ``b0 <= b < b1``.
 
     Parameters
     ----------
@@ -51,6 +54,8 @@ def score_copies(
     ok : ndarray bool, shape (B,)
         In: the observations inside their bounds; out: and the state too
         (:func:`state_inside`).
+    b0, b1 : int
+        The span of copies.
 
     The records' fields are taken once, outside the loop over the copies (the compiled
     code then holds plain arrays: no reference counting per copy).
@@ -59,7 +64,7 @@ def score_copies(
     half_dt, bounds, weights, h_hi, h_lo = s.half_dt, s.bounds, s.weights, s.h_hi, s.h_lo
     n_state, inv_zlim, pot_limit, kin_limit = s.n_state, s.inv_zlim, s.pot_limit, s.kin_limit
     costs, rewards, margin, violation = out.costs, out.rewards, out.margin, out.violation
-    for b in range(beta.shape[0]):
+    for b in range(b0, b1):
         for i in range(acc.shape[0]):
             for c in range(3):
                 x = acc[i, b, c] * half_dt

@@ -19,8 +19,10 @@ apart from the nonlinear part of the modelling uncertainties:
 
 The matrices shared by the copies are computed once per distinct (parameters, n,
 dt, linear gain) and cached (:data:`STEP_CACHE`). One step of ``B`` copies of ``N``
-agents is a single batched matrix product that also returns the boundary signals of the new state;
-there is no Python loop over copies, agents or grid points.
+agents is a batched matrix product that also returns the boundary signals of the new state,
+one per span of :data:`~flexmas_env.core.threads.SPAN` copies (the spans run on the
+engine's threads, :mod:`flexmas_env.core.threads`); there is no Python loop over
+agents or grid points.
 
 Copies are independent
 ----------------------
@@ -59,6 +61,7 @@ import numpy as np
 
 from flexmas_env.core import passes as _k
 from flexmas_env.core.copy_parameters import CopyParametersMixin
+from flexmas_env.core.threads import CopySpans, resolve_threads
 from flexmas_env.network.scenario import NetworkScenario
 from flexmas_env.physics.actuator import Actuator
 from flexmas_env.physics.arrays import aligned, fresh_arrays
@@ -113,6 +116,10 @@ class NetworkSimulator(CopyParametersMixin, EnergyMixin):
         Backlash and saturation on (True) or an ideal actuator ``u = v``.
     disturbances, uncertainties : bool
         Switch the scenario's ``d`` and ``f`` on or off.
+    num_threads : int, optional
+        Threads that step the copies (:mod:`flexmas_env.core.threads`: every result is
+        the same for any number); default :func:`~flexmas_env.core.threads.resolve_threads`'s
+        (``FLEXMAS_NUM_THREADS``, else 1).
 
     Notes
     -----
@@ -132,6 +139,7 @@ class NetworkSimulator(CopyParametersMixin, EnergyMixin):
         actuator_nonlinearity: bool = True,
         disturbances: bool = True,
         uncertainties: bool = True,
+        num_threads: int | None = None,
     ) -> None:
         """Long for what a simulator holds: the models, the step blocks, the actuators, the buffers
         and the forces, each set up once."""
@@ -142,6 +150,8 @@ class NetworkSimulator(CopyParametersMixin, EnergyMixin):
                 f"{MAX_SEGMENTS}], got {n_segments}"
             )
         batch_size = check_int("simulator", "batch_size", batch_size, 1)
+        if num_threads is not None:
+            num_threads = check_int("simulator", "num_threads", num_threads, 1)
         dt = check_range("simulator", "dt", dt, ">0")
         self.scenario = scenario
         self.n_segments = n = int(n_segments)
@@ -193,6 +203,8 @@ class NetworkSimulator(CopyParametersMixin, EnergyMixin):
         self._nxt = aligned(np.zeros_like(self._buf))
         self._k = np.zeros(B, dtype=np.int64)
         self._k_uniform = True
+        #: The copies' spans and the threads that step them (:mod:`flexmas_env.core.threads`).
+        self.spans = CopySpans(B, resolve_threads(num_threads))
         d = self.disturbance
         self._sinusoidal = hasattr(d, "at_times") and hasattr(d, "phase")
         #: The disturbance when it is sinusoidal (tabulated; per-copy phases), else None.
@@ -458,6 +470,10 @@ class NetworkSimulator(CopyParametersMixin, EnergyMixin):
     def step(self, v: np.ndarray) -> np.ndarray:
         """Advance every copy by one ``dt`` with the held commands ``v``.
 
+        The forces of the step are evaluated for all copies (:meth:`forcing`), then each
+        span of copies is advanced (:meth:`advance`, on the threads of :attr:`spans`), then
+        the new rows become the current ones (:meth:`swap`).
+
         Parameters
         ----------
         v : ndarray, shape (B, N, 2)
@@ -468,7 +484,20 @@ class NetworkSimulator(CopyParametersMixin, EnergyMixin):
         u : ndarray, shape (B, N, 2)
             Actuator outputs applied over the step (after backlash and saturation).
         """
-        S = self.n_state
+        force = self.forcing(v)
+        self.spans.run(lambda b0, b1: self.advance(force, b0, b1))
+        self.swap()
+        return force[1]
+
+    def forcing(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What one step of every copy needs besides its own row: ``(v, u, d, extra)``.
+
+        ``v`` the held commands as a float array ``(B, N, 2)``, ``u`` the actuator outputs
+        to fill ``(B, N, 2)``, ``d`` the disturbance at the step's midpoint (``(N, B or 1
+        or 0, 2)``) and ``extra`` a nonlinear uncertainty that is not the paper's, evaluated
+        at the step's start (``(N, B or 0, 2)``): the whole batch at once, on the caller's
+        thread (they call the scenario's functions).
+        """
         act = self.actuator
         if type(v) is not np.ndarray or v.shape != act.shape:
             v = act._coerce(v)
@@ -477,20 +506,39 @@ class NetworkSimulator(CopyParametersMixin, EnergyMixin):
         extra = self._no_force
         if self.uncertainty is not None and self._f_coef.shape[0] == 0:
             extra = self._nonlinear_now().transpose(1, 0, 2)
-        # u, the backlash state and F = u + d + f in one pass (flexmas_env.core.passes)
+        return v, u, d, extra
+
+    def advance(self, force: tuple, b0: int, b1: int) -> None:
+        """One step of the copies ``b0 <= b < b1`` into the next rows (:attr:`next_rows`).
+
+        The actuators and the boundary force ``F = u + d + f`` in one compiled pass
+        (:func:`flexmas_env.core.passes.drive`; the copies' clocks advance), then the span's
+        batched product ``[z, F] G -> [z+, ., signals(z+)]``, one BLAS call per agent (or
+        one product per agent-copy with per-copy blocks); the applied force stays in the
+        new row's F-slot (:attr:`last_force`). ``force`` is :meth:`forcing`'s.
+        """
+        v, u, d, extra = force
+        S = self.n_state
+        act = self.actuator
         _k.drive(
             v, act._tau, act.stacked, act.nonlinear, d, self._f_coef, extra, self._buf, S,
-            self._f_sig, u, self._k,
+            self._f_sig, u, self._k, b0, b1,
         )
-        F = self._buf[..., S : S + 2]
+        buf, nxt = self._buf[:, b0:b1], self._nxt[:, b0:b1]
         if self._Gc is None:
-            np.matmul(self._buf[..., : S + 2], self._G, out=self._nxt)
+            np.matmul(buf[..., : S + 2], self._G, out=nxt)
         else:
-            np.matmul(self._buf[..., None, : S + 2], self._Gc, out=self._nxt[..., None, :])
-        # keep the applied force in the new row's F-slot (see last_force), then swap
-        self._nxt[..., S : S + 2] = F
-        self._buf, self._nxt = self._nxt, self._buf  # (the clocks advanced in drive)
-        return u
+            np.matmul(buf[..., None, : S + 2], self._Gc[:, b0:b1], out=nxt[..., None, :])
+        nxt[..., S : S + 2] = buf[..., S : S + 2]
+
+    def swap(self) -> None:
+        """The next rows (written by :meth:`advance`) become the current ones."""
+        self._buf, self._nxt = self._nxt, self._buf
+
+    @property
+    def next_rows(self) -> np.ndarray:
+        """The rows :meth:`advance` writes, ``(N, B, W)``, before :meth:`swap` (live)."""
+        return self._nxt
 
     def _nonlinear_now(self) -> np.ndarray:
         """The nonlinear uncertainty at each copy's current time, ``(B, N, 2)``."""

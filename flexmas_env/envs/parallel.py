@@ -202,6 +202,7 @@ env = flexmas_env.parallel_env(
     randomize_disturbance_phase=False, # random disturbance phases
     observation_mode="boundary",   # observation layout: "boundary" or "profile"
     render_mode=None,              # how render() draws: "rgb_array" or "human"
+    num_threads=None,              # engine threads (default $FLEXMAS_NUM_THREADS or 1)
 )
 ```
 

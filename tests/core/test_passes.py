@@ -123,9 +123,11 @@ def test_the_end_of_step_pass_equals_its_three_parts():
         (a["obs"], np.empty((0, N, D)), a["alpha"], a["beta"], a["ok"]),
         (a["costs"], a["rewards"], a["margin"], a["viol"]),
         cycles,
+        0,
+        B,
     )
     work = RateBuffers(s["acc"], s["rate"], s["pot"], s["kin"])
-    K.cost_rates(sim.rows, eng._rate_consts, ops, tuple(work), False)
+    K.cost_rates(sim.rows, eng._rate_consts, ops, tuple(work), False, 0, B)
     observed = (s["obs"], np.empty((0, N, D)), s["alpha"], s["beta"], s["ok"])
     KO.observe(sim.rows, eng._obs_consts, eng._episode, observed)
     # the scores against their formulas: costs min(integral, bound) with the trigger count,
