@@ -27,8 +27,12 @@ Items (issue 16's targets are ratios measured in the same run):
 6. ``param_spread=10`` at B = 4096 (``benchmarks/bench_param_spread.py``): construction
    and first reset <= 1.5 times the bare ``expm`` of its blocks, peak RSS <= 1.15 times
    the block store.
-7. The compiled passes' first call with a cold and a warm numba cache
-   (``benchmarks/bench_compile.py``).
+7. The compiled passes' first call with a cold, an installed (``make install``'s warm-up)
+   and a warm numba cache, and the cold compile per kernel (``benchmarks/bench_compile.py``);
+   target: installed <= 0.5 of cold.
+8. The engine's threads (``num_threads``): the vector env and the core at 1, 2, 4, ...
+   threads up to the usable cores, B = 1024 and 4096 (``benchmarks/bench_threads.py``);
+   target: two threads >= 1.7 times one thread.
 
 Also a cProfile of one vector-env step at B = 1024 and B = 1 (top functions by
 own time), for the engine's author.
@@ -85,6 +89,8 @@ from benchmarks.bench_report import (  # noqa: E402
     print_spread,
     print_throughput,
 )
+from benchmarks.bench_threads import BATCH_SIZES as THREAD_BATCH_SIZES  # noqa: E402
+from benchmarks.bench_threads import bench_threads, print_threads  # noqa: E402
 
 
 # ------------------------------------------------------------------ machine
@@ -312,6 +318,11 @@ def main(argv: list[str] | None = None) -> int:
         print_spread(results["param_spread"])
     results["compile"] = bench_compile.run(repeats=1 if args.quick else 2)
     print_compile(results["compile"])
+
+    results["threads"] = bench_threads(
+        (1024,) if args.quick else THREAD_BATCH_SIZES, repeats=3 if args.quick else 7
+    )
+    print_threads(results["threads"])
 
     if not (args.quick or args.no_ppo):
         results["ppo"] = ppo(out_dir)

@@ -118,12 +118,21 @@ def print_controller(r: dict) -> None:
 
 def print_compile(r: dict) -> None:
     print("\n7. The compiled passes' first call (benchmarks/bench_compile.py, fresh processes)")
-    for name in ("cold", "warm"):
+    for name in ("cold", "installed", "warm"):
         x = r[name]
         print(
-            f"   {name:>4} cache: import {x['import_s']:.2f} s, first resets and steps "
+            f"   {name:>9} cache: import {x['import_s']:.2f} s, first resets and steps "
             f"{x['first_steps_s']:.2f} s, whole process {x['process_s']:.2f} s"
         )
+    t = r["target"]
+    print(
+        f"   installed / cold (first resets and steps): {t['installed_over_cold']:.3f} <= "
+        f"{t['target']}: {'met' if t['met'] else 'NOT met'}; the warm-up at install "
+        f"(python -m flexmas_env.analysis.warmup) {r['warmup_s']:.1f} s once"
+    )
+    print("   cold compile per kernel (s; a kernel includes what it compiles inside):")
+    for name, sec in list(r["kernels"].items())[:8]:
+        print(f"     {sec:6.2f}  {name}")
 
 
 def print_reference(r: dict) -> None:
@@ -265,13 +274,25 @@ def target_rows(results: dict) -> list[tuple[str, str, str, bool | None]]:
             )
         )
     cp = results.get("compile")
-    if cp:
+    if cp and "target" in cp:
         rows.append(
             (
-                "the compiled passes' first call: cold cache (compile) / warm cache (load)",
-                f"{cp['cold']['first_steps_s']:.2f} s / {cp['warm']['first_steps_s']:.2f} s",
-                "cached on disk",
-                None,
+                "first resets and steps: fresh clone after make install / cold cache "
+                f"({cp['installed']['first_steps_s']:.2f} s / {cp['cold']['first_steps_s']:.2f} s"
+                f"; warm-up at install {cp['warmup_s']:.1f} s once)",
+                f"{cp['target']['installed_over_cold']:.3f}",
+                f"<= {cp['target']['target']:g}",
+                cp["target"]["met"],
+            )
+        )
+    th = results.get("threads")
+    for key, t in (th or {}).get("targets", {}).items():
+        rows.append(
+            (
+                f"vector env, two threads / one thread at B = {key.rsplit('B', 1)[1]}",
+                f"{t['value']:.2f}",
+                f">= {t['target']:g}",
+                t["met"],
             )
         )
     return rows

@@ -109,6 +109,7 @@ class CopyParametersMixin:
                 return
             store[:, rows] = self._G[:, None]
             store_coef[:, rows] = self._coef_rows(self.scenario.manipulators)[:, None, :]
+            self._vib_per_copy = None  # its coefficients are copies: built anew
             self._rename(rows, None)
             return
         names = None
@@ -151,6 +152,7 @@ class CopyParametersMixin:
         store_coef = self._coef
         assert store_coef is not None  # made with the store
         store_coef[:, rows] = coef.transpose(1, 0, 2)
+        self._vib_per_copy = None  # its coefficients are copies: built anew
         self._rename(rows, names)
 
     def _rename(self, rows: np.ndarray, names: list[list[str]] | None) -> None:
@@ -176,7 +178,7 @@ class CopyParametersMixin:
         coef[...] = self._coef_rows(self.scenario.manipulators)[:, None, :]
         self._names = {}
         self._basis = self._build_basis()
-        self._vib_per_copy = None  # the vibration operands view the new coefficients
+        self._vib_per_copy = None  # the vibration operands copy the new coefficients
 
     def _write_blocks(self, rows: np.ndarray, coef: np.ndarray, keep_unchanged: bool) -> None:
         """Write the blocks of ``coef[i, j]`` ``(N, M, 6)`` at (agent ``i``, copy ``rows[j]``).

@@ -618,10 +618,10 @@ class NetworkSimulator(CopyParametersMixin, EnergyMixin):
         state = self.__dict__.copy()
         state["_dchunk"] = []  # a cache: rebuilt on demand
         state["_dchunk_start"] = 0
-        state["_vib_per_copy"] = None  # views of the coefficients: rebuilt on demand
+        state["_vib_per_copy"] = None  # copies of the coefficients: rebuilt on demand
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(fresh_arrays(state))
-        self._vib_per_copy = None  # the coefficients are fresh arrays: views of them anew
+        self._vib_per_copy = None  # rebuilt on demand from the fresh coefficients
 

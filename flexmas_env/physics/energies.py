@@ -148,8 +148,9 @@ class EnergyMixin:
         """The vibration energy's operands of the compiled passes (:class:`VibrationOperands`).
 
         Built once: the shared record while the copies have the scenario's parameters, the
-        per-copy one after :meth:`set_parameters` (its coefficients are views of the
-        simulator's, which change in place).
+        per-copy one after :meth:`set_parameters` (its coefficients are contiguous copies of
+        the simulator's, built again after each change: the compiled passes then see one
+        array layout, one specialization, whatever the parameters).
         """
         coef = self._coef
         if coef is None:
@@ -168,9 +169,9 @@ class EnergyMixin:
             c = PARAMETER_FIELDS.index
             self._vib_per_copy = VibrationOperands(
                 _k.to_band(np.stack([basis["K_EI"], basis["K_T"]], axis=1)),
-                coef[..., c("EI") : c("T") + 1],
+                np.ascontiguousarray(coef[..., c("EI") : c("T") + 1]),
                 np.ascontiguousarray(np.diagonal(basis["Kv_rho"], axis1=-2, axis2=-1)),
-                coef[..., c("rho")],
+                np.ascontiguousarray(coef[..., c("rho")]),
             )
         return self._vib_per_copy
 
