@@ -379,12 +379,14 @@ class NetworkEngine(ObservingMixin):
         """
         if not self.started:
             raise RuntimeError("flexmas_v0: call reset() before step()")
-        trig, ntrig = self._take_actions(actions)
+        hold, trig, ntrig = self._take_actions(actions)
         with np.errstate(over="ignore", invalid="ignore"):
             self._acc[...] = self._prev_rate  # (N, B, 3): the trapezoid sums
-            self._inner_steps()
+            if self.frame_skip > 1:
+                self._inner_steps(hold)
+                hold = None
             u, (obs32, alpha, beta, costs, rewards, margin, viol, ok, flags) = self._last_step(
-                ntrig
+                ntrig, hold
             )
             B, N = self.num_envs, self.n_agents
             reason = np.zeros(B, dtype=np.int64)
@@ -417,11 +419,12 @@ class NetworkEngine(ObservingMixin):
         }
         return obs32, rewards, terminated, truncated, infos
 
-    def _take_actions(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Check the actions, clip them, trigger and hold (:func:`.passes.take_actions`).
+    def _take_actions(self, actions: np.ndarray) -> tuple[Any, np.ndarray, np.ndarray]:
+        """Check the actions (:func:`.passes.check_actions`); the hold of a span, to run first
+        in the step's first pass over the spans (:func:`.passes.hold_actions`: clip, trigger,
+        hold), and the triggers ``(B, N, 2)`` and their count per agent ``(B, N)`` it fills.
 
-        Returns the triggers ``(B, N, 2)`` and their count per agent ``(B, N)``; refuses a
-        wrong shape or dtype and NaN or inf before anything changed.
+        Refuses a wrong shape or dtype and NaN or inf before anything changed.
         """
         B, N = self.num_envs, self.n_agents
         A = np.asarray(actions)
@@ -432,12 +435,7 @@ class NetworkEngine(ObservingMixin):
             )
         if A.dtype.kind == "f" and A.dtype != np.float64:
             A = A.astype(np.float64)  # one compiled signature for float actions
-        trig = np.empty((B, N, 2), dtype=bool)
-        ntrig = np.empty((B, N), dtype=np.int64)
-        bad = _k.take_actions(
-            A, self._action_scale_k, self.sim.clocks, self.dt, self.held, self.last_trigger,
-            self.counts, trig, ntrig,
-        )
+        bad = _k.check_actions(A)
         if bad >= 0:  # NaN or inf: refused before anything changed
             b, i = divmod(bad, N)
             raise ValueError(
@@ -445,28 +443,38 @@ class NetworkEngine(ObservingMixin):
                 f"and inf are refused; finite values are clipped to [-1, 1]), got "
                 f"{np.asarray(actions)[b, i].tolist()}"
             )
+        trig = np.empty((B, N, 2), dtype=bool)
+        ntrig = np.empty((B, N), dtype=np.int64)
         self.last_triggered = trig
-        return trig, ntrig
+        args = (A, self._action_scale_k, self.sim.clocks, self.dt, self.held, self.last_trigger,
+                self.counts, trig, ntrig)  # fmt: skip
+        return partial(_k.hold_actions, *args), trig, ntrig
 
-    def _inner_steps(self) -> None:
+    def _inner_steps(self, hold: Any) -> None:
         """The env step's physics steps but the last: span by span (on the engine's
-        threads, :attr:`NetworkSimulator.spans`), each copy's step and its cost rates,
-        added twice to the trapezoid sums (:func:`.passes.cost_rates`)."""
+        threads, :attr:`NetworkSimulator.spans`; the first pass holds the actions first,
+        ``hold(b0, b1)``), each copy's step and its cost rates, added twice to the
+        trapezoid sums (:func:`.passes.cost_rates`)."""
         sim, rates, work = self.sim, self._rate_consts, self._work
         vib = tuple(sim.vibration_operands())
-        def span(force: tuple, nxt: np.ndarray, b0: int, b1: int) -> None:
+
+        def span(hold: Any, force: tuple, nxt: np.ndarray, b0: int, b1: int) -> None:
+            if hold is not None:
+                hold(b0, b1)
             sim.advance(force, b0, b1)
             _k.cost_rates(nxt, rates, vib, work, True, b0, b1)
 
         for _ in range(self.frame_skip - 1):
-            sim.spans.run(partial(span, sim.forcing(self.held), sim.next_rows))
+            sim.spans.run(partial(span, hold, sim.forcing(self.held), sim.next_rows))
             sim.swap()
+            hold = None
 
-    def _last_step(self, ntrig: np.ndarray) -> tuple[np.ndarray, tuple]:
+    def _last_step(self, ntrig: np.ndarray, hold: Any = None) -> tuple[np.ndarray, tuple]:
         """The env step's last physics step and its end, span by span (on the engine's
-        threads): each copy's step, then in one pass (:func:`.passes.finish`) its cost rates
-        into the trapezoid sums, its observations, bounded costs, rewards, margins and
-        bound checks (``cycles`` advance).
+        threads): the hold of the actions if not done yet (``hold(b0, b1)``, ``frame_skip``
+        1), each copy's step, then in one pass (:func:`.passes.finish`) its cost rates into
+        the trapezoid sums, its observations, bounded costs, rewards, margins and bound
+        checks (``cycles`` advance).
 
         Returns the actuator outputs ``u`` and ``obs32, alpha, beta, costs, rewards, margin,
         violation, ok`` with the kernel's flags (bit 0: a copy out of bounds, bit 1: a
@@ -491,6 +499,8 @@ class NetworkEngine(ObservingMixin):
         nxt = sim.next_rows
 
         def span(b0: int, b1: int) -> int:
+            if hold is not None:
+                hold(b0, b1)
             sim.advance(force, b0, b1)
             return _k.finish(
                 nxt, ntrig, rates, obs_c, vib, work, episode, score, observed, scores, cycles,

@@ -7,7 +7,8 @@ about fifty small passes, each paying a call and a trip through memory; here eac
 phase of the step is one compiled loop over copies and agents:
 
 =======================  ============================================================
-:func:`take_actions`     clip the actions, triggers, hold the commands (engine)
+:func:`check_actions`    refuse NaN and inf before anything changes (engine)
+:func:`hold_actions`     clip the actions, triggers, hold the commands (engine)
 :func:`drive`            actuators (backlash, saturation) and the boundary force
                          ``F = u + d + f`` (simulator, before the product)
 :func:`cost_rates`       the cost rates ``[alpha1^2, alpha2^2, E_vib]`` and their
@@ -56,7 +57,8 @@ from flexmas_env.physics.energies import VibrationOperands
 from flexmas_env.physics.pointwise import _vibration_parts, backlash, paper_nonlinear
 
 __all__ = [
-    "take_actions",
+    "check_actions",
+    "hold_actions",
     "drive",
     "cost_rates",
     "finish",
@@ -65,7 +67,37 @@ __all__ = [
 
 # ---------------------------------------------------------------- the step's passes
 @njit(cache=True, nogil=True)
-def take_actions(
+def check_actions(actions: np.ndarray) -> int:
+    """The first copy-agent with a non-finite action, or ``-1``.
+
+    Parameters
+    ----------
+    actions : ndarray, shape (B, N, 4)
+        ``[command 1, command 2, flag 1, flag 2]`` (any real dtype).
+
+    Returns
+    -------
+    int
+        ``-1``, or the flat index ``b N + i`` of the first copy-agent with NaN or inf.
+    """
+    B, N = actions.shape[0], actions.shape[1]
+    for b in range(B):
+        bad = False
+        for i in range(N):
+            for c in range(4):
+                a = actions[b, i, c]
+                bad |= not (a - a) == 0  # NaN or inf (integers always pass)
+        if bad:
+            for i in range(N):
+                for c in range(4):
+                    a = actions[b, i, c]
+                    if not (a - a) == 0:
+                        return b * N + i
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def hold_actions(
     actions: np.ndarray,
     action_scale: np.ndarray,
     steps: np.ndarray,
@@ -75,13 +107,16 @@ def take_actions(
     counts: np.ndarray,
     trig: np.ndarray,
     ntrig: np.ndarray,
-) -> int:
-    """Clip the actions to [-1, 1], trigger (flag > 0) and hold the commands, in place.
+    b0: int,
+    b1: int,
+) -> None:
+    """Clip the actions of the copies ``b0 <= b < b1`` to [-1, 1], trigger (flag > 0) and
+    hold the commands, in place (the actions were checked: :func:`check_actions`).
 
     Parameters
     ----------
     actions : ndarray, shape (B, N, 4)
-        ``[command 1, command 2, flag 1, flag 2]`` (any real dtype).
+        ``[command 1, command 2, flag 1, flag 2]`` (any real dtype), finite.
     action_scale : ndarray, shape (N, 2)
         Command per unit action [N, N m].
     steps : ndarray int64, shape (B,)
@@ -96,34 +131,23 @@ def take_actions(
         Out: the triggers.
     ntrig : ndarray int64, shape (B, N)
         Out: triggers per agent (the trigger cost).
-
-    Returns
-    -------
-    int
-        ``-1``, or the flat index ``b N + i`` of the first copy-agent with a non-finite
-        action (nothing is written then).
+    b0, b1 : int
+        The span of copies (:mod:`flexmas_env.core.threads`).
     """
-    B, N = actions.shape[0], actions.shape[1]
-    for b in range(B):
-        for i in range(N):
-            for c in range(4):
-                a = actions[b, i, c]
-                if not (a - a) == 0:  # NaN or inf (integers always pass)
-                    return b * N + i
-    for b in range(B):
+    N = actions.shape[1]
+    for b in range(b0, b1):
+        t = steps[b] * dt
         for i in range(N):
             n = 0
-            for m in range(2):
+            for m in range(2):  # written without branches: the flags are not predictable
                 fire = actions[b, i, 2 + m] > 0.0
+                a = min(max(np.float64(actions[b, i, m]), -1.0), 1.0) * action_scale[i, m]
                 trig[b, i, m] = fire
-                if fire:
-                    a = min(max(np.float64(actions[b, i, m]), -1.0), 1.0)
-                    held[b, i, m] = a * action_scale[i, m]
-                    last_trigger[b, i, m] = steps[b] * dt
-                    counts[b, i, m] += 1
-                    n += 1
+                held[b, i, m] = a if fire else held[b, i, m]
+                last_trigger[b, i, m] = t if fire else last_trigger[b, i, m]
+                counts[b, i, m] += np.int64(fire)
+                n += np.int64(fire)
             ntrig[b, i] = n
-    return -1
 
 
 @njit(cache=True, nogil=True)

@@ -58,8 +58,8 @@ def test_band_quad_general_width_and_to_band_checks():
         KM.to_band(np.triu(np.ones((3, 3))))
 
 
-def test_take_actions_refuses_a_non_finite_action_before_writing_anything():
-    B, N = 2, 3
+def test_the_check_finds_the_first_non_finite_action_and_the_hold_clips_and_triggers():
+    B, N = 3, 3
     held = np.ones((B, N, 2))
     last = np.zeros((B, N, 2))
     counts = np.zeros((B, N, 2), dtype=np.int64)
@@ -67,15 +67,23 @@ def test_take_actions_refuses_a_non_finite_action_before_writing_anything():
     ntrig = np.zeros((B, N), dtype=np.int64)
     A = np.full((B, N, 4), 0.5)
     A[1, 2, 3] = np.inf
+    A[2, 0, 0] = np.nan
+    assert K.check_actions(A) == 1 * N + 2  # the first one, in (copy, agent) order
+    A[1, 2, 3] = 3.0  # finite: a flag > 0
+    assert K.check_actions(A) == 2 * N + 0
+    A[2, 0, 0] = -7.0  # finite: clipped to -1
+    assert K.check_actions(A) == -1
+    assert K.check_actions(np.zeros((B, N, 4), dtype=np.int64)) == -1
+    A[0, 1, 2] = 0.0  # no trigger of input 1 of copy 0, agent 1
     scale = np.full((N, 2), 10.0)
-    steps = np.array([100, 200])
-    bad = K.take_actions(A, scale, steps, 1e-3, held, last, counts, trig, ntrig)
-    assert bad == 1 * N + 2
-    assert np.all(held == 1.0) and not counts.any() and not trig.any()
-    A[1, 2, 3] = 3.0  # finite: clipped to 1, held = 1 * scale
-    assert K.take_actions(A, scale, steps, 1e-3, held, last, counts, trig, ntrig) == -1
-    assert np.all(held == 5.0) and np.all(counts == 1) and np.all(ntrig == 2)
-    assert np.all(last[1] == 200 * 1e-3)
+    steps = np.array([100, 200, 300])
+    K.hold_actions(A, scale, steps, 1e-3, held, last, counts, trig, ntrig, 1, 3)
+    assert np.all(held[0] == 1.0) and not counts[0].any() and not trig[0].any()  # outside
+    assert np.all(held[1] == 5.0) and held[2, 0, 0] == -10.0 and np.all(counts[1:] == 1)
+    assert np.all(ntrig[1:] == 2) and np.all(last[2] == 300 * 1e-3)
+    K.hold_actions(A, scale, steps, 1e-3, held, last, counts, trig, ntrig, 0, 1)
+    assert held[0, 1].tolist() == [1.0, 5.0] and trig[0, 1].tolist() == [False, True]
+    assert ntrig[0].tolist() == [2, 1, 2] and last[0, 1].tolist() == [0.0, 0.1]
 
 
 def test_the_end_of_step_pass_equals_its_three_parts():
