@@ -138,7 +138,7 @@ def hold_actions(
     for b in range(b0, b1):
         t = steps[b] * dt
         for i in range(N):
-            n = 0
+            n = np.int64(0)
             for m in range(2):  # written without branches: the flags are not predictable
                 fire = actions[b, i, 2 + m] > 0.0
                 a = min(max(np.float64(actions[b, i, m]), -1.0), 1.0) * action_scale[i, m]
