@@ -1,4 +1,4 @@
-"""The ablation table of the learnable-trigger problem: what each design choice is worth.
+"""The ablation table of the learned modes: what each design choice is worth.
 
 ``python -m training.ablation`` trains one PPO run per row (one training seed, 100000,
 a quarter of the main budget: 500,000 agent-decisions) with ``flexmas-train`` from a
@@ -7,11 +7,17 @@ evaluation on the held-out seeds 1000-1009 of the randomized scenario, 20 s from
 ``t = 0``), ``config.json`` and ``run_state.json`` to ``results/learning/ablation/<row>/``
 and writes the table ``results/learning/ablation/ablation.md`` (and into
 ``docs/learning.md`` between its ``ablation`` markers): per row the events
-(summed over agents, inputs and seeds) over those of the best reference combination
-(``results/learning/goal.json``, written by ``make results``), the tracking integrals
-over the reference's, and the training wall time. ``--table`` rebuilds the table from
-the committed files; ``--rows a,b`` trains only those rows; ``--jobs 2`` runs two at a
-time (2 cores, one thread each).
+(summed over agents, inputs and seeds) over those of the baseline of ``make results``
+(``results/learning/goal.json``: the reference that meets the standard with the fewest
+events) and over those of the row's action 0 (:data:`ACTION_ZERO`, from
+``results/learning/eval/metrics.json``), the tracking integrals and the deflection after
+5 s over the baseline's, whether the row meets the standard
+(:func:`training.results.meets_standard`, against ``paper-etc-practical`` in the same
+``metrics.json``), and the training wall time. The rows of mode ``threshold`` (and the
+flag rows) come first, then those of mode ``schedule`` (its decision interval, which knobs
+are free, the exploration). ``--table`` rebuilds the table from the committed files;
+``--rows a,b`` trains only those rows; ``--jobs 2`` runs two at a time (2 cores, one thread
+each).
 """
 
 from __future__ import annotations
@@ -25,6 +31,8 @@ from concurrent.futures import ThreadPoolExecutor
 from datetime import datetime
 from pathlib import Path
 from typing import Any
+
+from training.results import EVAL_DIR, STANDARD_REFERENCE, meets_standard
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "learning" / "ablation"
@@ -58,7 +66,31 @@ ROWS: list[tuple[str, str, str, list[str]]] = [
      "ppo_threshold", ["policy_kwargs.log_std_init=-1.0", "algo_kwargs.learning_rate=3e-4"]),
     ("no_terminate", "terminate_on_violation = false in training (the costs alone)",
      "ppo_threshold", ["env_kwargs.terminate_on_violation=false"]),
+    ("schedule", "mode schedule, its main recipe (ppo_schedule: the derivative gains k, "
+     "phi_floor and the thresholds free around the co-design, 10 ms decisions, gamma 0.999, "
+     "std 0.14, lr 1e-4)", "ppo_schedule", []),
+    ("schedule_interval_2ms", "schedule, a decision every 2 ms (gamma 0.9998: the same 10 s "
+     "horizon)", "ppo_schedule",
+     ["mode_options.decision_interval=0.002", "algo_kwargs.gamma=0.9998"]),
+    ("schedule_interval_50ms", "schedule, a decision every 50 ms (gamma 0.995: the same 10 s "
+     "horizon)", "ppo_schedule",
+     ["mode_options.decision_interval=0.05", "algo_kwargs.gamma=0.995"]),
+    ("schedule_law_only", "schedule, the law's knobs free (k, phi_floor), the thresholds fixed "
+     "at the co-design's", "ppo_schedule", ['mode_options.free_knobs=["k", "phi"]']),
+    ("schedule_thresholds_only", "schedule, the thresholds free, the law fixed at the "
+     "co-design's", "ppo_schedule", ['mode_options.free_knobs=["thresholds"]']),
+    ("schedule_k_only", "schedule, only the derivative gains k free", "ppo_schedule",
+     ['mode_options.free_knobs=["k"]']),
+    ("schedule_explore", "schedule, exploration std 0.37 and learning rate 3e-4",
+     "ppo_schedule", ["policy_kwargs.log_std_init=-1.0", "algo_kwargs.learning_rate=3e-4"]),
 ]  # fmt: skip
+#: Each mode's action 0, the reference it starts from (the flag modes' action 0 never
+#: transmits: no reference).
+ACTION_ZERO = {
+    "threshold": "send-on-delta-practical",
+    "residual": "send-on-delta-practical",
+    "schedule": "send-on-delta-codesign",
+}
 KEEP = ("evaluation.json", "config.json", "run_state.json", "progress.csv")
 MARK_START, MARK_END = "<!-- ablation:start -->", "<!-- ablation:end -->"
 
@@ -83,50 +115,86 @@ def train_row(row: str, config: str, overrides: list[str]) -> int:
 
 
 def _stats(doc: dict[str, Any]) -> dict[str, float]:
+    """Events (sum), tracking integrals (means), the largest deflection after 5 s and the
+    violations of an evaluation's ``episodes`` (a row's ``evaluation.json``, a policy of
+    ``metrics.json``): the keys :func:`training.results.meets_standard` reads."""
     agg = [e["aggregate"] for e in doc["episodes"]]
     n = len(agg)
     return {
         "events": float(sum(a["events_input1"] + a["events_input2"] for a in agg)),
         "iae_alpha1": sum(a["iae_alpha1"] for a in agg) / n,
         "iae_alpha2": sum(a["iae_alpha2"] for a in agg) / n,
-        "deflection": max(a["max_deflection_after_t0"] for a in agg),
+        "deflection_after_5s": max(a["max_deflection_after_t0"] for a in agg),
         "violations": sum(bool(a["constraint_violated"]) for a in agg),
         "n": n,
     }
 
 
+def reference_stats() -> dict[str, dict[str, float]]:
+    """:func:`_stats` of the references in ``results/learning/eval/metrics.json`` (written by
+    ``make results`` on the same seeds), by policy name; empty when it is missing."""
+    path = EVAL_DIR / "metrics.json"
+    if not path.is_file():
+        return {}
+    doc = json.loads(path.read_text())
+    return {p["name"]: _stats(p) for p in doc["policies"] if not p["name"].startswith("sb3:")}
+
+
 def table() -> str:
-    """The markdown table from the committed rows and results/learning/goal.json."""
+    """The markdown table from the committed rows, results/learning/goal.json and
+    results/learning/eval/metrics.json."""
     goal = json.loads((ROOT / "results" / "learning" / "goal.json").read_text())
     ref = goal["baseline_stats"]
-    head = ("row", "what changes", "events / best reference", "int abs(alpha1) / ref",
-            "int abs(alpha2) / ref", "max deflection after 5 s / ref", "violations",
-            "training wall time")  # fmt: skip
+    refs = reference_stats()
+    head = ("row", "what changes", "events / baseline", "events / action 0",
+            "int abs(alpha1) / baseline", "int abs(alpha2) / baseline",
+            "max deflection after 5 s / baseline", "violations",
+            f"standard (vs {STANDARD_REFERENCE})", "training wall time")  # fmt: skip
+    practical = refs.get(ACTION_ZERO["threshold"])
+    before = (
+        f" (`{ACTION_ZERO['threshold']}`, {practical['events']:.0f} events, "
+        f"{practical['events'] / ref['events']:.3f} times the baseline)"
+        if practical
+        else ""
+    )
     lines = [
         f"One training seed (100000) per row, {BUDGET:,} agent-decisions each (a quarter of "
-        f"the main budget), evaluated on seeds 1000-1009 (20 s from t = 0). Reference: "
-        f"`{goal['baseline']}`, {ref['events']:.0f} events.",
+        f"the main budget), evaluated on seeds 1000-1009 (20 s from t = 0). Baseline: "
+        f"`{goal['baseline']}`, {ref['events']:.0f} events, the reference of `make results` "
+        f"(results/learning/goal.json: the one that meets the standard with the fewest events; "
+        f"the goal is a learned policy within the standard at <= 0.9 of its events). The rows "
+        f"before `schedule` are of mode `threshold` (the flag rows: `trigger`), trained around "
+        f"the tuned rule{before}, so their ratios to this baseline are that much above 1; "
+        f"'events / action 0' gives every row against its own mode's action 0 "
+        f"({', '.join(f'{m}: `{n}`' for m, n in ACTION_ZERO.items())}; the flag modes' never "
+        f"transmits: -).",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
     ]
+    std_ref = refs.get(STANDARD_REFERENCE)
     for row, what, _, _ in ROWS:
         folder = OUT / row
         if not (folder / "evaluation.json").is_file():
-            lines.append(f"| {row} | {what} | not run | | | | | |")
+            lines.append(f"| {row} | {what} |" + " not run |" + " |" * (len(head) - 3))
             continue
         st = _stats(json.loads((folder / "evaluation.json").read_text()))
         state = json.loads((folder / "run_state.json").read_text())
+        mode = json.loads((folder / "config.json").read_text()).get("mode")
+        zero = refs.get(ACTION_ZERO.get(mode, ""))
         wall = (
             datetime.fromisoformat(state["updated_at"])
             - datetime.fromisoformat(state["started_at"])
         ).total_seconds()
         lines.append(
             f"| {row} | {what} | {st['events'] / ref['events']:.3f} "
+            f"| {'-' if zero is None else format(st['events'] / zero['events'], '.3f')} "
             f"| {st['iae_alpha1'] / ref['iae_alpha1']:.3f} "
             f"| {st['iae_alpha2'] / ref['iae_alpha2']:.3f} "
-            f"| {st['deflection'] / ref['deflection_after_5s']:.3f} "
-            f"| {st['violations']}/{st['n']} | {wall / 60:.1f} min |"
+            f"| {st['deflection_after_5s'] / ref['deflection_after_5s']:.3f} "
+            f"| {st['violations']}/{st['n']} "
+            f"| {'-' if std_ref is None else meets_standard(st, std_ref)[1]} "
+            f"| {wall / 60:.1f} min |"
         )
     return "\n".join(lines)
 

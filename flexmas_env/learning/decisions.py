@@ -39,6 +39,7 @@ MODE_OPTIONS: tuple[str, ...] = (
     "safe_r",
     "decision_interval",
     "start_time_max",
+    "free_knobs",
 )
 #: The per-mode info keys (every mode but ``full``).
 MODE_INFO_KEYS: tuple[str, ...] = ("law_command", "mode_command", "held_command", "forced")
@@ -230,9 +231,9 @@ class ModeLogic:
             t = template.law
             law = CommandLaw(t.spec, options=t.options)  # the template's: the paper's gains
         self.law = law
-        self.schedule = (
-            Schedule(law, self.n_agents, template.sample_time) if self.mode == "schedule" else None
-        )
+        if self.mode == "schedule":
+            assert template.free_knobs is not None  # resolved by the wrapper in this mode
+            self.schedule = Schedule(law, self.n_agents, template.sample_time, template.free_knobs)
         self.action_scale = np.asarray(template.action_scale, dtype=np.float64)
         self._inv_action_scale = 1.0 / self.action_scale
         self._inv_extra_scale = 1.0 / np.asarray(template.observation_scale[self.D :])
@@ -325,8 +326,10 @@ class ModeLogic:
         """
         force = first if self.mode in _RULE_MODES else None
         sched = self.schedule
-        if sched is not None and sched.apply(action) and self._obs is not None:
-            self.v, self.s = self._law(self._obs)  # v_k with the decision's knobs
+        if sched is not None:
+            if sched.apply(action) and self._obs is not None:
+                self.v, self.s = self._law(self._obs)  # v_k with the decision's knobs
+            action = sched.exponents  # clipped, the fixed knobs' entries 0
         act, self.held, cmd, forced = decide(
             self.mode,
             action,

@@ -8,7 +8,8 @@ with ``modes:``, the wrapper's.
 * :func:`check_mode_options`: the mode, and only the options the mode takes;
 * :func:`resolve_options`: the mode's options, checked, with their defaults
   (:class:`ModeOptions`): :func:`check_rule`, :func:`check_e_max` (``safe-trigger``'s
-  bound), :func:`decision_samples` (``decision_interval`` as a whole number of samples);
+  bound), :func:`decision_samples` (``decision_interval`` as a whole number of samples),
+  :func:`check_free_knobs` (``schedule``'s ``free_knobs``);
 * :func:`check_start_time`: ``start_time_max`` of the staggered starts;
 * :func:`extra_entries`: the names and scales of the mode's extra observation entries;
   :func:`extended_spaces`: the observation spaces with them and the mode's action spaces.
@@ -69,7 +70,7 @@ from flexmas_env.learning.decisions import (
     S_SCALE,
     _positive_float,
 )
-from flexmas_env.learning.schedule import SCHEDULE_EXTRAS, schedule_extra_scale
+from flexmas_env.learning.schedule import SCHEDULE_EXTRAS, SCHEDULE_KNOBS, schedule_extra_scale
 from flexmas_env.reference.gains import (
     codesign_send_on_delta_params,
     tuned_send_on_delta_params,
@@ -82,6 +83,7 @@ __all__ = [
     "check_rule",
     "check_e_max",
     "decision_samples",
+    "check_free_knobs",
     "check_start_time",
     "extra_entries",
     "extended_spaces",
@@ -96,6 +98,7 @@ def check_mode_options(
     safe_c: Any,
     safe_r: Any,
     decision_interval: float | None,
+    free_knobs: Any = None,
 ) -> str | None:
     """Refuse a bad mode or an option the mode does not take.
 
@@ -103,7 +106,7 @@ def check_mode_options(
     ----------
     mode : str
         One of :data:`~flexmas_env.learning.decisions.MODES`.
-    command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval
+    command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval, free_knobs
         The wrapper's options (None: not given).
 
     Returns
@@ -134,6 +137,8 @@ def check_mode_options(
             f"modes: decision_interval applies to modes 'threshold', 'residual' and "
             f"'schedule', not {mode!r}"
         )
+    if mode != "schedule" and free_knobs is not None:
+        raise ValueError(f"modes: free_knobs applies to mode 'schedule', not {mode!r}")
     if command_law is None and mode != "full":
         command_law = "practical"
     if command_law is not None and command_law != CODESIGN_LAW and (
@@ -163,6 +168,8 @@ class ModeOptions:
         Samples per decision (1 but in ``threshold`` and ``residual``).
     decision_interval : float or None
         ``decision_samples * sample_time`` [s] in ``threshold`` and ``residual``.
+    free_knobs : tuple of str or None
+        ``schedule``: the knobs its action sets (:func:`check_free_knobs`).
     """
 
     residual_fraction: float | None = None
@@ -170,6 +177,7 @@ class ModeOptions:
     bound: tuple[np.ndarray, np.ndarray] | None = None
     decision_samples: int = 1
     decision_interval: float | None = None
+    free_knobs: tuple[str, ...] | None = None
 
 
 def resolve_options(
@@ -182,6 +190,7 @@ def resolve_options(
     safe_c: Any,
     safe_r: Any,
     decision_interval: float | None,
+    free_knobs: Any = None,
 ) -> ModeOptions:
     """The options of a mode with a command law, checked, with their defaults.
 
@@ -194,7 +203,7 @@ def resolve_options(
         The env's action scale [N, N m].
     sample_time : float
         The env's sample [s].
-    residual_fraction, e_max, safe_c, safe_r, decision_interval
+    residual_fraction, e_max, safe_c, safe_r, decision_interval, free_knobs
         The wrapper's options (None: the default).
 
     Returns
@@ -225,7 +234,8 @@ def resolve_options(
         bound = (tuned.c * action_scale, np.array(tuned.r))
         samples = decision_samples(decision_interval, sample_time)
         interval = samples * sample_time
-    return ModeOptions(fraction, e_abs, bound, samples, interval)
+    free = check_free_knobs(free_knobs) if mode == "schedule" else None
+    return ModeOptions(fraction, e_abs, bound, samples, interval, free)
 
 
 def check_rule(
@@ -327,6 +337,36 @@ def decision_samples(value: Any, sample_time: float) -> int:
     if not (1 <= K and K * dt <= 1.0 + 1e-12 and abs(k - K) <= 1e-9 * max(1.0, k)):
         raise ValueError(msg)
     return K
+
+
+def check_free_knobs(value: Any) -> tuple[str, ...]:
+    """``free_knobs`` of ``schedule``: which knobs its action sets.
+
+    Parameters
+    ----------
+    value : list or tuple of str, or None
+        Distinct names of :data:`~flexmas_env.learning.schedule.SCHEDULE_KNOBS` (``"k"``,
+        ``"phi"``, ``"thresholds"``), at least one; None: all of them.
+
+    Returns
+    -------
+    tuple of str
+        The names in :data:`~flexmas_env.learning.schedule.SCHEDULE_KNOBS`' order.
+    """
+    names = tuple(SCHEDULE_KNOBS)
+    if value is None:
+        return names
+    msg = (
+        f"modes: free_knobs must be a non-empty list of distinct knobs from {list(names)}, "
+        f"got {value!r}"
+    )
+    if not isinstance(value, (list, tuple)) or not value:
+        raise ValueError(msg)
+    if not all(isinstance(v, str) and v in SCHEDULE_KNOBS for v in value):
+        raise ValueError(msg)
+    if len(set(value)) != len(value):
+        raise ValueError(msg)
+    return tuple(n for n in names if n in value)
 
 
 def check_start_time(value: Any, horizon: float) -> float:

@@ -26,7 +26,8 @@ mode              policy action (per     what reaches the env
 ``schedule``      ``Box(-1, 1, (5,))``   as ``threshold`` on ``send-on-delta-codesign``, the
                   ``[b1, b2, b_phi,      law's ``k_m`` and ``phi_floor`` set by ``b``
                   a1, a2]``              (:mod:`~flexmas_env.learning.schedule`; action 0:
-                                         ``send-on-delta-codesign`` bit for bit)
+                                         ``send-on-delta-codesign`` bit for bit);
+                                         ``free_knobs`` fixes the others at 0
 ================  =====================  ================================================
 
 ``threshold`` (a learned trigger that starts as the best hand-tuned one)
@@ -171,6 +172,7 @@ from flexmas_env.learning.mode_setup import (
     extra_entries,
     resolve_options,
 )
+from flexmas_env.learning.schedule import SCHEDULE_KNOBS
 from flexmas_env.learning.staggered_starts import StartPool
 from flexmas_env.reference.interface import InterfaceSpec
 from flexmas_env.reference.law import CommandLaw  # the type of the attribute
@@ -212,12 +214,17 @@ class ModeVectorEnv(BatchedFront):
         ``c_s`` > 0 (a fraction of the action scale), ``r_s`` >= 0, each at most 10;
         default :data:`~.decisions.DEFAULT_SAFE_FACTOR` times the tuned send-on-delta values.
     decision_interval : float, optional
-        ``threshold`` and ``residual``: how long one decision holds [s], a whole number of samples
-        from one sample to 1 s; default :data:`~.decisions.DEFAULT_DECISION_INTERVAL`.
+        ``threshold``, ``residual`` and ``schedule``: how long one decision holds [s], a whole
+        number of samples from one sample to 1 s; default
+        :data:`~.decisions.DEFAULT_DECISION_INTERVAL`.
     start_time_max : float, optional
         Staggered starts (module docstring): each episode starts at a ``t0`` uniform in
         ``[0, start_time_max]`` [s] (0, the default: at ``t = 0``); ``start_time_max``
         plus the horizon at most 20000 s.
+    free_knobs : list of str, optional
+        ``schedule`` only: the knobs the action sets, distinct names of
+        :data:`~flexmas_env.learning.schedule.SCHEDULE_KNOBS` (``"k"``, ``"phi"``,
+        ``"thresholds"``; default all); a fixed knob's entries are held at 0, the co-design's.
 
     Attributes
     ----------
@@ -227,6 +234,9 @@ class ModeVectorEnv(BatchedFront):
         None in ``full`` mode.
     residual_fraction : float or None
     e_max : ndarray (N, 2) or None
+    free_knobs : tuple of str or None
+        ``schedule``: the free knobs, in :data:`~flexmas_env.learning.schedule.SCHEDULE_KNOBS`'
+        order; None in the other modes.
     observation_names, observation_scale
         The env's, plus the extra entries (module docstring).
     logic : ModeLogic
@@ -246,9 +256,11 @@ class ModeVectorEnv(BatchedFront):
         safe_r: float | Sequence[float] | np.ndarray | None = None,
         decision_interval: float | None = None,
         start_time_max: float | None = None,
+        free_knobs: Sequence[str] | None = None,
     ) -> None:
         command_law = self._check_mode_options(
-            venv, mode, command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval
+            venv, mode, command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval,
+            free_knobs,
         )
         self.venv = venv
         self.mode = mode
@@ -267,11 +279,12 @@ class ModeVectorEnv(BatchedFront):
         self.bound: tuple[np.ndarray, np.ndarray] | None = None
         self.decision_samples = 1
         self.decision_interval: float | None = None
+        self.free_knobs: tuple[str, ...] | None = None
         self.law: CommandLaw | None = None
         self.start_time_max = check_start_time(start_time_max, venv.horizon)
         extra_names, extra_scale = self._init_law(
             venv, command_law, base_names, base_scale, idx, residual_fraction, e_max, safe_c,
-            safe_r, decision_interval,
+            safe_r, decision_interval, free_knobs,
         )
         self._init_spaces(base_names, base_scale, base_obs, extra_names, extra_scale)
         self._i_time = idx["time"]
@@ -295,6 +308,7 @@ class ModeVectorEnv(BatchedFront):
         safe_c: Any,
         safe_r: Any,
         decision_interval: float | None,
+        free_knobs: Any,
     ) -> str | None:
         """Refuse a bad env, mode or an option the mode does not take; the command law
         (``"practical"`` by default, None in ``full``): :func:`.mode_setup.check_mode_options`."""
@@ -307,7 +321,8 @@ class ModeVectorEnv(BatchedFront):
                     f"got {type(venv).__name__} without {attr!r}"
                 )
         return check_mode_options(
-            mode, command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval
+            mode, command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval,
+            free_knobs,
         )
 
     def _init_law(
@@ -322,6 +337,7 @@ class ModeVectorEnv(BatchedFront):
         safe_c: Any,
         safe_r: Any,
         decision_interval: float | None,
+        free_knobs: Any,
     ) -> tuple[tuple[str, ...], np.ndarray]:
         """The command law, the mode's bound or rule and decision interval; returns the
         extra observation entries' names and scales."""
@@ -339,8 +355,9 @@ class ModeVectorEnv(BatchedFront):
             self._n_act = ACTION_SIZES[mode]
             opts = resolve_options(
                 mode, self.n_agents, self.action_scale, self.sample_time, residual_fraction,
-                e_max, safe_c, safe_r, decision_interval,
+                e_max, safe_c, safe_r, decision_interval, free_knobs,
             )
+            self.free_knobs = opts.free_knobs
             self.residual_fraction = opts.residual_fraction
             self.e_max = opts.e_max
             self.bound = opts.bound
@@ -634,6 +651,8 @@ class ModeVectorEnv(BatchedFront):
             opts += f", decision_interval={self.decision_interval:g}"
         if self.start_time_max > 0.0:
             opts += f", start_time_max={self.start_time_max:g}"
+        if self.free_knobs not in (None, tuple(SCHEDULE_KNOBS)):
+            opts += f", free_knobs={list(self.free_knobs)}"
         return (
             f"ModeVectorEnv(mode={self.mode!r}{opts}, num_envs={self.num_envs}, "
             f"n_agents={self.n_agents}, autoreset_mode={self.autoreset_mode!r})"
@@ -649,8 +668,8 @@ def make_mode_env(
 ) -> ModeVectorEnv:
     """``ModeVectorEnv(vector_env(num_envs, autoreset_mode, **env_kwargs), mode, **mode_options)``.
 
-    ``mode_options`` holds :data:`MODE_OPTIONS` (``command_law``,
-    ``residual_fraction``, ``e_max``); ``env_kwargs`` every keyword argument of
+    ``mode_options`` holds :data:`MODE_OPTIONS` (``command_law``, ``residual_fraction``,
+    ``e_max``, ..., ``free_knobs``); ``env_kwargs`` every keyword argument of
     :func:`flexmas_env.parallel_env`.
     """
     if mode_options is None:

@@ -22,6 +22,14 @@ are the co-design's to the last bit. The knobs reach the law
 (:meth:`flexmas_env.reference.law.CommandLaw.set_copy_knobs`) at the decision's first sample,
 before its decision: when they change, ``v_k`` is computed again with them.
 
+Which knobs are free (``free_knobs``, a mode option; default all of :data:`SCHEDULE_KNOBS`):
+a fixed knob's action entries are ignored, held at 0 (the co-design's value) whatever the
+policy gives, and observed as 0. The action keeps its five entries, so a fixed knob changes
+neither the spaces nor the loader, and action 0 is still ``send-on-delta-codesign`` bit for
+bit: the fixed entries are set to +0.0 (``np.where``), action 0's own value, before the law
+or the trigger reads them (:meth:`Schedule.apply`, whose :attr:`Schedule.exponents` are what
+:func:`~flexmas_env.learning.decisions.decide` gets).
+
 :class:`Schedule` holds the knobs and the channels' filtered event rates
 (``rate_m = sum of the events' impulses 1/dt`` filtered with time constant
 :data:`RATE_TAU`, 0.1 s, per sample ``rate <- d rate + (1 - d) flag / dt`` with
@@ -44,7 +52,9 @@ __all__ = [
     "RATE_TAU",
     "RATE_SCALE",
     "SCHEDULE_ACTION",
+    "SCHEDULE_KNOBS",
     "SCHEDULE_EXTRAS",
+    "free_mask",
     "schedule_extra_scale",
     "Schedule",
 ]
@@ -59,9 +69,23 @@ RATE_TAU = 0.1
 RATE_SCALE = 1000.0
 #: The action's entries per agent.
 SCHEDULE_ACTION: tuple[str, ...] = ("b1", "b2", "b_phi", "a1", "a2")
+#: The knobs a ``schedule`` policy may be given (``free_knobs``) and their action entries.
+SCHEDULE_KNOBS: dict[str, tuple[str, ...]] = {
+    "k": ("b1", "b2"),
+    "phi": ("b_phi",),
+    "thresholds": ("a1", "a2"),
+}
 #: The mode's extra observation entries after ``err1, err2, s1, s2``: the held action
 #: (the knobs' exponents, scale 1) and the channels' event rates (scale :data:`RATE_SCALE`).
 SCHEDULE_EXTRAS: tuple[str, ...] = ("kd1", "kd2", "phif", "thr1", "thr2", "rate1", "rate2")
+
+
+def free_mask(free_knobs: tuple[str, ...]) -> np.ndarray:
+    """``(5,)`` bool over :data:`SCHEDULE_ACTION`: the entries of the knobs ``free_knobs``
+    (names of :data:`SCHEDULE_KNOBS`, checked by
+    :func:`~flexmas_env.learning.mode_setup.check_free_knobs`)."""
+    free = {e for name in free_knobs for e in SCHEDULE_KNOBS[name]}
+    return np.array([e in free for e in SCHEDULE_ACTION])
 
 
 def schedule_extra_scale() -> np.ndarray:
@@ -79,17 +103,30 @@ class Schedule:
     n_agents : int
     sample_time : float
         ``dt`` [s].
+    free_knobs : tuple of str, optional
+        The knobs the action sets (names of :data:`SCHEDULE_KNOBS`; default all); the
+        others' entries are held at 0.
 
     Attributes
     ----------
     exponents : ndarray, shape (B, N, 5)
-        The held action, clipped (the knobs' exponents).
+        The held action, clipped, the fixed knobs' entries 0 (the knobs' exponents).
+    free : ndarray of bool, shape (5,)
+        The free entries of the action (:func:`free_mask`).
     rate : ndarray, shape (B, N, 2)
         Filtered event rates [events/s].
     """
 
-    def __init__(self, law: CommandLaw, n_agents: int, sample_time: float) -> None:
+    def __init__(
+        self,
+        law: CommandLaw,
+        n_agents: int,
+        sample_time: float,
+        free_knobs: tuple[str, ...] = tuple(SCHEDULE_KNOBS),
+    ) -> None:
         self.law = law
+        self.free = free_mask(free_knobs)
+        self._all_free = bool(self.free.all())
         self.n_agents = N = n_agents
         self._k_paper = paper_gains(N, generic=True).k  # the law's unscaled k, (N, 2)
         self._decay = math.exp(-sample_time / RATE_TAU)
@@ -131,9 +168,12 @@ class Schedule:
         self.law.set_copy_knobs(self._k, self._phi)
 
     def apply(self, action: np.ndarray) -> bool:
-        """The knobs of the action ``(B, N, 5)`` (the thresholds are :func:`.decide`'s);
+        """The knobs of the action ``(B, N, 5)``: clipped, the fixed knobs' entries 0, held in
+        :attr:`exponents` (whose last two, the thresholds' exponents, are :func:`.decide`'s);
         True when the law's knobs changed (then ``v_k`` must be computed again)."""
         b = np.clip(action, -1.0, 1.0, dtype=np.float64)
+        if not self._all_free:
+            b = np.where(self.free, b, 0.0)
         self.exponents = b
         k, phi = self.knobs(b[..., :3])
         if np.array_equal(k, self._k) and np.array_equal(phi, self._phi):

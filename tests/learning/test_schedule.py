@@ -1,6 +1,8 @@
 """The ``schedule`` mode: action 0 is send-on-delta-codesign bit for bit (autoresets
-included), the knobs reach the law at decision times, the observation's extra entries, the
-options refused in one line, and the trained-policy loader's logic equals the wrapper."""
+included, with every knob free or some fixed), the knobs reach the law at decision times, a
+fixed knob (``free_knobs``) does not move whatever its action entries are, the observation's
+extra entries, the options refused in one line, and the trained-policy loader's logic equals
+the wrapper."""
 
 from __future__ import annotations
 
@@ -19,12 +21,17 @@ from flexmas_env.learning.schedule import (
     PHI_RANGE,
     RATE_SCALE,
     RATE_TAU,
+    SCHEDULE_ACTION,
     SCHEDULE_EXTRAS,
+    SCHEDULE_KNOBS,
 )
 from flexmas_env.reference.gains import CODESIGN, paper_gains
 from tests.learning.test_modes import KW, STEPS, B, N, _record  # noqa: E402
 
 KEYS = ("obs", "rew", "term", "trunc", "trig", "cmd", "counts", "final")
+FREE_MSG = (
+    r"free_knobs must be a non-empty list of distinct knobs from \['k', 'phi', 'thresholds'\], got"
+)
 
 
 def _codesign(autoreset_mode: str) -> dict[str, np.ndarray]:
@@ -48,14 +55,24 @@ def _codesign(autoreset_mode: str) -> dict[str, np.ndarray]:
     return {k: np.array(x) for k, x in rec.items()}
 
 
+def _fixed_entries(free: list[str] | None) -> np.ndarray:
+    """``(5,)`` bool: the action entries of the knobs not in ``free`` (None: all free)."""
+    entries = {e for k in (free or SCHEDULE_KNOBS) for e in SCHEDULE_KNOBS[k]}
+    return np.array([e not in entries for e in SCHEDULE_ACTION])
+
+
+@pytest.mark.parametrize("free", [None, ["k"], ["phi", "thresholds"]])
 @pytest.mark.parametrize("autoreset_mode", ["next_step", "same_step"])
-def test_a_zero_action_is_send_on_delta_codesign_bit_for_bit(autoreset_mode):
+def test_a_zero_action_is_send_on_delta_codesign_bit_for_bit(autoreset_mode, free):
+    """Action 0 on the free knobs is the co-design, whatever the fixed knobs' entries are."""
     ref = _codesign(autoreset_mode)
     assert int((ref["term"] | ref["trunc"]).sum()) >= B  # every copy restarted
-    env = make_mode_env("schedule", B, autoreset_mode, {"decision_interval": 1e-3}, **KW)
+    opts = {"decision_interval": 1e-3, **({} if free is None else {"free_knobs": free})}
+    env = make_mode_env("schedule", B, autoreset_mode, opts, **KW)
     env.reset_arrays(seed=5)
     D = len(env.venv.observation_names)
     zero = np.zeros((B, N, 5), dtype=np.float32)
+    zero[..., _fixed_entries(free)] = np.array([0.9, -1.0, 3.0, -0.4, 0.6])[_fixed_entries(free)]
     rec: dict[str, list] = {k: [] for k in KEYS}
     for _ in range(STEPS):
         obs, rew, term, trunc, info = env.step_arrays(zero)
@@ -159,9 +176,56 @@ def test_the_loader_logic_is_the_wrappers_and_pickling_continues():
         ({"decision_interval": 0.0015}, r"decision_interval.*\[0.001, 1\]"),
         ({"residual_fraction": 0.1}, "residual_fraction applies to mode 'residual'"),
         ({"safe_c": 0.1}, "safe_c applies to mode 'safe-trigger'"),
+        ({"free_knobs": []}, FREE_MSG),
+        ({"free_knobs": ["k", "k"]}, FREE_MSG),
+        ({"free_knobs": ["kappa"]}, FREE_MSG),
+        ({"free_knobs": "k"}, FREE_MSG),
+        ({"free_knobs": [1]}, FREE_MSG),
+        ({"free_knobs": [["k"]]}, FREE_MSG),
+        ({"free_knobs": {"k": True}}, FREE_MSG),
     ],
 )
 def test_bad_options_are_refused_in_one_line(options, match):
     with pytest.raises(ValueError, match=match) as err:
         make_mode_env("schedule", 1, mode_options=options, **KW)
     assert "\n" not in str(err.value)
+
+
+def test_free_knobs_is_schedules_and_kept_in_the_declared_order():
+    with pytest.raises(ValueError, match="free_knobs applies to mode 'schedule', not 'threshold'"):
+        make_mode_env("threshold", 1, mode_options={"free_knobs": ["k"]}, **KW)
+    assert make_mode_env("schedule", 1, **KW).free_knobs == ("k", "phi", "thresholds")
+    env = make_mode_env("schedule", 1, mode_options={"free_knobs": ("thresholds", "k")}, **KW)
+    assert env.free_knobs == ("k", "thresholds")
+    assert "free_knobs=['k', 'thresholds']" in repr(env)
+    assert make_mode_env("threshold", 1, **KW).free_knobs is None
+
+
+@pytest.mark.parametrize("free", [["k"], ["phi"], ["thresholds"], ["k", "phi"]])
+def test_a_fixed_knob_does_not_move_whatever_its_action_entries(free):
+    """With ``free_knobs`` the closed loop is bit for bit the all-free mode's with the fixed
+    knobs' entries at 0 (random actions, beyond the clip too); the fixed entries are observed
+    as 0 and a fixed law knob stays the co-design's; the free ones do move the loop."""
+    fixed = _fixed_entries(free)
+    rng = np.random.default_rng(1)
+    acts = rng.uniform(-1.5, 1.5, (25, 2, N, 5)).astype(np.float32)
+    env = make_mode_env("schedule", 2, mode_options={"free_knobs": free}, **KW)
+    ref = make_mode_env("schedule", 2, **KW)
+    still = make_mode_env("schedule", 2, **KW)  # action 0: the co-design
+    env.reset_arrays(seed=3), ref.reset_arrays(seed=3), still.reset_arrays(seed=3)
+    D = len(env.venv.observation_names)
+    sched = env.logic.schedule
+    k0, phi0 = sched.knobs(np.zeros((2, N, 3)))
+    moved = False
+    for a in acts:
+        masked = np.where(fixed, 0.0, a).astype(np.float32)
+        got, ref_out = env.step_arrays(a), ref.step_arrays(masked)
+        for x, y in zip(got, ref_out[:4], strict=False):
+            np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(got[0][..., D + 4 : D + 9][..., fixed], 0.0)
+        if "k" not in free:
+            np.testing.assert_array_equal(sched._k, k0)
+        if "phi" not in free:
+            np.testing.assert_array_equal(sched._phi, phi0)
+        moved |= bool(np.any(got[0] != still.step_arrays(np.zeros_like(a))[0]))
+    assert moved
