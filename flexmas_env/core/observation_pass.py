@@ -152,12 +152,14 @@ def observe_copies(
             k += 7
             for j in range(n_profile):
                 row[k + j] = gathered[q, i, 4 + n_sig + j]
+            bad = False  # no branch in the loop: it vectorizes
             for k in range(D):
                 x = np.float32(row[k] * inv_scale[k])
                 obs[b, i, k] = x
-                if not abs(x) <= limit:
-                    ok = False
-                if want_raw:
+                bad |= not abs(x) <= limit
+            ok &= not bad
+            if want_raw:
+                for k in range(D):
                     raw[b, i, k] = row[k]
             for c in range(2):
                 alpha[b, i, c] = gathered[q, i, c]
