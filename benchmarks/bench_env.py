@@ -10,6 +10,13 @@ triggers a reset, which is timed too but happens at most once per 20000 steps).
 Target (issue 16): the dict step in at most twice the time of the env's own
 simulator (``NetworkSimulator(batch_size=1).step``) on the same commands.
 
+The floor of any PettingZoo env of these agents (issue 25): :class:`NullParallelEnv`, a
+do-nothing ``ParallelEnv`` with the same agents and spaces that builds the same five dicts
+(the observations as rows of one array, the rewards, terminations and truncations, and the
+per-agent infos with the same 14 entries, built by the env's own function), timed in the
+same run. Target (issue 25): the env's own work beyond that floor (the dict step minus the
+floor) at most 1.5 times a simulator step.
+
 Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_env.py``.
 """
 
@@ -26,10 +33,55 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from pettingzoo import ParallelEnv  # noqa: E402
+
+from flexmas_env.envs.parallel import _agent_infos  # noqa: E402
 from flexmas_env.flexmas_v0 import parallel_env  # noqa: E402
 
 #: Issue 16's target: the dict step over its simulator's step (same commands, same run).
 TARGET_OVER_SIMULATOR = 2.0
+#: Issue 25's target: the dict step minus the do-nothing floor, over a simulator step.
+TARGET_BEYOND_FLOOR = 1.5
+
+
+class NullParallelEnv(ParallelEnv):
+    """A do-nothing PettingZoo ``ParallelEnv`` with ``env``'s agents and spaces.
+
+    ``step`` returns the five dicts ``env.step`` returns, built the same way from arrays held
+    since the last ``reset`` (one step's observation, rewards and infos of ``env``): what
+    any env of these agents pays for the PettingZoo API alone.
+    """
+
+    metadata = {"name": "null_v0", "render_modes": [], "is_parallelizable": True}
+
+    def __init__(self, env) -> None:
+        self.possible_agents = list(env.possible_agents)
+        self.agents = list(self.possible_agents)
+        self._names = tuple(self.possible_agents)
+        self._spaces = {a: (env.observation_space(a), env.action_space(a)) for a in self._names}
+        env.reset(seed=0)
+        obs, rew, _, _, info = env.step_arrays(np.zeros((1, len(self._names), 4)))
+        self._obs, self._rew, self._info = obs, rew, info
+
+    def observation_space(self, agent):
+        return self._spaces[agent][0]
+
+    def action_space(self, agent):
+        return self._spaces[agent][1]
+
+    def reset(self, seed=None, options=None):
+        self.agents = list(self.possible_agents)
+        return dict(zip(self._names, self._obs[0], strict=True)), {a: {} for a in self._names}
+
+    def step(self, actions):
+        names = self._names
+        return (
+            dict(zip(names, self._obs[0], strict=True)),
+            dict(zip(names, self._rew[0].tolist(), strict=True)),
+            dict.fromkeys(names, False),
+            dict.fromkeys(names, False),
+            _agent_infos(names, self._info),
+        )
 
 
 def bench_env(n_steps: int = 250, repeats: int = 40, seed: int = 0) -> dict:
@@ -53,7 +105,10 @@ def bench_env(n_steps: int = 250, repeats: int = 40, seed: int = 0) -> dict:
         ``physics_us_per_step`` (the env's own simulator stepped alone, best repeat),
         ``calls_per_step`` (Python function calls per dict step, cProfile's count),
         ``over_simulator`` (their ratio), ``n_agents``, ``n_steps``, ``repeats``,
-        ``target_over_simulator`` and ``meets_target``.
+        ``target_over_simulator`` and ``meets_target``; ``floor_us_per_step`` (the
+        do-nothing :class:`NullParallelEnv`, best repeat), ``beyond_floor_over_simulator``
+        (the dict step minus the floor, over the simulator step), ``target_beyond_floor``
+        and ``meets_floor_target``.
     """
     env = parallel_env(terminate_on_violation=False)
     env.reset(seed=seed)
@@ -62,10 +117,13 @@ def bench_env(n_steps: int = 250, repeats: int = 40, seed: int = 0) -> dict:
     samples = rng.uniform(-1.0, 1.0, size=(n_steps, len(agents), 4)).astype(np.float32)
     actions = [dict(zip(agents, samples[k], strict=True)) for k in range(n_steps)]
 
+    null = NullParallelEnv(parallel_env(terminate_on_violation=False))
+    null.reset()
     for a in actions[:200]:  # warm-up
         env.step(a)
-    times, cpus = [], []
-    for _ in range(repeats):
+        null.step(a)
+    times, cpus, floors = [], [], []
+    for _ in range(repeats):  # the env and the floor in alternating repeats: the same load
         env.reset(seed=seed)
         step = env.step
         c0 = time.process_time()
@@ -76,8 +134,13 @@ def bench_env(n_steps: int = 250, repeats: int = 40, seed: int = 0) -> dict:
             step(a)
         times.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
+        t0 = time.perf_counter()
+        for a in actions:
+            null.step(a)
+        floors.append(time.perf_counter() - t0)
     k_best = int(np.argmin(times))
     best = times[k_best]
+    floor = min(floors)
 
     # Python function calls per dict step (cProfile's count, builtins included)
     prof = cProfile.Profile()
@@ -116,6 +179,10 @@ def bench_env(n_steps: int = 250, repeats: int = 40, seed: int = 0) -> dict:
         "over_simulator": best / physics,
         "target_over_simulator": TARGET_OVER_SIMULATOR,
         "meets_target": bool(best / physics <= TARGET_OVER_SIMULATOR),
+        "floor_us_per_step": 1e6 * floor / n_steps,
+        "beyond_floor_over_simulator": (best - floor) / physics,
+        "target_beyond_floor": TARGET_BEYOND_FLOOR,
+        "meets_floor_target": bool((best - floor) / physics <= TARGET_BEYOND_FLOOR),
     }
 
 
