@@ -79,6 +79,13 @@ def print_env(r: dict) -> None:
         f"{r['physics_us_per_step']:.1f} µs: {r['over_simulator']:.2f} times (target <= "
         f"{r['target_over_simulator']:g}: {ok})"
     )
+    if "floor_us_per_step" in r:
+        ok = _met(r["meets_floor_target"]).replace("*", "")
+        print(
+            f"   a do-nothing ParallelEnv building the same five dicts {r['floor_us_per_step']:.1f}"
+            f" µs/step: the env's own work beyond it {r['beyond_floor_over_simulator']:.2f} "
+            f"simulator steps (target <= {r['target_beyond_floor']:g}: {ok})"
+        )
 
 
 def print_spread(r: dict) -> None:
@@ -196,6 +203,17 @@ def target_rows(results: dict) -> list[tuple[str, str, str, bool | None]]:
             e["meets_target"],
         )
     )
+    if "floor_us_per_step" in e:
+        rows.append(
+            (
+                "single env dict step minus a do-nothing `ParallelEnv` with the same five "
+                "dicts, over a simulator step",
+                f"({e['us_per_step']:.1f} - {e['floor_us_per_step']:.1f}) µs / "
+                f"{e['physics_us_per_step']:.1f} µs = {e['beyond_floor_over_simulator']:.2f}",
+                f"<= {e['target_beyond_floor']:g}",
+                e["meets_floor_target"],
+            )
+        )
     c = results.get("controller")
     if c:
         pr, ct = c["paper_run"], c["controller"]
