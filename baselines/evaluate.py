@@ -62,6 +62,7 @@ from baselines.cli import (
     AtomicOutputDir,
     StdoutError,
     UsageError,
+    critical,
     handle_signals,
     silence_stdout,
     write_json,
@@ -83,6 +84,7 @@ from baselines.settings import MANIFEST, PROG
 from baselines.table1 import table1_csv, table1_document, table1_markdown
 from baselines.tasks import PolicyRuntimeError, Task, TaskResult, schema_kind
 from flexmas_env import __version__
+from flexmas_env.analysis.warmup import warm
 
 __all__ = [
     "main",
@@ -136,6 +138,7 @@ def execute(cfg: Config) -> dict[str, Any]:
     t0 = time.perf_counter()
     for note in cfg.notes:
         _note(cfg, "note: " + note)
+    load_kernels()
     out_ctx: Any = AtomicOutputDir(cfg.out) if cfg.out is not None else contextlib.nullcontext()
     try:
         with out_ctx as tmp:
@@ -144,6 +147,23 @@ def execute(cfg: Config) -> dict[str, Any]:
         exc.committed = bool(getattr(out_ctx, "committed", False))  # type: ignore[attr-defined]
         raise
     return res
+
+
+_KERNELS_LOADED = False
+
+
+def load_kernels() -> None:
+    """Load (or compile) the compiled kernels once per process, with the signals held back
+    (:func:`baselines.cli.critical`): numba's loading of a cached kernel is not safe against
+    an exception raised inside it (a signal's :class:`~baselines.cli.Interrupted` there
+    crashed the process with SIGSEGV, 2 runs in 15 on a loaded machine), so a run becomes
+    interruptible once its kernels are in (:func:`flexmas_env.analysis.warmup.warm`: about
+    0.4 s from a filled cache; the compile itself, once, from an empty one)."""
+    global _KERNELS_LOADED
+    if not _KERNELS_LOADED:
+        with critical():
+            warm()
+        _KERNELS_LOADED = True
 
 
 def _execute(cfg: Config, tmp: Path | None, t0: float) -> dict[str, Any]:

@@ -148,6 +148,28 @@ def test_a_signal_raised_inside_a_finalizer_is_not_lost():
     assert sys.unraisablehook is before  # restored after the block
 
 
+def test_a_signal_while_the_kernels_load_waits_until_they_are_in(monkeypatch):
+    """numba's loading of a cached kernel is not safe against an exception raised inside
+    it (it crashed the process with SIGSEGV): the kernels load with the signals held back,
+    and the signal is raised once they are in."""
+    from baselines import evaluate
+    from baselines.cli import Interrupted, handle_signals
+
+    done = []
+
+    def loading():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)  # the handler has run by now: held back, not raised here
+        done.append(True)
+
+    monkeypatch.setattr(evaluate, "warm", loading)
+    monkeypatch.setattr(evaluate, "_KERNELS_LOADED", False)
+    with handle_signals(), pytest.raises(Interrupted) as info:
+        evaluate.load_kernels()
+    assert done == [True] and info.value.signum == signal.SIGTERM
+    assert evaluate._KERNELS_LOADED is False  # interrupted: loaded again next time
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
 def test_sigterm_and_sighup_clean_up_like_sigint(tmp_path, sig):
     out = tmp_path / "new" / "deeper" / "out"
