@@ -173,6 +173,34 @@ def print_profile(p: dict) -> None:
         )
 
 
+def _first_use_and_thread_rows(results: dict) -> list[tuple[str, str, str, bool | None]]:
+    """Issue 25's first-use and threads targets as :func:`target_rows` rows."""
+    rows: list[tuple[str, str, str, bool | None]] = []
+    cp = results.get("compile")
+    if cp and "target" in cp:
+        rows.append(
+            (
+                "first resets and steps: fresh clone after make install / cold cache "
+                f"({cp['installed']['first_steps_s']:.2f} s / {cp['cold']['first_steps_s']:.2f} s"
+                f"; warm-up at install {cp['warmup_s']:.1f} s once)",
+                f"{cp['target']['installed_over_cold']:.3f}",
+                f"<= {cp['target']['target']:g}",
+                cp["target"]["met"],
+            )
+        )
+    th = results.get("threads")
+    for key, t in (th or {}).get("targets", {}).items():
+        rows.append(
+            (
+                f"vector env, two threads / one thread at B = {key.rsplit('B', 1)[1]}",
+                f"{t['value']:.2f}",
+                f">= {t['target']:g}",
+                t["met"],
+            )
+        )
+    return rows
+
+
 def target_rows(results: dict) -> list[tuple[str, str, str, bool | None]]:
     """Issue 16's targets: ``(what, measured, target, met)`` rows (``met`` None: no target)."""
     rows: list[tuple[str, str, str, bool | None]] = []
@@ -291,28 +319,7 @@ def target_rows(results: dict) -> list[tuple[str, str, str, bool | None]]:
                 r["staggered_over_null"] >= t["staggered_over_null"],
             )
         )
-    cp = results.get("compile")
-    if cp and "target" in cp:
-        rows.append(
-            (
-                "first resets and steps: fresh clone after make install / cold cache "
-                f"({cp['installed']['first_steps_s']:.2f} s / {cp['cold']['first_steps_s']:.2f} s"
-                f"; warm-up at install {cp['warmup_s']:.1f} s once)",
-                f"{cp['target']['installed_over_cold']:.3f}",
-                f"<= {cp['target']['target']:g}",
-                cp["target"]["met"],
-            )
-        )
-    th = results.get("threads")
-    for key, t in (th or {}).get("targets", {}).items():
-        rows.append(
-            (
-                f"vector env, two threads / one thread at B = {key.rsplit('B', 1)[1]}",
-                f"{t['value']:.2f}",
-                f">= {t['target']:g}",
-                t["met"],
-            )
-        )
+    rows += _first_use_and_thread_rows(results)
     return rows
 
 
