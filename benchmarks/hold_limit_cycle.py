@@ -51,6 +51,7 @@ from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `benchmarks` as a package
 
 import numpy as np  # noqa: E402
 
@@ -62,6 +63,7 @@ from baselines.policy_builtins import (  # noqa: E402
     reference_policy_name,
 )
 from baselines.policy_specs import PolicyError, PolicySpec, parse_policy  # noqa: E402
+from benchmarks.seed_args import seeds_arg  # noqa: E402
 from flexmas_env.analysis.rollout import _reset_batch, is_batched_policy  # noqa: E402
 from flexmas_env.core.env_config import RANDOMIZED  # noqa: E402
 from flexmas_env.reference.controller import PaperETCController  # noqa: E402
@@ -527,17 +529,6 @@ def report(doc: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _seeds(text: str) -> list[int]:
-    lo, _, hi = text.partition("-")
-    try:
-        a, b = int(lo), int(hi or lo)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seeds: a range LO-HI, got {text!r}") from None
-    if b < a or a < 0:
-        raise argparse.ArgumentTypeError(f"seeds: a range LO-HI with 0 <= LO <= HI, got {text!r}")
-    return list(range(a, b + 1))
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument(
@@ -545,7 +536,7 @@ def main(argv: list[str] | None = None) -> int:
         default="send-on-delta-practical",
         help="any policy flexmas-eval names (default send-on-delta-practical)",
     )
-    ap.add_argument("--seeds", type=_seeds, default=_seeds("1000-1009"))
+    ap.add_argument("--seeds", type=seeds_arg(), default="1000-1009")
     ap.add_argument("--horizon", type=float, default=20.0, help="[s]")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)

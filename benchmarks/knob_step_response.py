@@ -60,6 +60,7 @@ import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
 from baselines.policy_builtins import codesign_controller  # noqa: E402
+from benchmarks.seed_args import seeds_arg  # noqa: E402
 from flexmas_env.core.env_config import RANDOMIZED  # noqa: E402
 from flexmas_env.learning.modes import ModeVectorEnv  # noqa: E402
 from flexmas_env.learning.schedule import (  # noqa: E402
@@ -101,15 +102,22 @@ def add_step_arguments(
     """The shared options: ``--factor``, ``--seeds`` (``"a-b"`` or ``"a"``), ``--switch`` [s]
     and ``--horizon`` [s], with these defaults."""
     ap.add_argument("--factor", type=float, default=factor)
-    ap.add_argument("--seeds", default=seeds, help="a-b (inclusive) or a single seed")
+    ap.add_argument(
+        "--seeds", default=seeds, type=_seed_text, help="a-b (inclusive) or a single seed"
+    )
     ap.add_argument("--switch", default=switch, help="the switch time [s]")
     ap.add_argument("--horizon", type=float, default=horizon, help="the episode length [s]")
 
 
+def _seed_text(text: str) -> str:
+    """``--seeds`` checked (argparse's error on a bad range), kept as written."""
+    seeds_arg()(text)
+    return text
+
+
 def parse_seeds(text: str) -> list[int]:
-    """``"a-b"`` -> ``[a, ..., b]``; ``"a"`` -> ``[a]``."""
-    lo, _, hi = text.partition("-")
-    return list(range(int(lo), int(hi or lo) + 1))
+    """``"a-b"`` -> ``[a, ..., b]``; ``"a"`` -> ``[a]`` (:func:`benchmarks.seed_args.seeds_arg`)."""
+    return seeds_arg()(text)
 
 
 def window_means(series: np.ndarray, k_switch: int, dt: float, reduce: str) -> list[tuple]:

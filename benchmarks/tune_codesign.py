@@ -48,6 +48,7 @@ import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
 from baselines.metrics import DEFLECTION_AFTER  # noqa: E402
+from benchmarks.seed_args import seeds_arg  # noqa: E402
 from benchmarks.tune_send_on_delta import measure, summary  # noqa: E402
 from flexmas_env.core.env_config import RANDOMIZED  # noqa: E402
 from flexmas_env.reference.controller import PaperETCController  # noqa: E402
@@ -197,21 +198,13 @@ def laws(
     ]
 
 
-def _seeds(text: str) -> list[int]:
-    lo, _, hi = text.partition("-")
-    a, b = int(lo), int(hi or lo)
-    if b < a or a < 100000:
-        raise argparse.ArgumentTypeError("seeds: a range LO-HI of training seeds (>= 100000)")
-    return list(range(a, b + 1))
-
-
 def _floats(text: str) -> tuple[float, ...]:
     return tuple(float(x) for x in text.split(","))
 
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    ap.add_argument("--seeds", type=_seeds, default=_seeds("100000-100015"))
+    ap.add_argument("--seeds", type=seeds_arg(100000), default="100000-100015")
     ap.add_argument("--horizon", type=float, default=20.0)
     ap.add_argument("--slack", type=float, default=1.1)
     ap.add_argument("--k-scale", type=_floats, default=GRID_K_SCALE, help="comma-separated")

@@ -35,11 +35,13 @@ from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `benchmarks` as a package
 
 import numpy as np  # noqa: E402
 
 import flexmas_env  # noqa: E402
 from baselines.metrics import DEFLECTION_AFTER  # noqa: E402
+from benchmarks.seed_args import seeds_arg  # noqa: E402
 from flexmas_env.core.env_config import RANDOMIZED  # noqa: E402
 from flexmas_env.reference import PaperETCController  # noqa: E402
 
@@ -158,17 +160,9 @@ def _table(rows: list[dict], ref: dict, slack: float) -> str:
     return "\n".join(lines)
 
 
-def _seeds(text: str) -> list[int]:
-    lo, _, hi = text.partition("-")
-    a, b = int(lo), int(hi or lo)
-    if b < a or a < 100000:
-        raise argparse.ArgumentTypeError("seeds: a range LO-HI of training seeds (>= 100000)")
-    return list(range(a, b + 1))
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=_seeds, default=_seeds("100000-100015"))
+    ap.add_argument("--seeds", type=seeds_arg(100000), default="100000-100015")
     ap.add_argument("--horizon", type=float, default=20.0)
     ap.add_argument("--slack", type=float, default=1.1)
     ap.add_argument("--chunk", type=int, default=13, help="candidates per batched run")

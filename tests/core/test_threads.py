@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pickle
 import threading
+import warnings
 
 import numpy as np
 import pytest
@@ -77,15 +78,24 @@ def test_an_error_on_a_worker_is_raised_after_every_thread_finished():
 
 
 def test_the_workers_take_the_callers_floating_point_settings():
+    """The overflow happens on the worker's span only (the caller runs span 0): it raises
+    under the caller's ``over="raise"`` and is silent under its ``over="ignore"`` (NumPy's
+    settings are per thread: a worker left at the default would warn instead)."""
     s = CopySpans(4, 2, span=2)
+    ran_on = []
 
-    def overflow(b0, b1):
-        np.float64(1e308) * np.float64(10.0)
+    def overflow_on_the_worker(b0, b1):
+        if b0 == 2:
+            ran_on.append(threading.current_thread().name)
+            np.float64(1e308) * np.float64(10.0)
 
     with np.errstate(over="raise"), pytest.raises(FloatingPointError):
-        s.run(overflow)
-    with np.errstate(over="ignore"):
-        s.run(overflow)  # no warning, no error
+        s.run(overflow_on_the_worker)
+    assert ran_on and ran_on[0] != threading.main_thread().name
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RuntimeWarning on the worker would raise
+        with np.errstate(over="ignore"):
+            s.run(overflow_on_the_worker)
 
 
 def test_spans_pickle_without_their_threads():
