@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	# torch 2.13.0 (CPU build) first: any other release pulls a multi-GB CUDA download.
 	$(PY) -m pip install -q torch==2.13.0
 	$(PY) -m pip install -q -e ".[train,dev]"
-	# numba compiles the engine's and the controller's kernels once, here (about 20 s), so
+	# numba compiles the engine's and the controller's kernels once, here (about 15 s), so
 	# that a first run starts at once (flexmas_env/analysis/warmup.py).
 	$(PY) -m flexmas_env.analysis.warmup
 	touch $(STAMP)

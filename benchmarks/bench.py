@@ -34,7 +34,8 @@ Items (issue 16's targets are ratios measured in the same run):
    threads up to the usable cores, B = 1024 and 4096 (``benchmarks/bench_threads.py``);
    target: two threads >= 1.7 times one thread.
 
-Also a cProfile of one vector-env step at B = 1024 and B = 1 (top functions by
+Also each compiled pass alone at B = 1024 (``benchmarks/bench_core.py --passes``) and a
+cProfile of one vector-env step at B = 1024 and B = 1 (top functions by
 own time), for the engine's author.
 
 Options: ``--quick`` (a short check of the script: fewer batch sizes, a 1 s
@@ -72,6 +73,7 @@ from benchmarks import bench_compile, bench_controller, bench_param_spread  # no
 from benchmarks.bench_core import (  # noqa: E402
     BATCH_SIZES,
     bench_throughput,
+    pass_costs,
     random_actions,
 )
 from benchmarks.bench_env import bench_env  # noqa: E402
@@ -84,6 +86,7 @@ from benchmarks.bench_report import (  # noqa: E402
     print_configs,
     print_controller,
     print_env,
+    print_passes,
     print_profile,
     print_reference,
     print_spread,
@@ -288,6 +291,9 @@ def main(argv: list[str] | None = None) -> int:
         "   physics on, random actions sampled outside the timed loop; best of repeats (CPU/wall:\n"
         "   the env's CPU time over its wall time in its best repeat; < 1: it waited for a core)",
     )
+
+    results["passes"] = pass_costs(1024)
+    print_passes(results["passes"], 1024)
 
     results["single_env"] = bench_env(repeats=10 if args.quick else 40)
     print_env(results["single_env"])

@@ -12,7 +12,8 @@ machine code on disk (``cache=True``, in the package's ``__pycache__``, or
 
 for one script: ``import flexmas_env``, ``parallel_env().reset()`` and one step, then
 the same for ``vector_env(2)`` (the batched signatures), so the time covers the
-kernels every front uses, and numba's compile events of the cold run (seconds per
+kernels every front uses, then a first reference rollout (the paper's controller, 10 ms:
+its kernels), and numba's compile events of the cold run (seconds per
 kernel). ``make demo`` and ``make test`` install first, so they run installed.
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_compile.py`` (prints a table and JSON).
@@ -51,6 +52,11 @@ v = flexmas_env.vector_env(2)
 v.reset_arrays(seed=[0, 1])
 v.step_arrays(np.zeros((2, v.n_agents, 4)))
 t2 = time.perf_counter()
+from flexmas_env.analysis.rollout import rollout
+from flexmas_env.reference.controller import PaperETCController
+short = flexmas_env.parallel_env(horizon=0.01)
+rollout(short, PaperETCController(short), seed=0)
+t3 = time.perf_counter()
 starts, kernels = {}, {}
 for ts, e in rec.buffer:
     d = e.data["dispatcher"]
@@ -60,11 +66,12 @@ for ts, e in rec.buffer:
     else:
         name = d.py_func.__module__ + "." + d.py_func.__name__
         kernels[name] = kernels.get(name, 0.0) + ts - starts[key]
-print(json.dumps({"import_s": t1 - t0, "first_steps_s": t2 - t1, "kernels": kernels}))
+print(json.dumps({"import_s": t1 - t0, "first_steps_s": t2 - t1, "first_rollout_s": t3 - t2,
+                  "kernels": kernels}))
 """
 
 
-def _once(cache_dir: str) -> tuple[float, float, float, dict]:
+def _once(cache_dir: str) -> tuple[float, float, float, dict, float]:
     env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir, "OMP_NUM_THREADS": "1"}
     t0 = time.perf_counter()
     out = json.loads(
@@ -74,7 +81,7 @@ def _once(cache_dir: str) -> tuple[float, float, float, dict]:
         ).stdout
     )
     total = time.perf_counter() - t0
-    return out["import_s"], out["first_steps_s"], total, out["kernels"]
+    return out["import_s"], out["first_steps_s"], total, out["kernels"], out["first_rollout_s"]
 
 
 def install_warmup(cache_dir: str) -> float:
@@ -98,8 +105,9 @@ def run(repeats: int = 2) -> dict:
         ``cold`` (an empty cache), ``installed`` (after ``make install``'s warm-up, in a
         fresh cache) and ``warm`` (the cold run's cache again): ``import_s`` (``import
         flexmas_env``), ``first_steps_s`` (the first resets and steps of a single and a
-        vector env: compile or load), ``process_s`` (the whole process, interpreter start
-        included); ``kernels``: the cold run's compile seconds per kernel;
+        vector env: compile or load), ``first_rollout_s`` (then a 10 ms rollout of the
+        paper's controller: its kernels), ``process_s`` (the whole process, interpreter
+        start included); ``kernels``: the cold run's compile seconds per kernel;
         ``warmup_s``: the warm-up itself on an empty cache (paid once, at install).
     """
     cold, warm, installed, warmups = [], [], [], []
@@ -113,7 +121,12 @@ def run(repeats: int = 2) -> dict:
     out: dict = {}
     for name, runs in (("cold", cold), ("installed", installed), ("warm", warm)):
         best = min(runs, key=lambda r: r[2])
-        out[name] = {"import_s": best[0], "first_steps_s": best[1], "process_s": best[2]}
+        out[name] = {
+            "import_s": best[0],
+            "first_steps_s": best[1],
+            "process_s": best[2],
+            "first_rollout_s": best[4],
+        }
     best_cold = min(cold, key=lambda r: r[2])
     out["kernels"] = dict(sorted(best_cold[3].items(), key=lambda kv: -kv[1]))
     out["warmup_s"] = min(warmups)
@@ -127,13 +140,14 @@ def run(repeats: int = 2) -> dict:
 def table(r: dict) -> str:
     lines = [
         "| numba cache | import flexmas_env s | first reset + step (single, vector) s "
-        "| process s |",
-        "|---|---:|---:|---:|",
+        "| then a first reference rollout s | process s |",
+        "|---|---:|---:|---:|---:|",
     ]
     for name in ("cold", "installed", "warm"):
         x = r[name]
         lines.append(
-            f"| {name} | {x['import_s']:.2f} | {x['first_steps_s']:.2f} | {x['process_s']:.2f} |"
+            f"| {name} | {x['import_s']:.2f} | {x['first_steps_s']:.2f} "
+            f"| {x['first_rollout_s']:.2f} | {x['process_s']:.2f} |"
         )
     lines += ["", f"warm-up at install (python -m flexmas_env.analysis.warmup, empty cache): "
               f"{r['warmup_s']:.1f} s", "", "| kernel (cold compile) | s |", "|---|---:|"]

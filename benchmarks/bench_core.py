@@ -268,9 +268,74 @@ def bench_batch_config(
     }
 
 
+def pass_costs(B: int = 1024, repeats: int = 7, n: int = 30) -> dict[str, float]:
+    """Each compiled pass of a step alone on the whole batch, µs per call (best repeat).
+
+    The vector env of :func:`bench_throughput` at ``B`` copies, after a few random steps:
+    ``check_actions`` and ``hold_actions`` (the action pass), ``drive`` (actuators and
+    forces), the physics step (``NetworkSimulator.step``: forces, products, swap),
+    ``cost_rates`` (the cost rates with the vibration energy), ``observe`` (the protocol
+    sums and the observations), ``finish`` (the end-of-step pass: cost rates, observations,
+    scores); ``python benchmarks/bench_core.py --passes [B]`` prints them.
+    """
+    from flexmas_env.core import observation_pass as _ko
+    from flexmas_env.core import passes as _k
+
+    env = flexmas_env.vector_env(num_envs=B, terminate_on_violation=False)
+    env.reset_arrays(seed=0)
+    for a in random_actions(3, B, env.n_agents, 0):
+        env.step_arrays(a)
+    eng, sim = env.engine, env.simulator
+    A = random_actions(1, B, env.n_agents, 1)[0].astype(np.float64)
+    N, D = env.n_agents, eng.n_obs
+    trig, ntrig = np.empty((B, N, 2), dtype=bool), np.zeros((B, N), dtype=np.int64)
+    held, last, counts = eng.held.copy(), eng.last_trigger.copy(), eng.counts.copy()
+    observed = (np.empty((B, N, D), np.float32), np.empty((0, N, D)), np.empty((B, N, 2)),
+                np.empty((B, N, 2)), np.empty(B, dtype=bool))  # fmt: skip
+    scores = (np.empty((B, N, 4)), np.empty((B, N)), np.empty((B, N, 2)),
+              np.empty((B, N, 2), dtype=bool))  # fmt: skip
+    vib, cycles = tuple(sim.vibration_operands()), eng.cycles.copy()
+    force = sim.forcing(eng.held)
+    clocks = sim.clocks.copy()
+    act = sim.actuator
+    tau, rows, steps = act.tau.copy(), sim.rows.copy(), clocks.copy()  # drive's scratch
+    calls = {
+        "check_actions": lambda: _k.check_actions(A),
+        "hold_actions": lambda: _k.hold_actions(
+            A, eng._action_scale_k, clocks, eng.dt, held, last, counts, trig, ntrig, 0, B
+        ),
+        "drive": lambda: _k.drive(
+            force[0], tau, act.stacked, act.nonlinear, force[2], sim._f_coef, force[3], rows,
+            sim.n_state, sim._f_sig, force[1], steps, 0, B,
+        ),
+        "physics_step": lambda: sim.step(eng.held),
+        "cost_rates": lambda: _k.cost_rates(
+            sim.rows, eng._rate_consts, vib, eng._work, False, 0, B
+        ),
+        "observe": lambda: _ko.observe(sim.rows, eng._obs_consts, eng._episode, observed),
+        "finish": lambda: _k.finish(
+            sim.rows, ntrig, eng._rate_consts, eng._obs_consts, vib, eng._last_work,
+            eng._episode, eng._score, observed, scores, cycles, 0, B,
+        ),
+    }
+    out = {}
+    for name, fn in calls.items():
+        fn()
+        best = float("inf")
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            best = min(best, (time.perf_counter() - t0) / n)
+        out[name] = 1e6 * best
+    return out
+
+
 if __name__ == "__main__":
     if len(sys.argv) == 4 and sys.argv[1] == "--config":
         out = bench_batch_config(int(sys.argv[2]), float(sys.argv[3]))
+    elif len(sys.argv) in (2, 3) and sys.argv[1] == "--passes":
+        out = pass_costs(int(sys.argv[2]) if len(sys.argv) == 3 else 1024)
     else:
         out = bench_throughput()
     print(json.dumps(out, indent=2))

@@ -88,6 +88,16 @@ def print_env(r: dict) -> None:
         )
 
 
+def print_passes(r: dict, B: int) -> None:
+    print(f"\n1. Each compiled pass alone on the whole batch, B = {B} (µs per call)")
+    print("   " + ", ".join(f"{k} {v:.0f}" for k, v in r.items()))
+    env_own = r["check_actions"] + r["hold_actions"] + r["finish"]
+    print(
+        f"   the env's passes beside the physics (check + hold + finish): {env_own:.0f} µs = "
+        f"{env_own / r['physics_step']:.2f} of the physics step (env / core >= 0.7 needs <= 0.43)"
+    )
+
+
 def print_spread(r: dict) -> None:
     print(
         f"\n6. param_spread = {r['param_spread']:g}, B = {r['batch_size']} "
@@ -129,7 +139,8 @@ def print_compile(r: dict) -> None:
         x = r[name]
         print(
             f"   {name:>9} cache: import {x['import_s']:.2f} s, first resets and steps "
-            f"{x['first_steps_s']:.2f} s, whole process {x['process_s']:.2f} s"
+            f"{x['first_steps_s']:.2f} s, then a first reference rollout "
+            f"{x['first_rollout_s']:.2f} s, whole process {x['process_s']:.2f} s"
         )
     t = r["target"]
     print(
@@ -138,7 +149,7 @@ def print_compile(r: dict) -> None:
         f"(python -m flexmas_env.analysis.warmup) {r['warmup_s']:.1f} s once"
     )
     print("   cold compile per kernel (s; a kernel includes what it compiles inside):")
-    for name, sec in list(r["kernels"].items())[:8]:
+    for name, sec in list(r["kernels"].items())[:12]:
         print(f"     {sec:6.2f}  {name}")
 
 
