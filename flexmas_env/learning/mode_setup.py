@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium
 import numpy as np
@@ -78,6 +78,7 @@ from flexmas_env.reference.gains import (
 
 __all__ = [
     "ModeOptions",
+    "GivenOptions",
     "check_mode_options",
     "resolve_options",
     "check_rule",
@@ -90,23 +91,29 @@ __all__ = [
 ]
 
 
-def check_mode_options(
-    mode: str,
-    command_law: str | None,
-    residual_fraction: float | None,
-    e_max: Any,
-    safe_c: Any,
-    safe_r: Any,
-    decision_interval: float | None,
-    free_knobs: Any = None,
-) -> str | None:
+class GivenOptions(NamedTuple):
+    """The wrapper's mode options as given (None: not given), one record from
+    :class:`~flexmas_env.learning.modes.ModeVectorEnv` to :func:`check_mode_options` and
+    :func:`resolve_options`; its fields are :data:`~flexmas_env.learning.decisions.
+    MODE_OPTIONS` but ``start_time_max`` (checked on its own)."""
+
+    command_law: str | None = None
+    residual_fraction: float | None = None
+    e_max: Any = None
+    safe_c: Any = None
+    safe_r: Any = None
+    decision_interval: float | None = None
+    free_knobs: Any = None
+
+
+def check_mode_options(mode: str, given: GivenOptions) -> str | None:
     """Refuse a bad mode or an option the mode does not take.
 
     Parameters
     ----------
     mode : str
         One of :data:`~flexmas_env.learning.decisions.MODES`.
-    command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval, free_knobs
+    given : GivenOptions
         The wrapper's options (None: not given).
 
     Returns
@@ -114,6 +121,7 @@ def check_mode_options(
     str or None
         The command law: ``command_law``, ``"practical"`` by default, None in ``full``.
     """
+    command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval, free_knobs = given
     if not isinstance(mode, str) or mode not in MODES:
         raise ValueError(f"modes: mode must be one of {MODES}, got {mode!r}")
     if mode == "full" and command_law is not None:
@@ -181,16 +189,7 @@ class ModeOptions:
 
 
 def resolve_options(
-    mode: str,
-    n_agents: int,
-    action_scale: np.ndarray,
-    sample_time: float,
-    residual_fraction: float | None,
-    e_max: Any,
-    safe_c: Any,
-    safe_r: Any,
-    decision_interval: float | None,
-    free_knobs: Any = None,
+    mode: str, n_agents: int, action_scale: np.ndarray, sample_time: float, given: GivenOptions
 ) -> ModeOptions:
     """The options of a mode with a command law, checked, with their defaults.
 
@@ -203,13 +202,14 @@ def resolve_options(
         The env's action scale [N, N m].
     sample_time : float
         The env's sample [s].
-    residual_fraction, e_max, safe_c, safe_r, decision_interval, free_knobs
+    given : GivenOptions
         The wrapper's options (None: the default).
 
     Returns
     -------
     ModeOptions
     """
+    _, residual_fraction, e_max, safe_c, safe_r, decision_interval, free_knobs = given
     N = n_agents
     fraction: float | None = None
     e_abs: np.ndarray | None = None

@@ -166,6 +166,7 @@ from flexmas_env.learning.decisions import (
     make_law,
 )
 from flexmas_env.learning.mode_setup import (
+    GivenOptions,
     check_mode_options,
     check_start_time,
     extended_spaces,
@@ -258,10 +259,10 @@ class ModeVectorEnv(BatchedFront):
         start_time_max: float | None = None,
         free_knobs: Sequence[str] | None = None,
     ) -> None:
-        command_law = self._check_mode_options(
-            venv, mode, command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval,
-            free_knobs,
+        given = GivenOptions(
+            command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval, free_knobs
         )
+        command_law = self._check_mode_options(venv, mode, given)
         self.venv = venv
         self.mode = mode
         self.command_law = command_law
@@ -283,8 +284,7 @@ class ModeVectorEnv(BatchedFront):
         self.law: CommandLaw | None = None
         self.start_time_max = check_start_time(start_time_max, venv.horizon)
         extra_names, extra_scale = self._init_law(
-            venv, command_law, base_names, base_scale, idx, residual_fraction, e_max, safe_c,
-            safe_r, decision_interval, free_knobs,
+            venv, command_law, base_names, base_scale, idx, given
         )
         self._init_spaces(base_names, base_scale, base_obs, extra_names, extra_scale)
         self._i_time = idx["time"]
@@ -299,17 +299,7 @@ class ModeVectorEnv(BatchedFront):
         self._started = False
 
     @staticmethod
-    def _check_mode_options(
-        venv: Any,
-        mode: str,
-        command_law: str | None,
-        residual_fraction: float | None,
-        e_max: Any,
-        safe_c: Any,
-        safe_r: Any,
-        decision_interval: float | None,
-        free_knobs: Any,
-    ) -> str | None:
+    def _check_mode_options(venv: Any, mode: str, given: GivenOptions) -> str | None:
         """Refuse a bad env, mode or an option the mode does not take; the command law
         (``"practical"`` by default, None in ``full``): :func:`.mode_setup.check_mode_options`."""
         if isinstance(venv, ModeVectorEnv):
@@ -320,10 +310,7 @@ class ModeVectorEnv(BatchedFront):
                     f"modes: venv must be a flexmas vector env (flexmas_env.vector_env), "
                     f"got {type(venv).__name__} without {attr!r}"
                 )
-        return check_mode_options(
-            mode, command_law, residual_fraction, e_max, safe_c, safe_r, decision_interval,
-            free_knobs,
-        )
+        return check_mode_options(mode, given)
 
     def _init_law(
         self,
@@ -332,12 +319,7 @@ class ModeVectorEnv(BatchedFront):
         base_names: tuple[str, ...],
         base_scale: np.ndarray,
         idx: dict[str, int],
-        residual_fraction: float | None,
-        e_max: Any,
-        safe_c: Any,
-        safe_r: Any,
-        decision_interval: float | None,
-        free_knobs: Any,
+        given: GivenOptions,
     ) -> tuple[tuple[str, ...], np.ndarray]:
         """The command law, the mode's bound or rule and decision interval; returns the
         extra observation entries' names and scales."""
@@ -354,8 +336,7 @@ class ModeVectorEnv(BatchedFront):
             extra_names, extra_scale = extra_entries(mode, cmd_scale, base_names)
             self._n_act = ACTION_SIZES[mode]
             opts = resolve_options(
-                mode, self.n_agents, self.action_scale, self.sample_time, residual_fraction,
-                e_max, safe_c, safe_r, decision_interval, free_knobs,
+                mode, self.n_agents, self.action_scale, self.sample_time, given
             )
             self.free_knobs = opts.free_knobs
             self.residual_fraction = opts.residual_fraction
