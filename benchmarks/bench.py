@@ -74,6 +74,7 @@ from benchmarks.bench_core import (  # noqa: E402
     BATCH_SIZES,
     bench_throughput,
     pass_costs,
+    pass_costs_in_step,
     random_actions,
 )
 from benchmarks.bench_env import bench_env  # noqa: E402
@@ -293,7 +294,8 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     results["passes"] = pass_costs(1024)
-    print_passes(results["passes"], 1024)
+    results["passes_in_step"] = pass_costs_in_step(1024)
+    print_passes(results["passes"], 1024, results["passes_in_step"])
 
     results["single_env"] = bench_env(repeats=10 if args.quick else 40)
     print_env(results["single_env"])

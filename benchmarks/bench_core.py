@@ -331,11 +331,72 @@ def pass_costs(B: int = 1024, repeats: int = 7, n: int = 30) -> dict[str, float]
     return out
 
 
+def pass_costs_in_step(B: int = 1024, steps: int = 40, repeats: int = 5) -> dict[str, float]:
+    """The same passes inside the vector env's step, µs per step (best repeat of each).
+
+    :func:`pass_costs` times each pass alone, on operands that stay in the caches and
+    with the same actions at every call. Inside a step the passes read what the physics'
+    product has just pushed out of the caches, write fresh output arrays and see new
+    actions each step (``steps`` pre-sampled random steps per repeat). Here the engine's
+    own kernels (the module attributes it calls: ``check_actions``, ``hold_actions``,
+    ``drive``, ``finish``) and the simulator's ``advance`` (drive and the span's
+    product) are wrapped with a timer while ``step_arrays`` runs: ``product`` is
+    ``advance`` without ``drive``, ``rest`` is the step without all of them (the
+    engine's and the front's Python, the output arrays, the infos). ``python
+    benchmarks/bench_core.py --in-step [B]`` prints them.
+    """
+    from flexmas_env.core import passes as _k
+
+    env = flexmas_env.vector_env(num_envs=B, terminate_on_violation=False)
+    env.reset_arrays(seed=0)
+    sim = env.simulator
+    A = random_actions(steps, B, env.n_agents, 2)
+    for a in A[:3]:
+        env.step_arrays(a)
+    spent: dict[str, int] = {}
+
+    def timed(name: str, fn):
+        def call(*args):
+            t0 = time.perf_counter_ns()
+            out = fn(*args)
+            spent[name] = spent.get(name, 0) + time.perf_counter_ns() - t0
+            return out
+
+        return call
+
+    names = ("check_actions", "hold_actions", "drive", "finish")
+    originals = {name: getattr(_k, name) for name in names}
+    best: dict[str, float] = {}
+    try:
+        for name in names:
+            setattr(_k, name, timed(name, originals[name]))
+        sim.advance = timed("advance", sim.advance)  # type: ignore[method-assign]
+        for _ in range(repeats):
+            spent.clear()
+            t0 = time.perf_counter_ns()
+            for a in A:
+                env.step_arrays(a)
+            total = time.perf_counter_ns() - t0
+            per = {k: v / 1e3 / steps for k, v in spent.items()}
+            per["product"] = per.pop("advance") - per["drive"]
+            per["rest"] = total / 1e3 / steps - sum(per.values())
+            per["step"] = total / 1e3 / steps
+            for k, v in per.items():
+                best[k] = min(best.get(k, float("inf")), v)
+    finally:
+        for name in names:
+            setattr(_k, name, originals[name])
+        del sim.advance
+    return best
+
+
 if __name__ == "__main__":
     if len(sys.argv) == 4 and sys.argv[1] == "--config":
         out = bench_batch_config(int(sys.argv[2]), float(sys.argv[3]))
     elif len(sys.argv) in (2, 3) and sys.argv[1] == "--passes":
         out = pass_costs(int(sys.argv[2]) if len(sys.argv) == 3 else 1024)
+    elif len(sys.argv) in (2, 3) and sys.argv[1] == "--in-step":
+        out = pass_costs_in_step(int(sys.argv[2]) if len(sys.argv) == 3 else 1024)
     else:
         out = bench_throughput()
     print(json.dumps(out, indent=2))

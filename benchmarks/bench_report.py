@@ -88,13 +88,23 @@ def print_env(r: dict) -> None:
         )
 
 
-def print_passes(r: dict, B: int) -> None:
+def print_passes(r: dict, B: int, in_step: dict | None = None) -> None:
     print(f"\n1. Each compiled pass alone on the whole batch, B = {B} (µs per call)")
     print("   " + ", ".join(f"{k} {v:.0f}" for k, v in r.items()))
     env_own = r["check_actions"] + r["hold_actions"] + r["finish"]
     print(
         f"   the env's passes beside the physics (check + hold + finish): {env_own:.0f} µs = "
         f"{env_own / r['physics_step']:.2f} of the physics step (env / core >= 0.7 needs <= 0.43)"
+    )
+    if in_step is None:
+        return
+    print(f"   inside the vector env's step (bench_core.py --in-step), µs per step at B = {B}:")
+    print("   " + ", ".join(f"{k} {v:.0f}" for k, v in in_step.items()))
+    physics = in_step["drive"] + in_step["product"]
+    own = in_step["step"] - physics
+    print(
+        f"   the env's own work there: {own:.0f} µs = {own / physics:.2f} of the step's physics"
+        " (drive + product)"
     )
 
 

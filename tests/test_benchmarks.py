@@ -1,11 +1,13 @@
 """The benchmarks' own pieces that a figure rests on (not their timings): the do-nothing
-floor of the dict API builds what the env builds, and the thread counts measured."""
+floor of the dict API builds what the env builds, the thread counts measured, and the
+in-step pass timing leaves the engine as it found it."""
 
 from __future__ import annotations
 
 import numpy as np
 
 import flexmas_env
+from benchmarks.bench_core import pass_costs_in_step
 from benchmarks.bench_env import NullParallelEnv
 from benchmarks.bench_threads import thread_counts
 
@@ -41,3 +43,15 @@ def test_the_thread_counts_are_powers_of_two_and_the_cores():
     assert thread_counts(2) == (1, 2)
     assert thread_counts(6) == (1, 2, 4, 6)
     assert thread_counts(8) == (1, 2, 4, 8)
+
+
+def test_the_in_step_timing_puts_the_kernels_back():
+    from flexmas_env.core import passes as _k
+
+    names = ("check_actions", "hold_actions", "drive", "finish")
+    before = {n: getattr(_k, n) for n in names}
+    got = pass_costs_in_step(B=4, steps=3, repeats=1)
+    assert {n: getattr(_k, n) for n in names} == before  # the compiled kernels again
+    assert set(got) == {*names, "product", "rest", "step"}
+    assert all(got[k] > 0 for k in (*names, "product"))
+    assert got["step"] > got["finish"] + got["product"]
