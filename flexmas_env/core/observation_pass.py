@@ -99,7 +99,11 @@ def observe_copies(
     ``gathered[q]``, copy by copy (the protocol terms need all agents of a copy).
 
     The records' fields are taken once, outside the loop over the copies (the compiled
-    code then holds plain arrays: no reference counting per copy).
+    code then holds plain arrays: no reference counting per copy). A copy's ``N x D``
+    entries are built in one scratch row and then scaled, rounded to float32, stored and
+    checked in one loop over all of them (``obs[b]`` is contiguous): a loop of ``N D``
+    entries vectorizes where ``N`` loops of ``D`` did not (the same operations on each
+    entry, so the same bits).
     """
     n_copies, N = gathered.shape[0], gathered.shape[1]
     Hbar, ref, inv_scale, limit = p.Hbar, p.ref, p.inv_scale, p.limit
@@ -109,7 +113,12 @@ def observe_copies(
     want_raw = raw.shape[0] > 0
     D = obs.shape[2]
     n_profile = gathered.shape[2] - 4 - n_sig
-    scratch = np.empty((N, 8 + D))  # the protocol terms and one row
+    scratch = np.empty((N, 8))  # the protocol terms
+    entries = np.empty((N, D))  # the copy's rows, unscaled
+    flat = entries.reshape(N * D)
+    scale = np.empty(N * D)  # inv_scale, once per agent
+    for i in range(N):
+        scale[i * D : (i + 1) * D] = inv_scale
     for q in range(n_copies):
         b = b0 + q
         t = steps[b] * dt
@@ -125,9 +134,8 @@ def observe_copies(
             scratch[i, 1] = a1
             scratch[i, 2] = a2
             scratch[i, 3] = a3
-        ok = True
         for i in range(N):
-            row = scratch[i, 8:]
+            row = entries[i]
             for j in range(n_sig):
                 row[j] = gathered[q, i, 4 + j]
             k = n_sig
@@ -152,16 +160,15 @@ def observe_copies(
             k += 7
             for j in range(n_profile):
                 row[k + j] = gathered[q, i, 4 + n_sig + j]
-            bad = False  # no branch in the loop: it vectorizes
-            for k in range(D):
-                x = np.float32(row[k] * inv_scale[k])
-                obs[b, i, k] = x
-                bad |= not abs(x) <= limit
-            ok &= not bad
-            if want_raw:
-                for k in range(D):
-                    raw[b, i, k] = row[k]
             for c in range(2):
                 alpha[b, i, c] = gathered[q, i, c]
                 beta[b, i, c] = scratch[i, c]
-        inside[b] = ok
+        out = obs[b].reshape(N * D)
+        bad = False  # no branch in the loop: it vectorizes
+        for k in range(N * D):
+            x = np.float32(flat[k] * scale[k])
+            out[k] = x
+            bad |= not abs(x) <= limit
+        inside[b] = not bad
+        if want_raw:
+            raw[b] = entries
