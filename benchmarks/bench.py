@@ -34,9 +34,9 @@ Items (issue 16's targets are ratios measured in the same run):
    threads up to the usable cores, B = 1024 and 4096 (``benchmarks/bench_threads.py``);
    target: two threads >= 1.7 times one thread.
 
-Also each compiled pass alone at B = 1024 (``benchmarks/bench_core.py --passes``) and a
-cProfile of one vector-env step at B = 1024 and B = 1 (top functions by
-own time), for the engine's author.
+Also each compiled pass alone at B = 1024 (``benchmarks/bench_core.py --passes``) and
+inside the vector env's step (``--in-step``), and a cProfile of one vector-env step at
+B = 1024 and B = 1 (top functions by own time), for the engine's author.
 
 Options: ``--quick`` (a short check of the script: fewer batch sizes, a 1 s
 reference run, no B = 4096 subprocesses, no PPO), ``--no-ppo``, ``--out DIR``,

@@ -442,6 +442,21 @@ def markdown(results: dict) -> str:
         explain(g["by_segments"], g["by_agents"]),
     ]
     lines += ["", _summary(results)]
+    alone, inside = results.get("passes"), results.get("passes_in_step")
+    if alone and inside:
+        lines += [
+            "",
+            "The compiled passes at B = 1024, µs: alone on the whole batch (`bench_core.py "
+            "--passes`) and inside the vector env's step (`bench_core.py --in-step`; `product` "
+            "is the physics' product, `rest` the step's Python, output arrays and infos):",
+            "",
+            "| | " + " | ".join(inside) + " |",
+            "|---|" + "---:|" * len(inside),
+            "| alone | "
+            + " | ".join(f"{alone[k]:.0f}" if k in alone else "" for k in inside)
+            + " |",
+            "| in the step | " + " | ".join(f"{v:.0f}" for v in inside.values()) + " |",
+        ]
     for prof in results.get("profile", []):
         top = ", ".join(
             f"`{r['function'].split('/')[-1]}` {100 * r['own_fraction']:.0f} %"
