@@ -100,10 +100,10 @@ def observe_copies(
 
     The records' fields are taken once, outside the loop over the copies (the compiled
     code then holds plain arrays: no reference counting per copy). A copy's ``N x D``
-    entries are built in one scratch row and then scaled, rounded to float32, stored and
-    checked in one loop over all of them (``obs[b]`` is contiguous): a loop of ``N D``
-    entries vectorizes where ``N`` loops of ``D`` did not (the same operations on each
-    entry, so the same bits).
+    entries are built in one scratch row and then scaled, rounded to float32 and checked in
+    one loop over all of them, then stored: a loop of ``N D`` entries vectorizes where
+    ``N`` loops of ``D`` did not (the same operations on each entry, so the same bits).
+    No ``reshape`` (numba's takes seconds to compile on a cold cache).
     """
     n_copies, N = gathered.shape[0], gathered.shape[1]
     Hbar, ref, inv_scale, limit = p.Hbar, p.ref, p.inv_scale, p.limit
@@ -114,11 +114,12 @@ def observe_copies(
     D = obs.shape[2]
     n_profile = gathered.shape[2] - 4 - n_sig
     scratch = np.empty((N, 8))  # the protocol terms
-    entries = np.empty((N, D))  # the copy's rows, unscaled
-    flat = entries.reshape(N * D)
+    flat = np.empty(N * D)  # the copy's rows, unscaled, one after the other
+    rounded = np.empty(N * D, dtype=np.float32)
     scale = np.empty(N * D)  # inv_scale, once per agent
     for i in range(N):
-        scale[i * D : (i + 1) * D] = inv_scale
+        for k in range(D):
+            scale[i * D + k] = inv_scale[k]
     for q in range(n_copies):
         b = b0 + q
         t = steps[b] * dt
@@ -135,7 +136,7 @@ def observe_copies(
             scratch[i, 2] = a2
             scratch[i, 3] = a3
         for i in range(N):
-            row = entries[i]
+            row = flat[i * D : (i + 1) * D]
             for j in range(n_sig):
                 row[j] = gathered[q, i, 4 + j]
             k = n_sig
@@ -163,12 +164,16 @@ def observe_copies(
             for c in range(2):
                 alpha[b, i, c] = gathered[q, i, c]
                 beta[b, i, c] = scratch[i, c]
-        out = obs[b].reshape(N * D)
         bad = False  # no branch in the loop: it vectorizes
         for k in range(N * D):
             x = np.float32(flat[k] * scale[k])
-            out[k] = x
+            rounded[k] = x
             bad |= not abs(x) <= limit
         inside[b] = not bad
+        for i in range(N):
+            for k in range(D):
+                obs[b, i, k] = rounded[i * D + k]
         if want_raw:
-            raw[b] = entries
+            for i in range(N):
+                for k in range(D):
+                    raw[b, i, k] = flat[i * D + k]
