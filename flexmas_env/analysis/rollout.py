@@ -48,6 +48,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
+from numba import njit
 
 from flexmas_env.analysis.trajectory import Trajectory
 from flexmas_env.core.engine import TERMINATION_REASONS
@@ -276,9 +277,8 @@ def _rollout_arrays(
         actions = act(obs)
         rec.policy_state(k, policy)
         obs, rew, term, trunc, infos = step(actions)
-        rec.step_arrays(k, infos, rew)
+        rec.step_and_state_arrays(k, infos, rew, obs)
         k += 1
-        rec.state_arrays(k, obs)
         if term[0] or trunc[0]:
             break
     last = {key: infos[key][0] for key in ("termination_agents", "termination_reason")}
@@ -318,6 +318,57 @@ def _ending(env: Any, info: Mapping[str, Any], terminated: bool, truncated: bool
     reason = _reason_name(info["termination_reason"])
     detail = getattr(env, "termination_message", None)
     return Ending(terminated, truncated, reason, detail, culprits)
+
+
+#: The reward terms in the order :func:`_record_step` writes them (the env's, checked).
+_RECORDED_TERMS = ("cost_alpha1", "cost_alpha2", "cost_vibration", "cost_triggers")
+
+
+@njit(cache=True)
+def _record_step(
+    k: int,
+    steps: np.ndarray,
+    u: np.ndarray,
+    command: np.ndarray,
+    triggered: np.ndarray,
+    cost_alpha1: np.ndarray,
+    cost_alpha2: np.ndarray,
+    cost_vibration: np.ndarray,
+    cost_triggers: np.ndarray,
+    rew: np.ndarray,
+    obs_buf: np.ndarray,
+    obs: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    n_nodes: int,
+) -> None:
+    """One step of the array path into the recorder's buffers, in one compiled call.
+
+    What :meth:`_EpisodeRecorder.step_arrays` and :meth:`_EpisodeRecorder.state_arrays`
+    copy, as plain copies (the same numbers; ``triggered`` as 0.0 / 1.0 and
+    ``cost_triggers`` as float, as NumPy's assignment converts them): step ``k``'s infos
+    ``(1, N, .)`` and rewards ``(1, N)`` into ``steps[k]`` (the layout of
+    :attr:`_EpisodeRecorder.steps`), the next observation ``(1, N, D)`` into
+    ``obs_buf[k + 1]``, and the deflection at nodes ``1..n_nodes-1`` of the simulator's
+    state ``z`` ``(N, 1, S)`` into ``y[k + 1, :, 1:]``. About a dozen NumPy assignments
+    a step cost more than this call (``docs/performance.md``).
+    """
+    N = steps.shape[1]
+    for i in range(N):
+        row = steps[k, i]
+        for m in range(2):
+            row[m] = u[0, i, m]
+            row[2 + m] = command[0, i, m]
+            row[4 + m] = np.float64(triggered[0, i, m])
+        row[6] = cost_alpha1[0, i]
+        row[7] = cost_alpha2[0, i]
+        row[8] = cost_vibration[0, i]
+        row[9] = np.float64(cost_triggers[0, i])
+        row[10] = rew[0, i]
+        for j in range(obs.shape[2]):
+            obs_buf[k + 1, i, j] = obs[0, i, j]
+        for j in range(1, n_nodes):
+            y[k + 1, i, j] = z[i, 0, j]
 
 
 class _EpisodeRecorder:
@@ -365,6 +416,8 @@ class _EpisodeRecorder:
             sim = None
         self.sim = sim
         self.y = np.zeros((self.obs.shape[0], len(self.agents), n_nodes))
+        # the compiled copy knows the steps' layout of these terms and the state's rows
+        self._compiled_record = sim is not None and REWARD_TERMS == _RECORDED_TERMS
         if isinstance(obs, np.ndarray):
             self.state_arrays(0, obs)
         else:
@@ -417,6 +470,22 @@ class _EpisodeRecorder:
         for col, key in zip(self._term_cols, REWARD_TERMS, strict=True):
             col[k] = infos[key]
         self._rew[k] = rew
+
+    def step_and_state_arrays(
+        self, k: int, infos: Mapping[str, np.ndarray], rew: np.ndarray, obs: np.ndarray
+    ) -> None:
+        """:meth:`step_arrays` of step ``k``, then :meth:`state_arrays` of sample ``k + 1``:
+        in one compiled call (:func:`_record_step`) where the layout allows it."""
+        if self._compiled_record:
+            _record_step(
+                k, self.steps, infos["u"], infos["command"], infos["triggered"],
+                infos["cost_alpha1"], infos["cost_alpha2"], infos["cost_vibration"],
+                infos["cost_triggers"], rew, self.obs, obs, self.y, self.sim.z_nb,
+                self.n_nodes,
+            )  # fmt: skip
+        else:
+            self.step_arrays(k, infos, rew)
+            self.state_arrays(k + 1, obs)
 
     def trajectory(
         self,
