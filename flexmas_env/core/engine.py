@@ -433,8 +433,10 @@ class NetworkEngine(ObservingMixin):
                 f"flexmas_v0: actions must be a real array of shape ({B}, {N}, 4), got "
                 f"{A.dtype} {A.shape}"
             )
-        if A.dtype.kind == "f" and A.dtype != np.float64:
-            A = A.astype(np.float64)  # one compiled signature for float actions
+        if A.dtype.kind == "f" and A.dtype != np.float64 and A.dtype != np.float32:
+            # float32 (the action space's dtype: what PettingZoo, SB3 and RLlib pass) and
+            # float64 have compiled signatures of their own; a float32 array is not copied
+            A = A.astype(np.float64)
         bad = _k.check_actions(A)
         if bad >= 0:  # NaN or inf: refused before anything changed
             b, i = divmod(bad, N)
