@@ -310,12 +310,12 @@ def pass_costs(B: int = 1024, repeats: int = 7, n: int = 30) -> dict[str, float]
         ),
         "physics_step": lambda: sim.step(eng.held),
         "cost_rates": lambda: _k.cost_rates(
-            sim.rows, eng._rate_consts, vib, eng._work, False, 0, B
+            sim.rows, eng._rate_consts, vib, eng._work, eng._acc, False, 0, B
         ),
         "observe": lambda: _ko.observe(sim.rows, eng._obs_consts, eng._episode, observed),
         "finish": lambda: _k.finish(
             sim.rows, ntrig, eng._rate_consts, eng._obs_consts, vib, eng._last_work,
-            eng._episode, eng._score, observed, scores, cycles, 0, B,
+            eng._prev_rate, eng._episode, eng._score, observed, scores, cycles, 0, B,
         ),
     }
     out = {}

@@ -381,7 +381,8 @@ class NetworkEngine(ObservingMixin):
             raise RuntimeError("flexmas_v0: call reset() before step()")
         hold, trig, ntrig = self._take_actions(actions)
         with np.errstate(over="ignore", invalid="ignore"):
-            self._acc[...] = self._prev_rate  # (N, B, 3): the trapezoid sums
+            # the trapezoid sums (N, B, 3) start from the last sample's rates (_prev_rate):
+            # the step's first cost-rate pass reads them there
             if self.frame_skip > 1:
                 self._inner_steps(hold)
                 hold = None
@@ -460,16 +461,20 @@ class NetworkEngine(ObservingMixin):
         sim, rates, work = self.sim, self._rate_consts, self._work
         vib = tuple(sim.vibration_operands())
 
-        def span(hold: Any, force: tuple, nxt: np.ndarray, b0: int, b1: int) -> None:
+        def span(
+            hold: Any, force: tuple, nxt: np.ndarray, start: np.ndarray, b0: int, b1: int
+        ) -> None:
             if hold is not None:
                 hold(b0, b1)
             sim.advance(force, b0, b1)
-            _k.cost_rates(nxt, rates, vib, work, True, b0, b1)
+            _k.cost_rates(nxt, rates, vib, work, start, True, b0, b1)
 
+        start = self._prev_rate  # the sums start from the last sample's rates, then go on
         for _ in range(self.frame_skip - 1):
-            sim.spans.run(partial(span, hold, sim.forcing(self.held), sim.next_rows))
+            sim.spans.run(partial(span, hold, sim.forcing(self.held), sim.next_rows, start))
             sim.swap()
             hold = None
+            start = self._acc
 
     def _last_step(self, ntrig: np.ndarray, hold: Any = None) -> tuple[np.ndarray, tuple]:
         """The env step's last physics step and its end, span by span (on the engine's
@@ -499,14 +504,15 @@ class NetworkEngine(ObservingMixin):
         vib = tuple(sim.vibration_operands())
         force = sim.forcing(self.held)
         nxt = sim.next_rows
+        start = self._prev_rate if self.frame_skip == 1 else self._acc  # the sums so far
 
         def span(b0: int, b1: int) -> int:
             if hold is not None:
                 hold(b0, b1)
             sim.advance(force, b0, b1)
             return _k.finish(
-                nxt, ntrig, rates, obs_c, vib, work, episode, score, observed, scores, cycles,
-                b0, b1,
+                nxt, ntrig, rates, obs_c, vib, work, start, episode, score, observed, scores,
+                cycles, b0, b1,
             )
 
         flags = sim.spans.run(span)
@@ -581,7 +587,7 @@ class NetworkEngine(ObservingMixin):
         if acc is not self._acc:
             work = tuple(RateBuffers(acc, self._rate, self._pot, self._kin))
         vib = tuple(sim.vibration_operands())
-        _k.cost_rates(sim.rows, self._rate_consts, vib, work, twice, 0, self.num_envs)
+        _k.cost_rates(sim.rows, self._rate_consts, vib, work, acc, twice, 0, self.num_envs)
         return self._rate
 
     def _culprits(

@@ -249,7 +249,14 @@ def drive(
 
 @njit(cache=True, nogil=True)
 def cost_rates(
-    buf: np.ndarray, rates: Packed, vib: Packed, work: Packed, twice: bool, b0: int, b1: int
+    buf: np.ndarray,
+    rates: Packed,
+    vib: Packed,
+    work: Packed,
+    start: np.ndarray,
+    twice: bool,
+    b0: int,
+    b1: int,
 ) -> None:
     """Cost rates of the copies ``b0 <= b < b1``, added to their trapezoid sums.
 
@@ -267,13 +274,17 @@ def cost_rates(
     vib : VibrationOperands
         The stiffness matrices (banded) and the kinetic diagonal, and their coefficients.
     work : RateBuffers
-        ``rate`` is added to the trapezoid sums ``acc`` once, or twice if ``twice``;
-        out ``rate``, ``pot``, ``kin``.
+        Out ``rate``, ``pot``, ``kin``, and the trapezoid sums ``acc = start + rate``, or
+        ``(start + rate) + rate`` if ``twice``.
+    start : ndarray, shape (N, B, 3)
+        What the sums start from: ``acc`` itself, or the previous sample's rates at the
+        first physics step of an env step (it may be ``work.rate``: each entry is read
+        before it is written).
     b0, b1 : int
         The span of copies (:mod:`flexmas_env.core.threads`).
     """
     r, v, w = RateConstants(*rates), VibrationOperands(*vib), RateBuffers(*work)
-    _rates_of_rows(buf, r, v, w, twice, b0, b1)
+    _rates_of_rows(buf, r, v, w, start, twice, b0, b1)
 
 
 @njit(cache=True, inline="always")
@@ -282,6 +293,7 @@ def _rates_of_rows(
     r: RateConstants,
     v: VibrationOperands,
     w: RateBuffers,
+    start: np.ndarray,
     twice: bool,
     b0: int,
     b1: int,
@@ -299,15 +311,20 @@ def _rates_of_rows(
             r0 = buf[i, b, c_xtip] - ref[i, 1]
             r1 = buf[i, b, c_theta] - ref[i, 0]
             e_pot, e_kin = _vibration_parts(buf, i, b, n_q, k_band, k_coef, kv, kv_coef)
+            s0, s1, s2 = start[i, b, 0], start[i, b, 1], start[i, b, 2]  # before `rate`
             pot[i, b] = e_pot
             kin[i, b] = e_kin
             rate[i, b, 0] = r0 * r0
             rate[i, b, 1] = r1 * r1
             rate[i, b, 2] = e_pot + e_kin
-            for c in range(3):
-                acc[i, b, c] += rate[i, b, c]
-                if twice:
-                    acc[i, b, c] += rate[i, b, c]
+            a0, a1, a2 = s0 + rate[i, b, 0], s1 + rate[i, b, 1], s2 + rate[i, b, 2]
+            if twice:
+                a0 += rate[i, b, 0]
+                a1 += rate[i, b, 1]
+                a2 += rate[i, b, 2]
+            acc[i, b, 0] = a0
+            acc[i, b, 1] = a1
+            acc[i, b, 2] = a2
 
 
 @njit(cache=True, nogil=True)
@@ -318,6 +335,7 @@ def finish(
     observation: Packed,
     vib: Packed,
     work: Packed,
+    start: np.ndarray,
     episode: Packed,
     score: Packed,
     observed: Packed,
@@ -347,6 +365,8 @@ def finish(
     vib : VibrationOperands
     work : RateBuffers
         The trapezoid sums, the rates of the last sample (out) and the energy's parts.
+    start : ndarray, shape (N, B, 3)
+        What the trapezoid sums start from (:func:`cost_rates`).
     episode : EpisodeState
     score : ScoreConstants
     observed : ObservationOutputs
@@ -372,7 +392,7 @@ def finish(
     o = ObservationOutputs(*observed)
     out = ScoreOutputs(*scores)
     N = buf.shape[0]
-    _rates_of_rows(buf, r, v, w, False, b0, b1)  # agent by agent: the rows in memory order
+    _rates_of_rows(buf, r, v, w, start, False, b0, b1)  # agent by agent: rows in memory order
     gathered = np.empty((b1 - b0, N, 4 + p.n_sig + p.n_profile))
     gather_rows(buf, p, gathered, b0, b1)
     observe_copies(gathered, p, e, o, b0)  # copy by copy: the protocol terms need all agents

@@ -126,6 +126,7 @@ def test_the_end_of_step_pass_equals_its_three_parts():
         eng._obs_consts,
         ops,
         tuple(RateBuffers(a["acc"], a["rate"], a["pot"], a["kin"])),
+        a["acc"],
         eng._episode,
         eng._score,
         (a["obs"], np.empty((0, N, D)), a["alpha"], a["beta"], a["ok"]),
@@ -135,7 +136,7 @@ def test_the_end_of_step_pass_equals_its_three_parts():
         B,
     )
     work = RateBuffers(s["acc"], s["rate"], s["pot"], s["kin"])
-    K.cost_rates(sim.rows, eng._rate_consts, ops, tuple(work), False, 0, B)
+    K.cost_rates(sim.rows, eng._rate_consts, ops, tuple(work), s["acc"], False, 0, B)
     observed = (s["obs"], np.empty((0, N, D)), s["alpha"], s["beta"], s["ok"])
     KO.observe(sim.rows, eng._obs_consts, eng._episode, observed)
     # the scores against their formulas: costs min(integral, bound) with the trigger count,
