@@ -476,11 +476,12 @@ class _EpisodeRecorder:
     ) -> None:
         """:meth:`step_arrays` of step ``k``, then :meth:`state_arrays` of sample ``k + 1``:
         in one compiled call (:func:`_record_step`) where the layout allows it."""
-        if self._compiled_record:
+        sim = self.sim
+        if self._compiled_record and sim is not None:
             _record_step(
                 k, self.steps, infos["u"], infos["command"], infos["triggered"],
                 infos["cost_alpha1"], infos["cost_alpha2"], infos["cost_vibration"],
-                infos["cost_triggers"], rew, self.obs, obs, self.y, self.sim.z_nb,
+                infos["cost_triggers"], rew, self.obs, obs, self.y, sim.z_nb,
                 self.n_nodes,
             )  # fmt: skip
         else:
