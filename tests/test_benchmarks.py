@@ -1,6 +1,7 @@
 """The benchmarks' own pieces that a figure rests on (not their timings): the do-nothing
-floor of the dict API builds what the env builds, the thread counts measured, and the
-in-step pass timing leaves the engine as it found it."""
+floor of the dict API builds what the env builds, the thread counts measured, the
+in-step pass timing leaves the engine as it found it, and the output hash is a function of
+the outputs only."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import flexmas_env
 from benchmarks.bench_core import pass_costs_in_step
 from benchmarks.bench_env import NullParallelEnv
 from benchmarks.bench_threads import thread_counts
+from benchmarks.output_hash import output_hash
 
 
 def _shape(x):
@@ -55,3 +57,8 @@ def test_the_in_step_timing_puts_the_kernels_back():
     assert set(got) == {*names, "product", "rest", "step"}
     assert all(got[k] > 0 for k in (*names, "product"))
     assert got["step"] > got["finish"] + got["product"]
+
+
+def test_the_output_hash_repeats_and_sees_one_more_step():
+    assert output_hash(steps=2) == output_hash(steps=2)  # fresh envs: the same outputs
+    assert output_hash(steps=2) != output_hash(steps=3)
