@@ -571,9 +571,9 @@ class NetworkEngine(ObservingMixin):
         _ks.margins(flat, self._score, margin, viol)
         return margin.reshape(*lead, *margin.shape[1:]), viol.reshape(*lead, *viol.shape[1:])
 
-    def _rates(self, acc: np.ndarray | None = None, twice: bool = False) -> np.ndarray:
+    def _rates(self) -> np.ndarray:
         """Cost rates ``[alpha1^2, alpha2^2, E_vib]`` of the current state into ``_rate``
-        ``(N, B, 3)``, added to the trapezoid sums ``acc`` (once, or twice if ``twice``).
+        ``(N, B, 3)`` (a reset's: what the first step's trapezoid sums start from).
 
         ``alpha1 = x(l) - a l theta_d`` and ``alpha2 = theta - a theta_d`` (6), from the
         boundary signals the step already computed; the energy's parts go to ``_pot``
@@ -581,13 +581,10 @@ class NetworkEngine(ObservingMixin):
         :func:`~flexmas_env.core.score_pass.state_inside`).
         """
         sim = self.sim
-        if acc is None:
-            acc = np.zeros_like(self._rate)
-        work = self._work
-        if acc is not self._acc:
-            work = tuple(RateBuffers(acc, self._rate, self._pot, self._kin))
+        sums = np.zeros_like(self._rate)  # the pass's sums: not used here
+        work = tuple(RateBuffers(sums, self._rate, self._pot, self._kin))
         vib = tuple(sim.vibration_operands())
-        _k.cost_rates(sim.rows, self._rate_consts, vib, work, acc, twice, 0, self.num_envs)
+        _k.cost_rates(sim.rows, self._rate_consts, vib, work, sums, False, 0, self.num_envs)
         return self._rate
 
     def _culprits(

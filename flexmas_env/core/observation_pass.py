@@ -113,7 +113,7 @@ def observe_copies(
     want_raw = raw.shape[0] > 0
     D = obs.shape[2]
     n_profile = gathered.shape[2] - 4 - n_sig
-    scratch = np.empty((N, 8))  # the protocol terms
+    scratch = np.empty((N, 4))  # the protocol terms: beta, betad
     flat = np.empty(N * D)  # the copy's rows, unscaled, one after the other
     rounded = np.empty(N * D, dtype=np.float32)
     scale = np.empty(N * D)  # inv_scale, once per agent

@@ -137,8 +137,8 @@ def hold_actions(
     N = actions.shape[1]
     # Without branches: the flags are not predictable. ``x if fire else y`` with a load
     # as ``y`` compiles to a branch (LLVM turns such a select into a jump), which
-    # mispredicts on random flags (2.3 times the pass's time, measured in a step at
-    # B = 1024); the value is picked from a pair by the flag instead.
+    # mispredicts on random flags (docs/performance.md, "Where a step goes"); the value is
+    # picked from a pair by the flag instead.
     held_pick = np.empty(2)  # [kept, new]
     time_pick = np.empty(2)
     for b in range(b0, b1):

@@ -38,9 +38,9 @@ import numpy as np
 __all__ = ["SPAN", "THREAD_VARIABLES", "CopySpans", "resolve_threads", "spans_of"]
 
 #: Copies per span: the rows of one BLAS call per agent, and the unit a thread takes. At
-#: 128 copies of the paper network (n = 20) a span's two row buffers (about 0.65 MB) stay
-#: in a core's L2 cache between the physics and the end-of-step pass
-#: (``benchmarks/bench_core.py`` measures the spans' sizes).
+#: 128 copies of the paper network (n = 20) a span's two row buffers (6 agents x 128 x 53
+#: doubles each, about 0.65 MB together) fit in a core's 1 MiB L2 cache between the
+#: physics and the end-of-step pass.
 SPAN = 128
 #: The environment variables read, in this order, when ``num_threads`` is not given.
 THREAD_VARIABLES = ("FLEXMAS_NUM_THREADS",)

@@ -141,7 +141,7 @@ def test_cost_bounds_follow_from_the_constraints_and_clip_states_beyond_them():
     sim._buf[..., sim.n_state + 2 :] = np.einsum(
         "nks,nbs->nbk", sim._signal_maps, sim._buf[..., : sim.n_state]
     )
-    eng._rates(eng._prev_rate)
+    eng._prev_rate[...] = eng._rates()  # what a reset starts the sums from
     _, rew, _, _, info = eng.step(np.zeros((3, 6, 4)))
     assert np.all(np.isfinite(rew))
     np.testing.assert_array_equal(info["cost_alpha2"][1], eng.cost_bounds[:, 1])
