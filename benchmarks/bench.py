@@ -18,7 +18,9 @@ Items (issue 16's targets are ratios measured in the same run):
    vector env against one seed on the single env (``benchmarks/bench_reference.py``),
    target <= 4 times; the paper run against its simulator's 20,000 steps and the
    controller's own cost per copy-step (``benchmarks/bench_controller.py``), target
-   <= 3 times.
+   <= 3 times (issue 25: 4); the compiled calls of one paper-run sample at B = 1, each
+   replayed alone, against what the single-env targets leave beside them
+   (``benchmarks/bench_calls.py``).
 3. PPO end to end: ``benchmarks/bench_ppo.py``, with and without staggered starts,
    target >= 0.8 of the do-nothing ceiling.
 4. Growth against n_segments and N (``benchmarks/bench_growth.py``): a table and
@@ -70,6 +72,7 @@ import scipy  # noqa: E402
 
 import flexmas_env  # noqa: E402
 from benchmarks import bench_compile, bench_controller, bench_param_spread  # noqa: E402
+from benchmarks.bench_calls import call_costs, print_calls  # noqa: E402
 from benchmarks.bench_core import (  # noqa: E402
     BATCH_SIZES,
     bench_throughput,
@@ -320,6 +323,8 @@ def main(argv: list[str] | None = None) -> int:
         ),
     }
     print_controller(results["controller"])
+    results["calls"] = call_costs(n=1000 if args.quick else 5000, repeats=3 if args.quick else 7)
+    print_calls(results["calls"])
 
     if not args.quick:
         results["param_spread"] = bench_param_spread.run()

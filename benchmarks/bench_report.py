@@ -286,6 +286,30 @@ def target_rows(results: dict) -> list[tuple[str, str, str, bool | None]]:
                 None,
             )
         )
+    k = results.get("calls")
+    if k:
+        rows.append(
+            (
+                "the engine's compiled calls beyond its physics in a B = 1 step, each replayed "
+                "alone (`bench_calls.py`)",
+                f"{k['engine_beyond_physics_us']:.1f} µs "
+                f"({k['engine_beyond_physics_entry_us']:.1f} µs without numba's typing)",
+                f"the dict target leaves {k['dict_budget_beyond_physics_us']:.1f} µs beside the "
+                "physics",
+                None,
+            )
+        )
+        rows.append(
+            (
+                "a paper-run sample's compiled calls (engine, controller, recording) and a "
+                "simulator step, over a simulator step",
+                f"{k['paper_run_calls_over_simulator']:.2f} "
+                f"({k['paper_run_calls_entry_over_simulator']:.2f} without numba's typing)",
+                f"the paper run's {k['target_paper_run_ratio']:g} leaves "
+                f"{k['paper_run_budget_left_us']:.1f} µs a step for all the Python",
+                None,
+            )
+        )
     ref = results["reference"]
     rows.append(
         (

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 import flexmas_env
+from benchmarks.bench_calls import KERNELS, _copied, capture_sample, entry_point
 from benchmarks.bench_core import pass_costs_in_step
 from benchmarks.bench_env import NullParallelEnv
 from benchmarks.bench_threads import thread_counts
@@ -62,3 +63,33 @@ def test_the_in_step_timing_puts_the_kernels_back():
 def test_the_output_hash_repeats_and_sees_one_more_step():
     assert output_hash(steps=2) == output_hash(steps=2)  # fresh envs: the same outputs
     assert output_hash(steps=2) != output_hash(steps=3)
+
+
+def _same(a, b) -> bool:
+    """Equal values, arrays bit for bit (NaN equal to NaN), tuples and lists walked."""
+    if isinstance(a, np.ndarray):
+        return a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b, equal_nan=True)
+    if isinstance(a, tuple | list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return a == b
+
+
+def test_a_replayed_call_is_the_call_the_sample_made():
+    calls = capture_sample(steps=5)
+    assert set(calls) == {n for names in KERNELS.values() for n in names}
+    for name, c in calls.items():
+        fn, args = c["fn"], _copied(c["before"])
+        assert tuple(fn.typeof_pyval(a) for a in args) == c["types"], name  # the same overload
+        assert entry_point(fn, args) is not None, name
+        fn(*args)
+        assert _same(args, c["after"]), name  # what the call wrote in the run, bit for bit
+    from flexmas_env.core import passes
+
+    assert passes.finish is calls["finish"]["fn"]  # the kernels are put back
+
+
+def test_a_strided_operand_is_copied_with_its_strides():
+    x = np.arange(60.0).reshape(3, 4, 5)[:, ::2, 1]
+    y = _copied(x)
+    assert y.strides == x.strides and np.array_equal(x, y)
+    assert not np.shares_memory(x, y)

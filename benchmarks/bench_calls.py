@@ -1,0 +1,285 @@
+"""What the compiled calls of one paper-run sample cost at ``B = 1``, against issue 25's budgets.
+
+At ``B = 1`` a compiled kernel does almost no work. Most of its time goes to numba's call:
+typing each operand, and unboxing it (turning the Python object into the compiled code's
+view of it). This script records the calls that one sample of the paper run makes:
+``rollout(parallel_env(), PaperETCController(env))``, with the engine's step, the
+controller's ``act`` and the recording. Each call is recorded with its operands, copied
+before the call. Then it replays each call on those copies, with nothing else around it,
+in two ways:
+
+* through numba's dispatcher, the way the package calls it;
+* through the overload's compiled entry point. This skips the typing but still unboxes
+  each operand. The package does not call kernels this way, because the entry point does
+  not check its operands' types.
+
+The sums of these calls are compared with the simulator's own step, the unit of both of
+issue 25's single-env targets:
+
+* **the dict front**: the env's own work beyond a do-nothing ``ParallelEnv`` is at most
+  1.5 simulator steps. The physics is one step of that, so everything else gets half a
+  step. This script compares that half step with the calls the engine makes beyond the
+  physics (``check_actions``, ``hold_actions``, ``finish``). It counts no Python, no
+  output array and no dict.
+* **the paper run**: at most 4 simulator steps. This script adds up one simulator step,
+  the engine's calls beyond it, the controller's two kernels and its three NumPy
+  transcendental functions, and the recording's call. What the target leaves beside them
+  is for all the Python of the engine, the controller, the front and the loop.
+
+Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_calls.py``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import flexmas_env  # noqa: E402
+from benchmarks.bench_controller import TARGET_PAPER_RUN_RATIO  # noqa: E402
+from benchmarks.bench_env import TARGET_BEYOND_FLOOR  # noqa: E402
+from flexmas_env.analysis.rollout import rollout  # noqa: E402
+from flexmas_env.reference import PaperETCController  # noqa: E402
+
+#: The compiled kernels one sample calls, by the module whose attribute the caller looks
+#: up at each call (the engine and the simulator: ``passes``; the controller and its law:
+#: ``compiled``; the recorder: ``rollout``), and who calls them.
+KERNELS: dict[str, dict[str, str]] = {
+    "flexmas_env.core.passes": {
+        "check_actions": "engine",
+        "hold_actions": "engine",
+        "drive": "physics",
+        "finish": "engine",
+    },
+    "flexmas_env.reference.compiled": {
+        "law_front": "controller",
+        "paper_controller_tail": "controller",
+    },
+    "flexmas_env.analysis.rollout": {"_record_step": "recording"},
+}
+
+
+def _copied_array(x: np.ndarray) -> np.ndarray:
+    """A copy of ``x`` with its strides, its alignment and its writeable flag: the same
+    numba type (a view's copy by ``x.copy()`` would be contiguous, another type)."""
+    if x.flags.c_contiguous:
+        y = x.copy(order="C")
+    elif x.flags.f_contiguous:
+        y = x.copy(order="F")
+    else:  # a strided view: a buffer as wide as its strides reach, then the same view on it
+        reach = [s * (n - 1) for s, n in zip(x.strides, x.shape, strict=True)]
+        lo = -sum(r for r in reach if r < 0)
+        size = lo + sum(r for r in reach if r > 0) + x.itemsize
+        buf = np.empty(size // x.itemsize + 1, dtype=x.dtype)
+        y = np.ndarray(x.shape, x.dtype, buffer=buf, offset=lo, strides=x.strides)
+        y[...] = x
+    y.flags.writeable = x.flags.writeable
+    return y
+
+
+def _copied(x: Any, memo: dict[int, np.ndarray] | None = None) -> Any:
+    """``x`` with every array copied (:func:`_copied_array`), tuples and lists walked (the
+    other values as they are). An array met twice is copied once: a call that gets one
+    array as two operands (a pass reading and writing the same sums) gets one copy."""
+    memo = {} if memo is None else memo
+    if isinstance(x, np.ndarray):
+        if id(x) not in memo:
+            memo[id(x)] = _copied_array(x)
+        return memo[id(x)]
+    if isinstance(x, tuple | list):
+        return type(x)(_copied(v, memo) for v in x)
+    return x
+
+
+def _operands(x: Any) -> int:
+    """The number of values numba types and unboxes for ``x`` (a tuple's items each)."""
+    if isinstance(x, tuple | list):
+        return sum(_operands(v) for v in x)
+    return 1
+
+
+def capture_sample(steps: int = 50) -> dict[str, dict[str, Any]]:
+    """Run the paper run's first ``steps`` samples and record the last call of each kernel.
+
+    Returns
+    -------
+    dict
+        Per kernel name: ``fn`` (the dispatcher), ``role`` (:data:`KERNELS`), ``types``
+        (numba's types of the operands it was called with), ``before`` (the operands
+        copied before the call), ``after`` (copied after it) and the env
+        (``env``) and controller (``controller``) of the run. Each kernel is put back,
+        even if the run fails.
+    """
+    env = flexmas_env.parallel_env(max_cycles=steps)
+    ctl = PaperETCController(env)
+    rollout(env, ctl, seed=0)  # the kernels loaded or compiled before they are wrapped
+    calls: dict[str, dict[str, Any]] = {}
+
+    def recorded(name: str, role: str, fn: Callable) -> Callable:
+        def call(*args):
+            before, types = _copied(args), tuple(fn.typeof_pyval(a) for a in args)
+            out = fn(*args)
+            calls[name] = {
+                "fn": fn, "role": role, "types": types, "before": before, "after": _copied(args),
+            }  # fmt: skip
+            return out
+
+        return call
+
+    modules = {m: importlib.import_module(m) for m in KERNELS}
+    originals = {(m, n): getattr(modules[m], n) for m, names in KERNELS.items() for n in names}
+    try:
+        for (m, n), fn in originals.items():
+            setattr(modules[m], n, recorded(n, KERNELS[m][n], fn))
+        rollout(env, ctl, seed=0)
+    finally:
+        for (m, n), fn in originals.items():
+            setattr(modules[m], n, fn)
+    missing = {n for _, n in originals} - set(calls)
+    if missing:
+        raise RuntimeError(f"the paper run's sample did not call {sorted(missing)}")
+    for c in calls.values():
+        c["env"], c["controller"] = env, ctl
+    return calls
+
+
+def entry_point(fn: Any, args: tuple) -> Callable | None:
+    """The compiled entry point of the overload numba's dispatcher picks for ``args``
+    (None if no overload has exactly these types)."""
+    sig = tuple(fn.typeof_pyval(a) for a in args)
+    cres = fn.overloads.get(sig)
+    return None if cres is None else cres.entry_point
+
+
+def _best_us(fns: dict[str, Callable[[], Any]], n: int, repeats: int) -> dict[str, float]:
+    """Each of ``fns`` called ``n`` times in a loop, the loops in turn ``repeats`` times (the
+    same disturbances for all on a shared machine): the best loop of each, µs per call."""
+    best = dict.fromkeys(fns, np.inf)
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return {name: 1e6 * t / n for name, t in best.items()}
+
+
+def call_costs(n: int = 5000, repeats: int = 7, steps: int = 50) -> dict[str, Any]:
+    """Each recorded call replayed alone, through the dispatcher and through its entry point.
+
+    Parameters
+    ----------
+    n : int
+        Calls per timed loop.
+    repeats : int
+        Timed loops of each; the best is reported.
+    steps : int
+        Samples of the paper run before the recorded one (:func:`capture_sample`).
+
+    Returns
+    -------
+    dict
+        ``calls`` (per kernel: ``role``, ``operands``, ``dispatch_us``, ``entry_us``),
+        ``transcendental_us`` (the controller's NumPy ``cos``, ``exp`` and ``expm1`` on
+        its law's arrays), ``simulator_us`` (``NetworkSimulator.step`` of the run's env,
+        zero commands), ``engine_beyond_physics_us`` and ``..._entry_us``, their
+        ``*_over_simulator``, ``dict_budget_beyond_physics_us`` (what the dict target
+        leaves beside the physics), ``paper_run_calls_over_simulator`` and
+        ``..._entry_...`` (a simulator step and every other call of a sample, over the
+        simulator step), ``paper_run_budget_left_us`` (what the target leaves for the
+        Python, calls through the dispatcher), the targets and the ``steps``.
+    """
+    calls = capture_sample(steps)
+    timed: dict[str, Callable[[], Any]] = {}
+    rows: dict[str, dict[str, Any]] = {}
+    for name, c in calls.items():
+        fn, args = c["fn"], _copied(c["before"])
+        ep = entry_point(fn, args)
+        rows[name] = {"role": c["role"], "operands": _operands(args), "entry_us": np.nan}
+        timed[f"{name}/dispatch"] = lambda fn=fn, a=args: fn(*a)
+        if ep is not None:
+            timed[f"{name}/entry"] = lambda ep=ep, a=args: ep(*a)
+    first = next(iter(calls.values()))
+    env, law = first["env"], first["controller"].law
+    arg, d2, z = law._arg.copy(), law._d2.copy(), law._z.copy()
+    feat, em1 = np.empty_like(d2), np.empty_like(z)
+
+    def transcendental() -> None:  # the law's NumPy functions between its two kernels
+        np.cos(arg, out=arg)
+        np.exp(d2, out=feat)
+        np.expm1(z, out=em1)
+
+    sim = env.simulator
+    held = np.zeros(sim.actuator.shape)
+    sim.reset()
+    timed["transcendental"] = transcendental
+    timed["simulator"] = lambda: sim.step(held)
+    best = _best_us(timed, n, repeats)
+    for key, us in best.items():
+        name, _, how = key.partition("/")
+        if how:
+            rows[name][f"{how}_us"] = us
+    trans, simulator = best["transcendental"], best["simulator"]
+
+    def total(role: str, key: str) -> float:
+        return sum(r[key] for r in rows.values() if r["role"] == role)
+
+    out: dict[str, Any] = {"calls": rows, "transcendental_us": trans, "simulator_us": simulator}
+    for key, tag in (("dispatch_us", ""), ("entry_us", "_entry")):
+        engine = total("engine", key)
+        sample = simulator + engine + total("controller", key) + trans + total("recording", key)
+        out[f"engine_beyond_physics{tag}_us"] = engine
+        out[f"engine_beyond_physics{tag}_over_simulator"] = engine / simulator
+        out[f"paper_run_calls{tag}_over_simulator"] = sample / simulator
+    out["dict_budget_beyond_physics_us"] = (TARGET_BEYOND_FLOOR - 1.0) * simulator
+    out["paper_run_budget_left_us"] = (
+        TARGET_PAPER_RUN_RATIO - out["paper_run_calls_over_simulator"]
+    ) * simulator
+    out["target_beyond_floor"] = TARGET_BEYOND_FLOOR
+    out["target_paper_run_ratio"] = TARGET_PAPER_RUN_RATIO
+    out["steps"] = steps
+    return out
+
+
+def print_calls(r: dict[str, Any]) -> None:
+    """The table of :func:`call_costs` on the terminal."""
+    print(
+        "\nThe compiled calls of one paper-run sample at B = 1, replayed alone (µs a call; "
+        "entry: numba's typing skipped)"
+    )
+    print(f"   {'kernel':24s} {'role':10s} {'operands':>8s} {'dispatch':>9s} {'entry':>7s}")
+    for name, c in r["calls"].items():
+        print(
+            f"   {name:24s} {c['role']:10s} {c['operands']:8d} {c['dispatch_us']:9.2f} "
+            f"{c['entry_us']:7.2f}"
+        )
+    sim = r["simulator_us"]
+    print(
+        f"   the law's cos, exp and expm1 {r['transcendental_us']:.2f} µs; simulator step "
+        f"{sim:.2f} µs"
+    )
+    print(
+        f"   engine's calls beyond the physics: {r['engine_beyond_physics_us']:.2f} µs "
+        f"({r['engine_beyond_physics_entry_us']:.2f} through the entry points) against the "
+        f"dict target's {r['dict_budget_beyond_physics_us']:.2f} µs beside the physics"
+    )
+    print(
+        f"   a sample's calls with its physics: {r['paper_run_calls_over_simulator']:.2f} "
+        f"simulator steps ({r['paper_run_calls_entry_over_simulator']:.2f} through the entry "
+        f"points) against the paper run's {r['target_paper_run_ratio']:g}; left for the "
+        f"Python: {r['paper_run_budget_left_us']:.1f} µs a step"
+    )
+
+
+if __name__ == "__main__":
+    result = call_costs()
+    print_calls(result)
+    print(json.dumps(result, indent=2))
