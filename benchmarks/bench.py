@@ -72,7 +72,12 @@ import scipy  # noqa: E402
 
 import flexmas_env  # noqa: E402
 from benchmarks import bench_compile, bench_controller, bench_param_spread  # noqa: E402
-from benchmarks.bench_calls import call_costs, print_calls  # noqa: E402
+from benchmarks.bench_calls import (  # noqa: E402
+    call_costs,
+    print_calls,
+    print_records,
+    record_costs,
+)
 from benchmarks.bench_core import (  # noqa: E402
     BATCH_SIZES,
     bench_throughput,
@@ -325,6 +330,8 @@ def main(argv: list[str] | None = None) -> int:
     print_controller(results["controller"])
     results["calls"] = call_costs(n=1000 if args.quick else 5000, repeats=3 if args.quick else 7)
     print_calls(results["calls"])
+    results["records"] = record_costs()
+    print_records(results["records"])
 
     if not args.quick:
         results["param_spread"] = bench_param_spread.run()

@@ -26,13 +26,20 @@ issue 25's single-env targets:
   transcendental functions, and the recording's call. What the target leaves beside them
   is for all the Python of the engine, the controller, the front and the loop.
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_calls.py``.
+A design with the constants in one compiled record would pay other costs.
+``--records`` measures them with :mod:`benchmarks.record_probe` in two fresh processes
+(:func:`record_costs`): building the first record, and a call with the record against one
+with the same arrays as a tuple.
+
+Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_calls.py [--records]``.
 """
 
 from __future__ import annotations
 
 import importlib
 import json
+import os
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -279,7 +286,46 @@ def print_calls(r: dict[str, Any]) -> None:
     )
 
 
+def record_costs(processes: int = 2) -> list[dict[str, float]]:
+    """:func:`benchmarks.record_probe.probe` in ``processes`` fresh processes, one after
+    another (the first may compile its kernels into numba's cache, the next load them):
+    per process the probe's ``first_record_s``, ``first_calls_s``, ``record_call_us`` and
+    ``tuple_call_us``. Each process imports the probe by its module name (not as a
+    script: the record module's docstring says why)."""
+    root = Path(__file__).resolve().parent.parent
+    code = "import json; from benchmarks.record_probe import probe; print(json.dumps(probe()))"
+    env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+    out = []
+    for _ in range(processes):
+        done = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=root
+        )
+        if done.returncode != 0:
+            raise RuntimeError(f"benchmarks.record_probe failed:\n{done.stderr[-3000:]}")
+        out.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    return out
+
+
+def print_records(rows: list[dict[str, float]]) -> None:
+    """The table of :func:`record_costs` on the terminal."""
+    print(
+        f"\nThe constants as one compiled record (benchmarks/record_probe.py, "
+        f"{rows[0]['fields']} arrays, fresh processes)"
+    )
+    for k, r in enumerate(rows, 1):
+        print(
+            f"   process {k}: first record {r['first_record_s']:.2f} s, first calls "
+            f"{r['first_calls_s']:.2f} s; a call with the record {r['record_call_us']:.2f} µs, "
+            f"with the arrays as a tuple {r['tuple_call_us']:.2f} µs"
+        )
+
+
 if __name__ == "__main__":
-    result = call_costs()
-    print_calls(result)
-    print(json.dumps(result, indent=2))
+    if sys.argv[1:] == ["--records"]:
+        records = record_costs()
+        print_records(records)
+        print(json.dumps(records, indent=2))
+    else:
+        result = call_costs()
+        print_calls(result)
+        print(json.dumps(result, indent=2))

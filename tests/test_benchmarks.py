@@ -93,3 +93,11 @@ def test_a_strided_operand_is_copied_with_its_strides():
     y = _copied(x)
     assert y.strides == x.strides and np.array_equal(x, y)
     assert not np.shares_memory(x, y)
+
+
+def test_the_record_probe_reads_the_same_arrays_from_the_record_and_the_tuple():
+    from benchmarks.record_probe import FIELDS, Constants, read_record, read_tuple
+
+    arrays = [np.full((6, 1, 3), float(i)) for i in range(FIELDS)]
+    x = np.array([0.5, 0.0, 0.0])
+    assert read_record(Constants(*arrays), x) == read_tuple(tuple(arrays), x) == FIELDS - 1 + 0.5
