@@ -289,9 +289,9 @@ def print_calls(r: dict[str, Any]) -> None:
 def record_costs(processes: int = 2) -> list[dict[str, float]]:
     """:func:`benchmarks.record_probe.probe` in ``processes`` fresh processes, one after
     another (the first may compile its kernels into numba's cache, the next load them):
-    per process the probe's ``first_record_s``, ``first_calls_s``, ``record_call_us`` and
-    ``tuple_call_us``. Each process imports the probe by its module name (not as a
-    script: the record module's docstring says why)."""
+    per process the probe's ``first_record_s``, ``first_calls_s``, ``record_call_us``,
+    ``tuple_call_us`` and ``flat_call_us``. Each process imports the probe by its module
+    name (not as a script: the record module's docstring says why)."""
     root = Path(__file__).resolve().parent.parent
     code = "import json; from benchmarks.record_probe import probe; print(json.dumps(probe()))"
     env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
@@ -316,7 +316,8 @@ def print_records(rows: list[dict[str, float]]) -> None:
         print(
             f"   process {k}: first record {r['first_record_s']:.2f} s, first calls "
             f"{r['first_calls_s']:.2f} s; a call with the record {r['record_call_us']:.2f} µs, "
-            f"with the arrays as a tuple {r['tuple_call_us']:.2f} µs"
+            f"with the arrays as a tuple {r['tuple_call_us']:.2f} µs, cut from a flat array "
+            f"{r['flat_call_us']:.2f} µs"
         )
 
 

@@ -8,7 +8,9 @@ package does not use records; this measures what a design with them would pay:
 * ``record_call_us``: a compiled call that gets one record of ``FIELDS`` arrays and one
   array;
 * ``tuple_call_us``: the same call with the same arrays as a plain tuple, the form the
-  package's passes take today.
+  package's passes take today;
+* ``flat_call_us``: the other way to pass few operands, one flat array and a table of
+  offsets and shapes, from which the call cuts ``FIELDS`` views (``(6, 3)`` each).
 
 Both kernels are cached (``cache=True``), so a second process loads them. The arrays have
 the shape of a ``B = 1`` operand, ``(6, 1, 3)``.
@@ -61,6 +63,17 @@ def read_tuple(t, x):
     return t[0][0, 0, 0] + t[39][0, 0, 0] + x[0]
 
 
+@njit(cache=True)
+def read_flat(flat, table, x):
+    """Cut a ``(rows, cols)`` view per row ``[offset, rows, cols]`` of ``table`` out of
+    ``flat`` and read each view's first entry, then ``x``."""
+    total = 0.0
+    for k in range(table.shape[0]):
+        o, r, c = table[k, 0], table[k, 1], table[k, 2]
+        total += flat[o : o + r * c].reshape((r, c))[0, 0]
+    return total + x[0]
+
+
 def probe(n: int = 100_000, repeats: int = 5) -> dict[str, float]:
     """The three costs of the module docstring, in this process (the first record first)."""
     arrays = [np.zeros((6, 1, 3)) for _ in range(FIELDS)]
@@ -69,9 +82,12 @@ def probe(n: int = 100_000, repeats: int = 5) -> dict[str, float]:
     first = time.perf_counter() - t0
     x = np.zeros(3)
     packed = tuple(arrays)
+    flat = np.concatenate([a.ravel() for a in arrays])
+    table = np.array([[18 * k, 6, 3] for k in range(FIELDS)], dtype=np.int64)
     t0 = time.perf_counter()
     read_record(record, x)
     read_tuple(packed, x)
+    read_flat(flat, table, x)
     first_calls = time.perf_counter() - t0
 
     def best(fn) -> float:
@@ -82,6 +98,7 @@ def probe(n: int = 100_000, repeats: int = 5) -> dict[str, float]:
         "first_calls_s": first_calls,
         "record_call_us": best(lambda: read_record(record, x)),
         "tuple_call_us": best(lambda: read_tuple(packed, x)),
+        "flat_call_us": best(lambda: read_flat(flat, table, x)),
         "fields": FIELDS,
     }
 

@@ -96,8 +96,11 @@ def test_a_strided_operand_is_copied_with_its_strides():
 
 
 def test_the_record_probe_reads_the_same_arrays_from_the_record_and_the_tuple():
-    from benchmarks.record_probe import FIELDS, Constants, read_record, read_tuple
+    from benchmarks.record_probe import FIELDS, Constants, read_flat, read_record, read_tuple
 
     arrays = [np.full((6, 1, 3), float(i)) for i in range(FIELDS)]
     x = np.array([0.5, 0.0, 0.0])
     assert read_record(Constants(*arrays), x) == read_tuple(tuple(arrays), x) == FIELDS - 1 + 0.5
+    flat = np.concatenate([a.ravel() for a in arrays])
+    table = np.array([[18 * k, 6, 3] for k in range(FIELDS)])
+    assert read_flat(flat, table, x) == sum(range(FIELDS)) + 0.5  # every view's first entry
