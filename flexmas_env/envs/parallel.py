@@ -400,8 +400,11 @@ class FlexMASParallelEnv(Front, ParallelEnv):
         wrong shape or type, a missing or unknown agent raise ``ValueError``.
         """
         self._check_live("step")
-        A = self._validated_actions(actions)
-        obs32, rew, term, trunc, info = self._engine.step(A[None])
+        A = self._validated_actions(actions)[None]
+        try:  # the engine's compiled check refuses NaN and inf before anything changed
+            obs32, rew, term, trunc, info = self._engine.step(A)
+        except ValueError as exc:
+            raise self._refused(A, exc) from None
         names = self._names
         terminated, truncated = bool(term[0]), bool(trunc[0])
         observations = dict(zip(names, obs32[0], strict=True))
@@ -495,7 +498,10 @@ class FlexMASParallelEnv(Front, ParallelEnv):
         )
 
     def _validated_actions(self, actions: object) -> np.ndarray:
-        """Stack the actions in agent order as a real (N, 4) array, or raise ValueError."""
+        """Stack the actions in agent order as a real (N, 4) array, or raise ValueError.
+
+        NaN and inf are left to the engine's compiled check, which refuses them before
+        anything changed; :meth:`step` then names the agent (:meth:`_refused`)."""
         if type(actions) is not dict and not isinstance(actions, Mapping):
             raise ValueError(
                 f"flexmas_v0: actions must be a dict agent -> action, got {type(actions).__name__}"
@@ -517,11 +523,7 @@ class FlexMASParallelEnv(Front, ParallelEnv):
             for name in self._names:
                 _check_one_action(name, actions[name])
             raise ValueError(f"flexmas_v0: actions could not be stacked to shape ({self._N}, 4)")
-        if not np.isfinite(A).all():
-            err = self._non_finite(A)
-            assert err is not None  # a row is not finite
-            raise err
-        return A
+        return A  # finiteness: the engine's check (step names the agent, _refused)
 
     def vibration_energy(self) -> np.ndarray:
         """Vibration energy per agent [J], (N,).

@@ -167,9 +167,12 @@ def test_bad_actions_raise_naming_the_agent(bad, match):
     e.reset(seed=0)
     acts = {a: np.zeros(4, np.float32) for a in AGENTS}
     acts["manipulator_3"] = bad
+    before = e.simulator.z.copy()
     with pytest.raises(ValueError, match="manipulator_3") as err:
         e.step(acts)
     assert err.match(match)
+    np.testing.assert_array_equal(e.simulator.z, before)  # refused before anything changed
+    assert e.engine.cycles[0] == 0 and e.trigger_counts.sum() == 0
 
 
 def test_missing_and_unknown_agents_raise():
