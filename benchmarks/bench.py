@@ -19,8 +19,8 @@ Items (issue 16's targets are ratios measured in the same run):
    target <= 4 times; the paper run against its simulator's 20,000 steps and the
    controller's own cost per copy-step (``benchmarks/bench_controller.py``), target
    <= 3 times (issue 25: 4); the compiled calls of one paper-run sample at B = 1, each
-   replayed alone, against what the single-env targets leave beside them
-   (``benchmarks/bench_calls.py``).
+   replayed alone, against what the single-env targets leave beside them, the physics'
+   product three ways and the costs of a compiled record (``benchmarks/bench_calls.py``).
 3. PPO end to end: ``benchmarks/bench_ppo.py``, with and without staggered starts,
    target >= 0.8 of the do-nothing ceiling.
 4. Growth against n_segments and N (``benchmarks/bench_growth.py``): a table and
@@ -75,7 +75,9 @@ from benchmarks import bench_compile, bench_controller, bench_param_spread  # no
 from benchmarks.bench_calls import (  # noqa: E402
     call_costs,
     print_calls,
+    print_product,
     print_records,
+    product_check,
     record_costs,
 )
 from benchmarks.bench_core import (  # noqa: E402
@@ -330,6 +332,8 @@ def main(argv: list[str] | None = None) -> int:
     print_controller(results["controller"])
     results["calls"] = call_costs(n=1000 if args.quick else 5000, repeats=3 if args.quick else 7)
     print_calls(results["calls"])
+    results["product"] = product_check(n=1000 if args.quick else 5000)
+    print_product(results["product"])
     results["records"] = record_costs()
     print_records(results["records"])
 

@@ -26,12 +26,17 @@ issue 25's single-env targets:
   transcendental functions, and the recording's call. What the target leaves beside them
   is for all the Python of the engine, the controller, the front and the loop.
 
+Such a design would also move the physics' product into the call. ``--product`` checks
+that on the sample's rows (:func:`product_check`): NumPy's ``matmul`` (today's product)
+against numba's ``np.dot`` inside a kernel (SciPy's BLAS) and against a compiled loop over
+the same sums, their bits and their time.
+
 A design with the constants in one compiled record would pay other costs.
 ``--records`` measures them with :mod:`benchmarks.record_probe` in two fresh processes
 (:func:`record_costs`): building the first record, and a call with the record against one
 with the same arrays as a tuple.
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_calls.py [--records]``.
+Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_calls.py [--product | --records]``.
 """
 
 from __future__ import annotations
@@ -44,9 +49,10 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
+from numba import njit
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -113,18 +119,25 @@ def _operands(x: Any) -> int:
     return 1
 
 
-def capture_sample(steps: int = 50) -> dict[str, dict[str, Any]]:
-    """Run the paper run's first ``steps`` samples and record the last call of each kernel.
+def _types(fn: Any, args: tuple) -> tuple:
+    """numba's types of ``args`` for the dispatcher ``fn``: the key of its overloads."""
+    return tuple(fn.typeof_pyval(a) for a in args)
 
-    Returns
-    -------
-    dict
-        Per kernel name: ``fn`` (the dispatcher), ``role`` (:data:`KERNELS`), ``types``
-        (numba's types of the operands it was called with), ``before`` (the operands
-        copied before the call), ``after`` (copied after it) and the env
-        (``env``) and controller (``controller``) of the run. Each kernel is put back,
-        even if the run fails.
-    """
+
+class Sample(NamedTuple):
+    """What :func:`capture_sample` recorded, and the run it recorded it in."""
+
+    #: Per kernel name: ``fn`` (the dispatcher), ``role`` (:data:`KERNELS`), ``types``
+    #: (numba's types of the operands it was called with), ``before`` (the operands copied
+    #: before the call) and ``after`` (copied after it).
+    calls: dict[str, dict[str, Any]]
+    env: Any
+    controller: PaperETCController
+
+
+def capture_sample(steps: int = 50) -> Sample:
+    """Run the paper run's first ``steps`` samples and record the last call of each kernel
+    (:class:`Sample`). Each kernel is put back, even if the run fails."""
     env = flexmas_env.parallel_env(max_cycles=steps)
     ctl = PaperETCController(env)
     rollout(env, ctl, seed=0)  # the kernels loaded or compiled before they are wrapped
@@ -132,7 +145,7 @@ def capture_sample(steps: int = 50) -> dict[str, dict[str, Any]]:
 
     def recorded(name: str, role: str, fn: Callable) -> Callable:
         def call(*args):
-            before, types = _copied(args), tuple(fn.typeof_pyval(a) for a in args)
+            before, types = _copied(args), _types(fn, args)
             out = fn(*args)
             calls[name] = {
                 "fn": fn, "role": role, "types": types, "before": before, "after": _copied(args),
@@ -153,16 +166,13 @@ def capture_sample(steps: int = 50) -> dict[str, dict[str, Any]]:
     missing = {n for _, n in originals} - set(calls)
     if missing:
         raise RuntimeError(f"the paper run's sample did not call {sorted(missing)}")
-    for c in calls.values():
-        c["env"], c["controller"] = env, ctl
-    return calls
+    return Sample(calls, env, ctl)
 
 
 def entry_point(fn: Any, args: tuple) -> Callable | None:
     """The compiled entry point of the overload numba's dispatcher picks for ``args``
     (None if no overload has exactly these types)."""
-    sig = tuple(fn.typeof_pyval(a) for a in args)
-    cres = fn.overloads.get(sig)
+    cres = fn.overloads.get(_types(fn, args))
     return None if cres is None else cres.entry_point
 
 
@@ -204,7 +214,7 @@ def call_costs(n: int = 5000, repeats: int = 7, steps: int = 50) -> dict[str, An
         simulator step), ``paper_run_budget_left_us`` (what the target leaves for the
         Python, calls through the dispatcher), the targets and the ``steps``.
     """
-    calls = capture_sample(steps)
+    calls, env, ctl = capture_sample(steps)
     timed: dict[str, Callable[[], Any]] = {}
     rows: dict[str, dict[str, Any]] = {}
     for name, c in calls.items():
@@ -214,8 +224,7 @@ def call_costs(n: int = 5000, repeats: int = 7, steps: int = 50) -> dict[str, An
         timed[f"{name}/dispatch"] = lambda fn=fn, a=args: fn(*a)
         if ep is not None:
             timed[f"{name}/entry"] = lambda ep=ep, a=args: ep(*a)
-    first = next(iter(calls.values()))
-    env, law = first["env"], first["controller"].law
+    law = ctl.law
     arg, d2, z = law._arg.copy(), law._d2.copy(), law._z.copy()
     feat, em1 = np.empty_like(d2), np.empty_like(z)
 
@@ -286,6 +295,98 @@ def print_calls(r: dict[str, Any]) -> None:
     )
 
 
+@njit(cache=True)
+def _product_blas(rows: np.ndarray, G: np.ndarray, out: np.ndarray) -> None:
+    """``out[i] = rows[i] @ G[i]`` agent by agent with numba's ``np.dot`` (SciPy's BLAS)."""
+    for i in range(rows.shape[0]):
+        out[i] = np.dot(np.ascontiguousarray(rows[i]), G[i])
+
+
+@njit(cache=True)
+def _product_loop(rows: np.ndarray, G: np.ndarray, out: np.ndarray) -> None:
+    """``out[i] = rows[i] @ G[i]`` as a compiled loop, each sum in index order."""
+    for i in range(rows.shape[0]):
+        for b in range(rows.shape[1]):
+            for j in range(G.shape[2]):
+                acc = 0.0
+                for k in range(rows.shape[2]):
+                    acc += rows[i, b, k] * G[i, k, j]
+                out[i, b, j] = acc
+
+
+@njit(cache=True)
+def _product_none(rows: np.ndarray, G: np.ndarray, out: np.ndarray) -> None:
+    """Nothing, with the products' operands: what the call alone costs."""
+
+
+def product_check(n: int = 5000, repeats: int = 7, steps: int = 50) -> dict[str, Any]:
+    """The physics' product at ``B = 1`` on the rows after ``steps`` samples of the paper
+    run, three ways: NumPy's ``matmul`` (the simulator's), numba's ``np.dot`` inside a
+    kernel, a compiled loop.
+
+    Returns
+    -------
+    dict
+        ``entries``, ``shapes`` (the rows' and the blocks'); ``blas_differs`` and
+        ``loop_differs`` (the fraction of entries whose bits differ from ``matmul``'s),
+        ``blas_max_rel`` and ``loop_max_rel`` (the largest relative differences);
+        ``matmul_us``, ``blas_us``, ``loop_us`` (a call, best loop) and ``empty_call_us``
+        (a kernel with the same operands doing nothing).
+    """
+    env = flexmas_env.parallel_env(max_cycles=steps)
+    rollout(env, PaperETCController(env), seed=0)
+    sim = env.simulator
+    S = sim.n_state
+    rows = np.ascontiguousarray(sim._buf[..., : S + 2])
+    G = sim._G
+    want = np.matmul(rows, G)
+    blas, loop, out = np.empty_like(want), np.empty_like(want), np.empty_like(want)
+    _product_blas(rows, G, blas)
+    _product_loop(rows, G, loop)
+    _product_none(rows, G, out)
+    best = _best_us(
+        {
+            "matmul": lambda: np.matmul(rows, G, out=out),
+            "blas": lambda: _product_blas(rows, G, blas),
+            "loop": lambda: _product_loop(rows, G, loop),
+            "empty": lambda: _product_none(rows, G, out),
+        },
+        n,
+        repeats,
+    )
+    scale = np.maximum(np.abs(want), np.finfo(float).tiny)
+    return {
+        "entries": int(want.size),
+        "shapes": [list(rows.shape), list(G.shape)],
+        "blas_differs": float(np.mean(blas != want)),
+        "loop_differs": float(np.mean(loop != want)),
+        "blas_max_rel": float((np.abs(blas - want) / scale).max()),
+        "loop_max_rel": float((np.abs(loop - want) / scale).max()),
+        "matmul_us": best["matmul"],
+        "blas_us": best["blas"],
+        "loop_us": best["loop"],
+        "empty_call_us": best["empty"],
+    }
+
+
+def print_product(r: dict[str, Any]) -> None:
+    """The table of :func:`product_check` on the terminal."""
+    rows, G = r["shapes"]
+    print(
+        f"\nThe physics' product at B = 1 ({rows[0]} x {rows[1:]} @ {G[1:]}, {r['entries']} "
+        "entries) against NumPy's matmul"
+    )
+    print(f"   matmul {r['matmul_us']:.2f} µs; a kernel doing nothing {r['empty_call_us']:.2f} µs")
+    print(
+        f"   numba's np.dot in a kernel {r['blas_us']:.2f} µs, "
+        f"{100 * r['blas_differs']:.1f} % of the entries differ"
+    )
+    print(
+        f"   a compiled loop {r['loop_us']:.2f} µs, {100 * r['loop_differs']:.1f} % differ "
+        f"(at most {r['loop_max_rel']:.1e} relative)"
+    )
+
+
 def record_costs(processes: int = 2) -> list[dict[str, float]]:
     """:func:`benchmarks.record_probe.probe` in ``processes`` fresh processes, one after
     another (the first may compile its kernels into numba's cache, the next load them):
@@ -322,7 +423,11 @@ def print_records(rows: list[dict[str, float]]) -> None:
 
 
 if __name__ == "__main__":
-    if sys.argv[1:] == ["--records"]:
+    if sys.argv[1:] == ["--product"]:
+        product = product_check()
+        print_product(product)
+        print(json.dumps(product, indent=2))
+    elif sys.argv[1:] == ["--records"]:
         records = record_costs()
         print_records(records)
         print(json.dumps(records, indent=2))

@@ -8,7 +8,14 @@ from __future__ import annotations
 import numpy as np
 
 import flexmas_env
-from benchmarks.bench_calls import KERNELS, _copied, capture_sample, entry_point
+from benchmarks.bench_calls import (
+    KERNELS,
+    _copied,
+    _types,
+    capture_sample,
+    entry_point,
+    product_check,
+)
 from benchmarks.bench_core import pass_costs_in_step
 from benchmarks.bench_env import NullParallelEnv
 from benchmarks.bench_threads import thread_counts
@@ -75,11 +82,11 @@ def _same(a, b) -> bool:
 
 
 def test_a_replayed_call_is_the_call_the_sample_made():
-    calls = capture_sample(steps=5)
+    calls = capture_sample(steps=5).calls
     assert set(calls) == {n for names in KERNELS.values() for n in names}
     for name, c in calls.items():
         fn, args = c["fn"], _copied(c["before"])
-        assert tuple(fn.typeof_pyval(a) for a in args) == c["types"], name  # the same overload
+        assert _types(fn, args) == c["types"], name  # the same overload
         assert entry_point(fn, args) is not None, name
         fn(*args)
         assert _same(args, c["after"]), name  # what the call wrote in the run, bit for bit
@@ -104,3 +111,10 @@ def test_the_record_probe_reads_the_same_arrays_from_the_record_and_the_tuple():
     flat = np.concatenate([a.ravel() for a in arrays])
     table = np.array([[18 * k, 6, 3] for k in range(FIELDS)])
     assert read_flat(flat, table, x) == sum(range(FIELDS)) + 0.5  # every view's first entry
+
+
+def test_the_product_check_computes_the_physics_product_three_ways():
+    r = product_check(n=1, repeats=1, steps=3)
+    assert r["shapes"] == [[6, 1, 44], [6, 44, 53]] and r["entries"] == 6 * 53
+    # the same sums in another order: equal to rounding (bit-equality is the machine's)
+    assert r["blas_max_rel"] < 1e-12 and r["loop_max_rel"] < 1e-12
